@@ -1,0 +1,145 @@
+"""Challenge files: ground-truth JSON and EvalAI ``predictions.json``.
+
+Ground truth: a JSON list; element 0 may be ``{"width": 960, "height": 540}``; every other
+element is one view with flat lists ``P`` (12, row-major), ``K`` (9), ``R`` (9), ``T`` (3),
+``C``, ``kc``, ``Pinv``, ``Kinv`` and ``width``/``height``. Predictions: one dict per image,
+in ground-truth order, with ``T, K, kc, R, C, P, Pinv, Kinv``; an empty dict is a missing
+prediction.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera
+from .errors import InputError, KalicalibError, atomic_output
+
+DEFAULT_SIZE = (960, 540)
+
+
+def load_json(path: str | os.PathLike, what: str = "file"):
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: {what} not found")
+    try:
+        with open(path) as handle:
+            return json.load(handle)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot be read ({exc})") from None
+
+
+def _flat(entry: dict, key: str, n: int, where: str) -> np.ndarray:
+    try:
+        values = np.asarray(entry[key], dtype=float).ravel()
+    except KeyError:
+        raise InputError(f"{where}: missing key {key!r}") from None
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {key!r} is not a list of numbers") from None
+    if values.size != n or not np.all(np.isfinite(values)):
+        raise InputError(f"{where}: {key!r} must hold {n} finite numbers, got {values.size}")
+    return values
+
+
+def _size(entry: dict, default) -> tuple[int, int]:
+    if "width" not in entry or "height" not in entry:
+        return default
+    w, h = (np.asarray(entry[k], float).ravel()[0] for k in ("width", "height"))
+    return int(round(w)), int(round(h))
+
+
+def camera_from_entry(entry, where: str, default_size=DEFAULT_SIZE) -> Camera:
+    """A :class:`Camera` from one challenge element: K, R, T when present, else ``P``."""
+    if not isinstance(entry, dict):
+        raise InputError(f"{where}: expected an object, got {type(entry).__name__}")
+    size = _size(entry, default_size)
+    try:
+        if all(k in entry for k in ("K", "R", "T")):
+            kc = _flat(entry, "kc", 5, where) if "kc" in entry else np.zeros(5)
+            return Camera(K=_flat(entry, "K", 9, where).reshape(3, 3),
+                          R=_flat(entry, "R", 9, where).reshape(3, 3),
+                          T=_flat(entry, "T", 3, where), kc=kc, image_size=size)
+        return Camera.from_projection(_flat(entry, "P", 12, where).reshape(3, 4), size)
+    except KalicalibError as exc:
+        if str(exc).startswith(where):
+            raise
+        raise type(exc)(f"{where}: {exc}") from None
+
+
+def _split_header(data, path) -> tuple[tuple[int, int], list]:
+    if not isinstance(data, list):
+        raise InputError(f"{path}: expected a JSON list, got {type(data).__name__}")
+    if data and isinstance(data[0], dict) and "P" not in data[0] and "width" in data[0]:
+        return _size(data[0], DEFAULT_SIZE), data[1:]
+    return DEFAULT_SIZE, data
+
+
+def read_ground_truth(path) -> tuple[tuple[int, int], list[Camera]]:
+    """Read a ground-truth file → ((width, height), cameras in file order)."""
+    size, views = _split_header(load_json(path, "ground truth"), path)
+    if not views:
+        raise InputError(f"{path}: holds no views")
+    return size, [camera_from_entry(v, f"{path}[{i}]", size) for i, v in enumerate(views)]
+
+
+def read_ground_truth_P(path) -> tuple[tuple[int, int], np.ndarray]:
+    """Read a ground-truth file's ``P`` matrices only → ((width, height), (N, 3, 4))."""
+    size, views = _split_header(load_json(path, "ground truth"), path)
+    if not views:
+        raise InputError(f"{path}: holds no views")
+    return size, np.stack([_flat(v, "P", 12, f"{path}[{i}]").reshape(3, 4)
+                           if isinstance(v, dict) else _not_object(path, i, v)
+                           for i, v in enumerate(views)])
+
+
+def _not_object(path, i, value):
+    raise InputError(f"{path}[{i}]: expected an object, got {type(value).__name__}")
+
+
+def read_predictions_P(path) -> np.ndarray:
+    """Read an EvalAI predictions file → (N, 3, 4) with NaN rows for missing predictions."""
+    data = load_json(path, "predictions")
+    if not isinstance(data, list):
+        raise InputError(f"{path}: expected a JSON list, got {type(data).__name__}")
+    out = np.full((len(data), 3, 4), np.nan)
+    for i, entry in enumerate(data):
+        if not isinstance(entry, dict):
+            _not_object(path, i, entry)
+        if entry.get("P") in (None, []):
+            continue
+        out[i] = _flat(entry, "P", 12, f"{path}[{i}]").reshape(3, 4)
+    return out
+
+
+def camera_to_entry(camera: Camera) -> dict:
+    """One prediction in the EvalAI format (flat float lists)."""
+    P = camera.P
+    entry = {
+        "T": camera.T, "K": camera.K, "kc": camera.kc, "R": camera.R, "C": camera.C,
+        "P": P, "Pinv": np.linalg.pinv(P), "Kinv": np.linalg.inv(camera.K),
+    }
+    out = {k: [float(x) for x in np.ravel(v)] for k, v in entry.items()}
+    if camera.image_size is not None:
+        out["width"], out["height"] = [float(camera.image_size[0])], [float(camera.image_size[1])]
+    return out
+
+
+def write_json(path, data) -> None:
+    """Write JSON atomically (temporary file + rename)."""
+    with atomic_output(path) as handle:
+        json.dump(data, handle)
+
+
+def write_predictions(path, cameras: list[Camera | None]) -> None:
+    """Write ``predictions.json``: one entry per image, ``{}`` where a camera is missing."""
+    write_json(path, [{} if cam is None else camera_to_entry(cam) for cam in cameras])
+
+
+def write_ground_truth(path, cameras: list[Camera], size=DEFAULT_SIZE) -> None:
+    """Write a ground-truth file in the challenge layout (size header, then one view each)."""
+    write_json(path, [{"width": size[0], "height": size[1]}] + [camera_to_entry(c) for c in cameras])

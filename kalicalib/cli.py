@@ -1,0 +1,132 @@
+"""The ``kalicalib`` command line.
+
+Each command is a ``_cmd_<name>(args)`` function with its parser built in ``build_parser``.
+Failures caused by the input print one line (``kalicalib: error: ...``) and exit 2; ``--debug``
+shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import sys
+
+from . import __version__
+from .errors import KalicalibError, atomic_output
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    path = run_demo(args.out)
+    print(f"demo written to {path.parent}/ (overlay: {path})")
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    import numpy as np
+
+    from .challenge import read_ground_truth_P, read_predictions_P
+    from .errors import InputError
+    from .metric import per_image_errors_cm, summarize
+
+    (width, height), gt = read_ground_truth_P(args.ground_truth)
+    pred = read_predictions_P(args.predictions)
+    if len(pred) != len(gt):
+        raise InputError(f"{args.predictions}: {len(pred)} predictions for {len(gt)} "
+                         f"ground-truth views in {args.ground_truth}")
+    missing = ~np.all(np.isfinite(pred.reshape(len(pred), -1)), axis=1)
+    errors = per_image_errors_cm(pred, gt, width, height)
+    summary = summarize(errors, int(missing.sum()))
+    if args.per_image:
+        _write_per_image(args.per_image, errors, missing)
+    if args.json:
+        print(json.dumps(summary.as_dict()))
+    else:
+        print(f"images          {summary.n}")
+        print(f"mean error      {summary.mse_cm:.2f} cm   (the challenge's \"MSE\")")
+        print(f"median error    {summary.median_cm:.2f} cm")
+        print(f"under 50 cm     {100 * summary.under_50:.1f} %")
+        print(f"under 100 cm    {100 * summary.under_100:.1f} %")
+        print(f"missing         {summary.missing}")
+    return 0
+
+
+def _write_per_image(path, errors, missing) -> None:
+    rows = [{"index": i, "error_cm": float(e), "missing": bool(m)}
+            for i, (e, m) in enumerate(zip(errors, missing))]
+    with atomic_output(path) as handle:
+        if str(path).lower().endswith(".csv"):
+            buffer = io.StringIO()
+            writer = csv.DictWriter(buffer, fieldnames=["index", "error_cm", "missing"])
+            writer.writeheader()
+            writer.writerows(rows)
+            handle.write(buffer.getvalue())
+        else:
+            json.dump(rows, handle)
+
+
+def _cmd_overlay(args) -> int:
+    from .challenge import camera_from_entry, load_json
+    from .images import read_image, write_image
+    from .overlay import draw_court
+
+    image = read_image(args.image)
+    entry = load_json(args.camera, "camera JSON")
+    if isinstance(entry, list):  # a one-view challenge file is accepted too
+        views = [e for e in entry if isinstance(e, dict) and "P" in e]
+        entry = views[0] if len(views) == 1 else entry
+    camera = camera_from_entry(entry, str(args.camera), (image.shape[1], image.shape[0]))
+    write_image(args.out, draw_court(image, camera, thickness=args.thickness))
+    print(f"overlay written to {args.out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kalicalib",
+        description="Basketball court registration: court↔image homography and camera.")
+    parser.add_argument("--version", action="version", version=f"kalicalib {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("demo", help="run the main job on bundled defaults")
+    p.add_argument("--out", default="kalicalib-demo", help="output folder (default ./kalicalib-demo)")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("evaluate", help="score predictions with the official metric")
+    p.add_argument("predictions", help="EvalAI predictions.json")
+    p.add_argument("ground_truth", help="challenge ground-truth JSON")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--per-image", metavar="FILE", help="write per-image errors (.csv or .json)")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("overlay", help="draw a camera's court lines over an image")
+    p.add_argument("image", help="input image")
+    p.add_argument("--camera", required=True, help="JSON with one challenge element (at least P)")
+    p.add_argument("--out", required=True, help="output image (.png, .jpg)")
+    p.add_argument("--thickness", type=int, default=2, help="line thickness in px")
+    p.set_defaults(func=_cmd_overlay)
+
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except KalicalibError as exc:
+        if args.debug:
+            raise
+        print(f"kalicalib: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("kalicalib: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,178 @@
+"""Court↔image homographies and the camera they imply.
+
+``H`` maps court floor points ``(x, y, 1)`` in cm to image pixels ``(u, v, 1)``: it is the
+floor part ``P[:, [0, 1, 3]]`` of a camera, the only part the official metric reads.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .errors import DegenerateGeometryError, InputError, as_array
+
+
+def _check_spread(points: np.ndarray, name: str) -> None:
+    """Raise unless ``points`` (N, 2) span a 2-D region (not all on one line)."""
+    centred = points - points.mean(axis=0)
+    singular = np.linalg.svd(centred, compute_uv=False)
+    if singular[0] == 0 or singular[-1] / singular[0] < 1e-6:
+        raise DegenerateGeometryError(f"{name}: the {len(points)} points are collinear")
+
+
+def estimate_homography(court_cm, image_px, threshold_px: float = 35.0, ransac: bool = True,
+                        max_iters: int = 2000, confidence: float = 0.995,
+                        seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Robust DLT homography from point pairs (H&Z §4.1 and §4.7).
+
+    Args:
+        court_cm: (N, 2) floor points in court cm, N ≥ 4.
+        image_px: (N, 2) their pixels.
+        threshold_px: RANSAC reprojection threshold (the paper's 35 px at 960×540).
+        ransac: False fits all points by least squares.
+        seed: OpenCV's RNG seed, so that RANSAC is deterministic.
+    Returns:
+        ``(H, inliers)``: (3, 3) court→image homography with ``H[2, 2] = 1`` and an (N,) bool
+        mask. ``cv2.RANSAC`` is used on purpose: the ``USAC_*`` methods fail silently on the
+        negative-determinant homographies of this z-down world.
+    """
+    src = as_array(court_cm, (None, 2), "court_cm")
+    dst = as_array(image_px, (len(src), 2), "image_px")
+    if len(src) < 4:
+        raise DegenerateGeometryError(f"a homography needs at least 4 points, got {len(src)}")
+    _check_spread(src, "court_cm")
+    _check_spread(dst, "image_px")
+    cv2.setRNGSeed(seed)
+    method = cv2.RANSAC if ransac else 0
+    H, mask = cv2.findHomography(src, dst, method, threshold_px, maxIters=max_iters,
+                                 confidence=confidence)
+    if H is None or not np.all(np.isfinite(H)) or abs(np.linalg.det(H)) < 1e-12:
+        raise DegenerateGeometryError(f"no homography fits the {len(src)} points")
+    inliers = mask.ravel().astype(bool) if mask is not None else np.ones(len(src), bool)
+    return H / H[2, 2], inliers
+
+
+def apply_homography(H, points) -> np.ndarray:
+    """Map (N, 2) points through a (3, 3) homography; points sent to infinity give inf."""
+    H = as_array(H, (3, 3), "H")
+    pts = as_array(points, (None, 2), "points")
+    homogeneous = np.column_stack([pts, np.ones(len(pts))]) @ H.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return homogeneous[:, :2] / homogeneous[:, 2:3]
+
+
+def _image_normalizer(image_size, principal_point) -> np.ndarray:
+    w, h = image_size
+    cx, cy = ((w - 1) / 2, (h - 1) / 2) if principal_point is None else principal_point
+    s = float(max(w, h))
+    return np.array([[1 / s, 0, -cx / s], [0, 1 / s, -cy / s], [0, 0, 1.0]])
+
+
+def _iac_line(Hn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solutions (a, b, c) = p0 + t d of the two orthonormality constraints on ω.
+
+    With square pixels and zero skew, ω = K⁻ᵀK⁻¹ ∝ [[1, 0, a], [0, 1, b], [a, b, c]] with
+    a = −cx, b = −cy, c = cx² + cy² + f². The plane's axes h1, h2 must satisfy
+    h1ᵀωh2 = 0 and h1ᵀωh1 = h2ᵀωh2 (H&Z §8.8.1): two linear equations in (a, b, c).
+    """
+    h1, h2 = Hn[:, 0], Hn[:, 1]
+    A = np.array([
+        [h1[0] * h2[2] + h1[2] * h2[0], h1[1] * h2[2] + h1[2] * h2[1], h1[2] * h2[2]],
+        [2 * (h1[0] * h1[2] - h2[0] * h2[2]), 2 * (h1[1] * h1[2] - h2[1] * h2[2]),
+         h1[2] ** 2 - h2[2] ** 2],
+    ])
+    r = np.array([h1[0] * h2[0] + h1[1] * h2[1], h1[0] ** 2 + h1[1] ** 2 - h2[0] ** 2 - h2[1] ** 2])
+    direction = np.cross(A[0], A[1])
+    if np.linalg.norm(direction) < 1e-12 * max(np.abs(A).max() ** 2, 1e-300):
+        raise DegenerateGeometryError("homography: the floor is seen fronto-parallel or edge-on")
+    p0 = -np.linalg.pinv(A) @ r
+    return p0, direction / np.linalg.norm(direction)
+
+
+def homography_to_camera(H, image_size: tuple[int, int], principal_point=None,
+                         visible_px=None) -> Camera:
+    """A physical camera whose floor part equals ``H`` up to scale (metric-exact).
+
+    A planar view fixes 8 of the 9 parameters of a square-pixel, zero-skew camera: the
+    principal point can slide along a line. Among those cameras this returns, in closed
+    form, the one whose principal point is nearest to ``principal_point`` (default: the image
+    centre). It is what ``cv2.calibrateCamera`` with a fixed aspect ratio and a free principal
+    point converges to from a centred start, but exact: ``P[:, [0, 1, 3]] ∝ H``.
+
+    Args:
+        H: (3, 3) court cm → image px homography of the floor.
+        image_size: (width, height) px.
+        principal_point: (cx, cy) prior, px.
+        visible_px: (N, 2) pixels known to show the floor in front of the camera (e.g. the
+            RANSAC inliers); default: the bottom centre of the image.
+    Raises:
+        DegenerateGeometryError: no camera with positive focal length, in front of the floor
+            points and above the floor, produces ``H``.
+    """
+    H = as_array(H, (3, 3), "H")
+    if abs(np.linalg.det(H)) < 1e-12 * np.abs(H).max() ** 3:
+        raise DegenerateGeometryError("homography: H is singular")
+    w, h = image_size
+    N = _image_normalizer(image_size, principal_point)
+    Hn = N @ H
+    Hn = Hn / max(np.linalg.norm(Hn[:, 0]), np.linalg.norm(Hn[:, 1]))
+    p0, d = _iac_line(Hn)
+    t = _choose_on_line(p0, d)
+    a, b, c = p0 + t * d
+    focal_n = np.sqrt(c - a * a - b * b)
+    Kn = np.array([[focal_n, 0, -a], [0, focal_n, -b], [0, 0, 1.0]])
+    K = np.linalg.solve(N, Kn)
+    K /= K[2, 2]
+    M = np.linalg.solve(K, H)
+    scale = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
+    probe = np.array([[w / 2, h]], float) if visible_px is None else as_array(
+        visible_px, (None, 2), "visible_px")
+    floor = np.column_stack([probe, np.ones(len(probe))]) @ np.linalg.inv(H).T
+    # depth of floor point X_h / X_h[2] is scale * H[2]·X / X_h[2] = scale / X_h[2]
+    scale *= np.sign(np.median(np.sign(floor[:, 2]))) or 1.0
+    r1, r2 = scale * M[:, 0], scale * M[:, 1]
+    R = _nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)]))
+    T = scale * M[:, 2]
+    camera = Camera(K=K, R=R, T=T, image_size=(w, h))
+    if camera.C[2] >= 0:
+        raise DegenerateGeometryError(
+            f"homography: the implied camera is not above the floor (C_z = {camera.C[2]:.1f} cm)")
+    return camera
+
+
+def _choose_on_line(p0: np.ndarray, d: np.ndarray) -> float:
+    """t whose principal point (−a, −b) is nearest the prior (0, 0), with f² = c − a² − b² > 0."""
+    dab = d[:2]
+    if np.dot(dab, dab) < 1e-18:
+        raise DegenerateGeometryError("homography: the focal length is not determined")
+    t = -np.dot(p0[:2], dab) / np.dot(dab, dab)
+    # f²(t) = c(t) − |ab(t)|² is a downward parabola q2 t² + q1 t + q0
+    q2 = -np.dot(dab, dab)
+    q1 = d[2] - 2 * np.dot(p0[:2], dab)
+    q0 = p0[2] - np.dot(p0[:2], p0[:2])
+    disc = q1 * q1 - 4 * q2 * q0
+    if disc <= 0:
+        raise DegenerateGeometryError("homography: no camera with a real focal length fits it")
+    lo, hi = sorted(((-q1 - np.sqrt(disc)) / (2 * q2), (-q1 + np.sqrt(disc)) / (2 * q2)))
+    margin = 0.05 * (hi - lo)
+    return float(np.clip(t, lo + margin, hi - margin)) if not lo < t < hi else float(t)
+
+
+def _nearest_rotation(M: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(M)
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        R = U @ np.diag([1, 1, -1]) @ Vt
+    return R
+
+
+def camera_from_correspondences(court_cm, image_px, image_size, **ransac_kwargs):
+    """Convenience: RANSAC homography from floor correspondences, then its camera."""
+    H, inliers = estimate_homography(court_cm, image_px, **ransac_kwargs)
+    pts = as_array(image_px, (None, 2), "image_px")[inliers]
+    return homography_to_camera(H, image_size, visible_px=pts), H, inliers
+
+
+__all__ = ["estimate_homography", "apply_homography", "homography_to_camera",
+           "camera_from_correspondences"]

@@ -1,0 +1,109 @@
+"""The official DeepSportRadar calibration metric, vectorised over images.
+
+Six image points — (W, H), (W, H/2), (W/2, H), (W/2, H/2), (0, H), (0, H/2) — are mapped to
+the floor with the predicted and the ground-truth floor homographies ``P[:, [0, 1, 3]]``.
+Per image ``e = sqrt(Σ_i (dx_i² + dy_i²) / 18)``: the official code averages over 3 × 6
+coordinates, the always-zero z rows included. The score is the mean of ``e`` in cm (the
+challenge calls it "MSE"). A missing prediction scores as ``P = eye(3, 4)``, ``P[2, 3] = 1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+MISSING_P = np.eye(3, 4)
+MISSING_P[2, 3] = 1.0
+
+
+def metric_points_px(width: int = 960, height: int = 540) -> np.ndarray:
+    """(6, 2) image points the official metric back-projects."""
+    W, H = float(width), float(height)
+    return np.array([[W, H], [W, H / 2], [W / 2, H], [W / 2, H / 2], [0, H], [0, H / 2]])
+
+
+def floor_points_cm(P: np.ndarray, points_px: np.ndarray) -> np.ndarray:
+    """Back-project image points to the floor through a batch of cameras.
+
+    Args:
+        P: (N, 3, 4) projection matrices.
+        points_px: (M, 2) image points.
+    Returns:
+        (N, M, 2) floor points in cm; singular homographies or points at the horizon give
+        non-finite values.
+    """
+    H = P[:, :, [0, 1, 3]]
+    rhs = np.broadcast_to(np.column_stack([points_px, np.ones(len(points_px))]).T,
+                          (len(P), 3, len(points_px)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        singular = np.abs(np.linalg.det(H)) < 1e-300
+        H = np.where(singular[:, None, None], np.eye(3), H)
+        X = np.linalg.solve(H, rhs)
+        xy = X[:, :2] / X[:, 2:3]
+        xy[singular] = np.nan
+    return np.transpose(xy, (0, 2, 1))
+
+
+def per_image_errors_cm(pred_P, gt_P, width: int = 960, height: int = 540) -> np.ndarray:
+    """Official per-image error in cm.
+
+    Args:
+        pred_P: (N, 3, 4) predictions; NaN-filled rows (or ``None`` entries) are missing and
+            scored as the official missing camera.
+        gt_P: (N, 3, 4) ground truth.
+    Returns:
+        (N,) errors; a prediction whose homography is singular or maps a metric point to
+        infinity gets ``inf``.
+    """
+    pred = _stack(pred_P, "predictions")
+    gt = _stack(gt_P, "ground truth")
+    if len(pred) != len(gt):
+        raise InputError(f"predictions: {len(pred)} entries for {len(gt)} ground-truth images")
+    missing = ~np.all(np.isfinite(pred.reshape(len(pred), -1)), axis=1)
+    pred[missing] = MISSING_P
+    pts = metric_points_px(width, height)
+    d = floor_points_cm(pred, pts) - floor_points_cm(gt, pts)
+    err = np.sqrt(np.sum(d ** 2, axis=(1, 2)) / 18.0)
+    return np.where(np.isfinite(err), err, np.inf)
+
+
+def _stack(cameras, what: str) -> np.ndarray:
+    rows = [np.full((3, 4), np.nan) if p is None else np.asarray(p, float).reshape(3, 4)
+            for p in cameras] if isinstance(cameras, (list, tuple)) else cameras
+    array = np.array(rows, dtype=float)
+    if array.ndim != 3 or array.shape[1:] != (3, 4):
+        raise InputError(f"{what}: expected (N, 3, 4) projection matrices, got {array.shape}")
+    return array
+
+
+@dataclass(frozen=True)
+class MetricSummary:
+    """What ``kalicalib evaluate`` reports; errors in cm."""
+
+    mse_cm: float
+    median_cm: float
+    under_50: float
+    under_100: float
+    missing: int
+    n: int
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("mse_cm", "median_cm", "under_50", "under_100",
+                                              "missing", "n")}
+
+
+def summarize(errors_cm: np.ndarray, missing: int) -> MetricSummary:
+    errors = np.asarray(errors_cm, float)
+    if errors.size == 0:
+        raise InputError("ground truth: no images to score")
+    return MetricSummary(
+        mse_cm=float(np.mean(errors)),
+        median_cm=float(np.median(errors)),
+        under_50=float(np.mean(errors < 50)),
+        under_100=float(np.mean(errors < 100)),
+        missing=int(missing),
+        n=int(errors.size),
+    )

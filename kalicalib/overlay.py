@@ -1,0 +1,77 @@
+"""Drawing a camera's view of the court over an image (BGR, OpenCV's order)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .court import FIBA, CourtSpec, all_polylines_cm, densify
+
+LINE_BGR = (0, 255, 255)
+RIM_BGR = (0, 64, 255)
+
+
+def project_polyline(camera: Camera, polyline_cm: np.ndarray, image_size: tuple[int, int],
+                     step_cm: float = 10.0) -> list[np.ndarray]:
+    """Project a 3-D polyline into pieces of (N, 2) pixels that are safe to draw.
+
+    Points behind the camera, or far outside the image (where a polynomial lens model folds
+    back on itself), split the polyline instead of being joined across.
+    """
+    pts, ok = camera.world_to_image(densify(polyline_cm, step_cm))
+    w, h = image_size
+    margin = 0.5 * max(w, h)
+    with np.errstate(invalid="ignore"):
+        ok &= (pts[:, 0] > -margin) & (pts[:, 0] < w + margin)
+        ok &= (pts[:, 1] > -margin) & (pts[:, 1] < h + margin)
+    if camera.has_distortion:
+        ok &= _inside_monotonic_distortion(camera, polyline_cm, step_cm)
+    pieces, start = [], None
+    for i, good in enumerate(np.append(ok, False)):
+        if good and start is None:
+            start = i
+        elif not good and start is not None:
+            if i - start >= 2:
+                pieces.append(pts[start:i])
+            start = None
+    return pieces
+
+
+def _inside_monotonic_distortion(camera: Camera, polyline_cm, step_cm) -> np.ndarray:
+    Xc = densify(polyline_cm, step_cm) @ camera.R.T + camera.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r2 = np.sum((Xc[:, :2] / Xc[:, 2:3]) ** 2, axis=1)
+    k1, k2 = camera.kc[0], camera.kc[1]
+    # d(r (1 + k1 r² + k2 r⁴)) / dr > 0 ⇔ 1 + 3 k1 r² + 5 k2 r⁴ > 0
+    return np.nan_to_num(1 + 3 * k1 * r2 + 5 * k2 * r2 ** 2, nan=-1.0) > 0
+
+
+def draw_court(image_bgr: np.ndarray, camera: Camera, court: CourtSpec = FIBA,
+               color=LINE_BGR, rim_color=RIM_BGR, thickness: int = 2) -> np.ndarray:
+    """A copy of ``image_bgr`` (H, W, 3) uint8 with the court lines, rims and backboards."""
+    out = image_bgr.copy()
+    size = (out.shape[1], out.shape[0])
+    shift = 4  # sub-pixel precision of cv2 drawing
+    for name, polyline in all_polylines_cm(court).items():
+        c = rim_color if name.startswith(("rim", "backboard")) else color
+        for piece in project_polyline(camera, polyline, size):
+            fixed = np.round(piece * (1 << shift)).astype(np.int32)
+            cv2.polylines(out, [fixed], False, c, thickness, cv2.LINE_AA, shift)
+    return out
+
+
+def draw_points(image_bgr: np.ndarray, points_px: np.ndarray, colors_bgr, radius: int = 4,
+                labels: list[str] | None = None) -> np.ndarray:
+    """A copy with a filled circle per point; ``colors_bgr`` is one colour or one per point."""
+    out = image_bgr.copy()
+    colors = [colors_bgr] * len(points_px) if np.ndim(colors_bgr) == 1 else colors_bgr
+    for i, ((u, v), c) in enumerate(zip(points_px, colors)):
+        if not (np.isfinite(u) and np.isfinite(v)):
+            continue
+        centre = (int(round(u)), int(round(v)))
+        cv2.circle(out, centre, radius, tuple(int(x) for x in c), -1, cv2.LINE_AA)
+        if labels:
+            cv2.putText(out, labels[i], (centre[0] + 5, centre[1] - 5),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.35, tuple(int(x) for x in c), 1, cv2.LINE_AA)
+    return out
