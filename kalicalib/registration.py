@@ -1,0 +1,298 @@
+"""Registration: softmax heatmaps → keypoints → RANSAC homography → camera (paper §3.1, §4.2).
+
+:func:`register_heatmaps` turns the network's probabilities for one image into a
+:class:`Registration`: both floor homographies, a metric-exact camera, the keypoints with
+their scores and inlier mask, a confidence and a status. When the keypoints do not give a
+plausible homography the mean training camera is returned (status ``"fallback"`` with the
+reason), so ``Registration.camera`` is never None.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Camera
+from .challenge import camera_to_entry
+from .court import FEET_CM, KeypointGrid, PAPER_GRID
+from .errors import InputError, KalicalibError, as_array
+from .heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
+from .homography import apply_homography, estimate_homography, homography_to_camera
+from .keypoints import Keypoints, decode_keypoints
+
+# The challenge baseline's constant camera for 960×540 views (DeepSportRadar challenge kit,
+# the mean of the training calibrations; it scores 489.13 cm on the validation split).
+MEAN_P_960x540 = np.array([
+    [1.94421059e+03, -2.34553735e+02, 1.61330395e+02, -1.89485410e+06],
+    [-1.72322461e+01, 5.88543639e+02, 1.93678628e+03, 2.69150981e+05],
+    [4.89042879e-02, -8.25861073e-01, 4.17496411e-01, 2.73299170e+03],
+])
+REFERENCE_SIZE = (960, 540)
+UNITS_CM = {"cm": 1.0, "m": 100.0, "ft": FEET_CM}
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Post-processing settings.
+
+    Attributes:
+        decoder: ``"argmax"`` (official code) or ``"channel"`` (paper), see :mod:`keypoints`.
+        min_score: peak probability below which a keypoint channel counts as not detected.
+        drop_border_keypoints: ignore keypoints whose blob the heatmap border cuts (their
+            centre of mass is biased inward) unless fewer than ``min_points`` would remain.
+        ransac_threshold_px: RANSAC reprojection threshold at a 960 px wide image; scaled
+            with the image width.
+        min_points: fewest grid keypoints for a homography.
+        min_distance_cm, max_distance_cm: plausible floor distance between the
+            back-projections of (W/4, H/2) and (3W/4, H/2).
+    """
+
+    decoder: str = "argmax"
+    min_score: float = 0.1
+    drop_border_keypoints: bool = True
+    ransac_threshold_px: float = 35.0
+    min_points: int = 4
+    min_distance_cm: float = 100.0
+    max_distance_cm: float = 1800.0
+
+
+def mean_camera(image_size=REFERENCE_SIZE) -> Camera:
+    """The constant fallback camera, rescaled from 960×540 to ``image_size`` (W, H)."""
+    return _rescaled(Camera.from_projection(MEAN_P_960x540, REFERENCE_SIZE), image_size)
+
+
+def _rescaled(camera: Camera, image_size) -> Camera:
+    """``camera`` for the same view resized to ``image_size`` (cv2.resize pixel centres)."""
+    w0, h0 = camera.image_size or REFERENCE_SIZE
+    w, h = image_size
+    if (w0, h0) == (w, h):
+        return camera
+    sx, sy = w / w0, h / h0
+    A = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
+    return camera.transformed(A, (w, h))
+
+
+def input_to_image_px(points_px, input_size, image_size) -> np.ndarray:
+    """(N, 2) pixels of the resized network input → pixels of the original image."""
+    sx = image_size[0] / input_size[0]
+    sy = image_size[1] / input_size[1]
+    pts = np.asarray(points_px, float)
+    return np.column_stack([(pts[:, 0] + 0.5) * sx - 0.5, (pts[:, 1] + 0.5) * sy - 0.5])
+
+
+@dataclass
+class Registration:
+    """The registration of one image (pixels of the original image, court cm).
+
+    Attributes:
+        status: ``"ok"`` or ``"fallback"``; ``reason`` says why a fallback happened.
+        camera: K, R, T (P = K [R | T]) — the fitted camera or the fallback camera.
+        homography_court_to_image: (3, 3) court (x, y, 1) cm → image (u, v, 1) px.
+        homography_image_to_court: (3, 3) its inverse.
+        keypoints_px: (K, 2) decoded keypoints (grid, then rims), NaN where not detected.
+        scores: (K,) keypoint scores in [0, 1].
+        used: (K,) keypoints given to RANSAC; inliers: (K,) its inliers.
+        reprojection_error_px: RMS inlier residual of the fitted homography (NaN if none).
+        confidence: in [0, 1], 0 for a fallback.
+        distance_cm: the plausibility distance (NaN if no homography).
+        timings_ms: time spent per stage.
+    """
+
+    status: str
+    reason: str
+    camera: Camera
+    homography_court_to_image: np.ndarray
+    homography_image_to_court: np.ndarray
+    image_size: tuple[int, int]
+    keypoints_px: np.ndarray
+    scores: np.ndarray
+    used: np.ndarray
+    inliers: np.ndarray
+    reprojection_error_px: float
+    confidence: float
+    distance_cm: float = float("nan")
+    timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def image_to_court(self, points_px, unit: str = "cm") -> np.ndarray:
+        """Floor positions of image points, e.g. players' feet.
+
+        Args:
+            points_px: (N, 2) pixels (u, v) of the original image.
+            unit: ``"cm"``, ``"m"`` or ``"ft"``.
+        Returns:
+            (N, 2) court (x, y) in ``unit``; NaN for points at or above the horizon.
+        """
+        scale = _unit_scale(unit)
+        xy, valid = self.camera.image_to_floor(as_array(points_px, (None, 2), "points_px"))
+        xy[~valid] = np.nan
+        return xy / scale
+
+    def court_to_image(self, points, unit: str = "cm") -> np.ndarray:
+        """Pixels of court points: (N, 2) floor (x, y) or (N, 3) (x, y, z) in ``unit``.
+
+        z points down (a ball 1 m above the floor has z = -1 m). Returns (N, 2) px, NaN for
+        points behind the camera.
+        """
+        pts = np.asarray(points, float)
+        if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+            raise InputError(f"points: expected shape (N, 2) or (N, 3), got {pts.shape}")
+        pts = as_array(pts, (None, pts.shape[1]), "points") * _unit_scale(unit)
+        if pts.shape[1] == 2:
+            pts = np.column_stack([pts, np.zeros(len(pts))])
+        return self.camera.world_to_image(pts)[0]
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary: status, camera (challenge entry), homographies, keypoints."""
+        keypoints = [
+            {"index": int(k), "u": _num(u), "v": _num(v), "score": float(s),
+             "used": bool(used), "inlier": bool(inl)}
+            for k, ((u, v), s, used, inl) in enumerate(
+                zip(self.keypoints_px, self.scores, self.used, self.inliers))
+            if np.isfinite(u)
+        ]
+        return {
+            "status": self.status, "reason": self.reason, "confidence": float(self.confidence),
+            "image_size": list(self.image_size),
+            "camera": camera_to_entry(self.camera),
+            "homography_court_to_image": self.homography_court_to_image.tolist(),
+            "homography_image_to_court": self.homography_image_to_court.tolist(),
+            "reprojection_error_px": _num(self.reprojection_error_px),
+            "n_used": int(self.used.sum()), "n_inliers": int(self.inliers.sum()),
+            "distance_cm": _num(self.distance_cm),
+            "keypoints": keypoints,
+            "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
+        }
+
+
+def _num(x) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _unit_scale(unit: str) -> float:
+    if unit not in UNITS_CM:
+        raise InputError(f"unit: must be one of {sorted(UNITS_CM)}, got {unit!r}")
+    return UNITS_CM[unit]
+
+
+def _normalized(H: np.ndarray) -> np.ndarray:
+    return H / (H[2, 2] if abs(H[2, 2]) > 1e-12 else np.abs(H).max())
+
+
+def plausibility_distance_cm(H_image_to_court: np.ndarray, image_size) -> float:
+    """Floor distance between the back-projections of (W/4, H/2) and (3W/4, H/2)."""
+    w, h = image_size
+    a, b = apply_homography(H_image_to_court, np.array([[w / 4, h / 2], [3 * w / 4, h / 2]]))
+    d = float(np.linalg.norm(a - b))
+    return d if np.isfinite(d) else float("inf")
+
+
+def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=REFERENCE_SIZE,
+                      config: RegistrationConfig = RegistrationConfig(),
+                      fallback_camera: Camera | None = None,
+                      stride: int = HEATMAP_STRIDE) -> Registration:
+    """Register one image from its softmax heatmaps.
+
+    Args:
+        probs: (C, h, w) softmax probabilities, C = ``grid.n_channels`` (background last),
+            at 1/``stride`` of the network input (input size = (w·stride, h·stride)).
+        grid: the keypoint grid the channels follow.
+        image_size: (W, H) of the original image; keypoints are rescaled to it.
+        fallback_camera: returned when registration fails; default the mean camera.
+    """
+    t0 = time.perf_counter()
+    p = as_array(probs, (None, None, None), "heatmaps", dtype=np.float32)
+    if p.shape[0] != grid.n_channels:
+        raise InputError(f"heatmaps: {p.shape[0]} channels, the grid needs {grid.n_channels}")
+    w, h = (int(s) for s in image_size)
+    input_size = (p.shape[2] * stride, p.shape[1] * stride)
+    kp = decode_keypoints(p, grid.n_keypoints, config.decoder, config.min_score)
+    points_px = input_to_image_px(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))
+    t1 = time.perf_counter()
+    used = _select(kp, grid, config)
+    fit = _fit(points_px, used, grid, (w, h), config)
+    t2 = time.perf_counter()
+    state = _State(kp, points_px, used, t0, t1, t2)
+    if isinstance(fit, str):
+        return _fallback(state, fit, (w, h), fallback_camera)
+    H, inliers, rmse, distance = fit
+    try:
+        camera = homography_to_camera(H, (w, h), visible_px=points_px[inliers])
+    except KalicalibError as exc:
+        return _fallback(state, f"camera: {exc}", (w, h), fallback_camera, inliers, rmse, distance)
+    threshold = config.ransac_threshold_px * w / REFERENCE_SIZE[0]
+    n_in, n_used = int(inliers.sum()), int(used.sum())
+    confidence = (float(kp.scores[inliers].mean()) * n_in / n_used * min(1.0, n_in / 8)
+                  * max(0.0, 1.0 - rmse / threshold))
+    return Registration(
+        "ok", "", camera, H, _normalized(np.linalg.inv(H)), (w, h), points_px, kp.scores,
+        used, inliers, rmse, float(np.clip(confidence, 0, 1)), distance,
+        state.timings(time.perf_counter()))
+
+
+@dataclass
+class _State:
+    kp: Keypoints
+    points_px: np.ndarray
+    used: np.ndarray
+    t0: float
+    t1: float
+    t2: float
+
+    def timings(self, t3: float) -> dict:
+        return {"keypoints": 1e3 * (self.t1 - self.t0), "homography": 1e3 * (self.t2 - self.t1),
+                "camera": 1e3 * (t3 - self.t2)}
+
+
+def _select(kp: Keypoints, grid: KeypointGrid, config: RegistrationConfig) -> np.ndarray:
+    """(K,) mask of the grid keypoints given to RANSAC (rims are never: they are off the floor)."""
+    used = kp.detected.copy()
+    used[grid.n_grid:] = False
+    if config.drop_border_keypoints:
+        complete = used & ~kp.touches_border
+        if complete.sum() >= config.min_points:
+            used = complete
+    return used
+
+
+def _fit(points_px, used, grid, image_size, config):
+    """RANSAC homography + plausibility → (H, inliers, rmse, distance) or a failure reason."""
+    n = int(used.sum())
+    if n < config.min_points:
+        return f"{n} grid keypoints detected, at least {config.min_points} needed"
+    idx = np.flatnonzero(used)
+    threshold = config.ransac_threshold_px * image_size[0] / REFERENCE_SIZE[0]
+    try:
+        H, mask = estimate_homography(grid.grid_points_cm[idx], points_px[idx], threshold)
+    except KalicalibError as exc:
+        return f"homography: {exc}"
+    inliers = np.zeros(len(points_px), bool)
+    inliers[idx[mask]] = True
+    if inliers.sum() < config.min_points:
+        return f"homography: only {int(inliers.sum())} RANSAC inliers"
+    residual = apply_homography(H, grid.grid_points_cm[inliers[: grid.n_grid]]) - points_px[inliers]
+    rmse = float(np.sqrt(np.mean(np.sum(residual ** 2, axis=1))))
+    distance = plausibility_distance_cm(_normalized(np.linalg.inv(H)), image_size)
+    if not config.min_distance_cm <= distance <= config.max_distance_cm:
+        return (f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} cm "
+                f"apart on the floor, outside [{config.min_distance_cm:.0f}, "
+                f"{config.max_distance_cm:.0f}] cm")
+    return H, inliers, rmse, distance
+
+
+def _fallback(state: _State, reason: str, image_size, fallback_camera, inliers=None,
+              rmse=float("nan"), distance=float("nan")) -> Registration:
+    camera = _rescaled(fallback_camera, image_size) if fallback_camera is not None \
+        else mean_camera(image_size)
+    H = _normalized(camera.floor_homography)
+    n = len(state.points_px)
+    return Registration(
+        "fallback", reason, camera, H, _normalized(np.linalg.inv(H)), tuple(image_size),
+        state.points_px, state.kp.scores, state.used,
+        np.zeros(n, bool) if inliers is None else inliers, rmse, 0.0, distance,
+        state.timings(time.perf_counter()))
