@@ -16,6 +16,8 @@ import numpy as np
 from .errors import DegenerateGeometryError, InputError, as_array
 
 _ROTATION_TOL = 1e-4
+_MIN_DISTORTION_SLOPE = 0.25
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 
 
 def _rotation_error(R: np.ndarray) -> float:
@@ -130,17 +132,27 @@ class Camera:
         Args:
             points_cm: (N, 3) world points in cm.
         Returns:
-            ``(points_px, in_front)``: (N, 2) pixels and an (N,) mask of points strictly in
-            front of the camera. Points behind it have NaN pixels: use the mask.
+            ``(points_px, valid)``: (N, 2) pixels and an (N,) mask of points strictly in front
+            of the camera and, with distortion, inside the radius where the polynomial lens
+            model is invertible (beyond it, far points would fold back into the image).
+            Invalid points have NaN pixels: use the mask.
         """
         X = as_array(points_cm, (None, 3), "points_cm")
         Xc = X @ self.R.T + self.T
-        in_front = Xc[:, 2] > 1e-6
+        valid = Xc[:, 2] > 1e-6
         out = np.full((len(X), 2), np.nan)
-        if in_front.any():
-            normalized = Xc[in_front, :2] / Xc[in_front, 2:3]
-            out[in_front] = self._normalized_to_pixels(normalized)
-        return out, in_front
+        normalized = np.zeros((len(X), 2))
+        normalized[valid] = Xc[valid, :2] / Xc[valid, 2:3]
+        if self.has_distortion:
+            r2 = np.sum(normalized ** 2, axis=1)
+            k1, k2, _, _, k3 = self.kc
+            # d/dr [r (1 + k1 r² + k2 r⁴ + k3 r⁶)] must stay well above 0: there the lens
+            # model is monotonic and its inverse (undistortion) well conditioned
+            slope = 1 + 3 * k1 * r2 + 5 * k2 * r2 ** 2 + 7 * k3 * r2 ** 3
+            valid &= slope > _MIN_DISTORTION_SLOPE
+        if valid.any():
+            out[valid] = self._normalized_to_pixels(normalized[valid])
+        return out, valid
 
     def court_to_image(self, points_cm) -> tuple[np.ndarray, np.ndarray]:
         """Project floor points (N, 2) in cm (z = 0); see :meth:`world_to_image`."""
@@ -158,7 +170,7 @@ class Camera:
         """(N, 2) pixels → (N, 3) unnormalised ray directions in world coordinates."""
         uv = as_array(points_px, (None, 2), "points_px")
         if self.has_distortion:
-            normalized = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.kc).reshape(-1, 2)
+            normalized = _undistort(uv.reshape(-1, 1, 2), self.K, self.kc).reshape(-1, 2)
         else:
             normalized = (uv - self.K[:2, 2]) @ np.linalg.inv(self.K[:2, :2]).T
         rays_cam = np.column_stack([normalized, np.ones(len(uv))])
@@ -238,6 +250,13 @@ class Camera:
 
     def without_distortion(self) -> "Camera":
         return Camera(K=self.K, R=self.R, T=self.T, image_size=self.image_size)
+
+
+def _undistort(points, K, kc):
+    """cv2.undistortPoints iterated to convergence (OpenCV 4 names it undistortPointsIter)."""
+    if hasattr(cv2, "undistortPointsIter"):
+        return cv2.undistortPointsIter(points, K, kc, None, None, _UNDISTORT_CRITERIA)
+    return cv2.undistortPoints(points, K, kc, None, None, None, _UNDISTORT_CRITERIA)
 
 
 def crop_scale_matrix(x0_px: float, y0_px: float, scale: float) -> np.ndarray:

@@ -26,18 +26,16 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    import numpy as np
-
     from .challenge import read_ground_truth_P, read_predictions_P
     from .errors import InputError
-    from .metric import per_image_errors_cm, summarize
+    from .metric import is_missing, per_image_errors_cm, summarize
 
     (width, height), gt = read_ground_truth_P(args.ground_truth)
     pred = read_predictions_P(args.predictions)
     if len(pred) != len(gt):
         raise InputError(f"{args.predictions}: {len(pred)} predictions for {len(gt)} "
                          f"ground-truth views in {args.ground_truth}")
-    missing = ~np.all(np.isfinite(pred.reshape(len(pred), -1)), axis=1)
+    missing = is_missing(pred)
     errors = per_image_errors_cm(pred, gt, width, height)
     summary = summarize(errors, int(missing.sum()))
     if args.per_image:

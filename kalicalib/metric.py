@@ -51,8 +51,8 @@ def per_image_errors_cm(pred_P, gt_P, width: int = 960, height: int = 540) -> np
     """Official per-image error in cm.
 
     Args:
-        pred_P: (N, 3, 4) predictions; NaN-filled rows (or ``None`` entries) are missing and
-            scored as the official missing camera.
+        pred_P: (N, 3, 4) predictions; NaN-filled rows, ``None`` entries and singular floor
+            homographies are missing and scored as the official missing camera.
         gt_P: (N, 3, 4) ground truth.
     Returns:
         (N,) errors; a prediction whose homography is singular or maps a metric point to
@@ -62,12 +62,18 @@ def per_image_errors_cm(pred_P, gt_P, width: int = 960, height: int = 540) -> np
     gt = _stack(gt_P, "ground truth")
     if len(pred) != len(gt):
         raise InputError(f"predictions: {len(pred)} entries for {len(gt)} ground-truth images")
-    missing = ~np.all(np.isfinite(pred.reshape(len(pred), -1)), axis=1)
-    pred[missing] = MISSING_P
+    pred[is_missing(pred)] = MISSING_P
     pts = metric_points_px(width, height)
     d = floor_points_cm(pred, pts) - floor_points_cm(gt, pts)
     err = np.sqrt(np.sum(d ** 2, axis=(1, 2)) / 18.0)
     return np.where(np.isfinite(err), err, np.inf)
+
+
+def is_missing(pred_P) -> np.ndarray:
+    """(N,) mask of predictions scored as missing: non-finite or singular floor homography."""
+    pred = _stack(pred_P, "predictions")
+    missing = ~np.all(np.isfinite(pred.reshape(len(pred), -1)), axis=1)
+    return missing | (np.abs(np.linalg.det(np.nan_to_num(pred[:, :, [0, 1, 3]]))) < 1e-300)
 
 
 def _stack(cameras, what: str) -> np.ndarray:

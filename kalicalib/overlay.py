@@ -16,8 +16,8 @@ def project_polyline(camera: Camera, polyline_cm: np.ndarray, image_size: tuple[
                      step_cm: float = 10.0) -> list[np.ndarray]:
     """Project a 3-D polyline into pieces of (N, 2) pixels that are safe to draw.
 
-    Points behind the camera, or far outside the image (where a polynomial lens model folds
-    back on itself), split the polyline instead of being joined across.
+    Points behind the camera, outside the lens model's domain, or far outside the image
+    split the polyline instead of being joined across.
     """
     pts, ok = camera.world_to_image(densify(polyline_cm, step_cm))
     w, h = image_size
@@ -25,8 +25,6 @@ def project_polyline(camera: Camera, polyline_cm: np.ndarray, image_size: tuple[
     with np.errstate(invalid="ignore"):
         ok &= (pts[:, 0] > -margin) & (pts[:, 0] < w + margin)
         ok &= (pts[:, 1] > -margin) & (pts[:, 1] < h + margin)
-    if camera.has_distortion:
-        ok &= _inside_monotonic_distortion(camera, polyline_cm, step_cm)
     pieces, start = [], None
     for i, good in enumerate(np.append(ok, False)):
         if good and start is None:
@@ -36,15 +34,6 @@ def project_polyline(camera: Camera, polyline_cm: np.ndarray, image_size: tuple[
                 pieces.append(pts[start:i])
             start = None
     return pieces
-
-
-def _inside_monotonic_distortion(camera: Camera, polyline_cm, step_cm) -> np.ndarray:
-    Xc = densify(polyline_cm, step_cm) @ camera.R.T + camera.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r2 = np.sum((Xc[:, :2] / Xc[:, 2:3]) ** 2, axis=1)
-    k1, k2 = camera.kc[0], camera.kc[1]
-    # d(r (1 + k1 r² + k2 r⁴)) / dr > 0 ⇔ 1 + 3 k1 r² + 5 k2 r⁴ > 0
-    return np.nan_to_num(1 + 3 * k1 * r2 + 5 * k2 * r2 ** 2, nan=-1.0) > 0
 
 
 def draw_court(image_bgr: np.ndarray, camera: Camera, court: CourtSpec = FIBA,

@@ -1,0 +1,43 @@
+"""Shared fixtures. Tests that need the real poses read them from ../shared and skip, with
+the reason shown, when it is absent (a user's clone has no shared/)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+POSES_DIR = SHARED / "data" / "poses"
+POSE_FILES = sorted(POSES_DIR.glob("*.json"))
+
+
+def require_poses() -> list[Path]:
+    if not POSE_FILES:
+        pytest.skip(f"real poses not available: {POSES_DIR} is absent")
+    return POSE_FILES
+
+
+@pytest.fixture(scope="session")
+def pose_files() -> list[Path]:
+    return require_poses()
+
+
+@pytest.fixture(scope="session")
+def dsr_val_path() -> Path:
+    path = POSES_DIR / "dsr_val.json"
+    if not path.is_file():
+        pytest.skip(f"real poses not available: {path} is absent")
+    return path
+
+
+@pytest.fixture(scope="session")
+def real_cameras(pose_files):
+    """All real view cameras of ../shared/data/poses, in file order."""
+    from kalicalib.challenge import read_ground_truth
+
+    cameras = []
+    for path in pose_files:
+        cameras += read_ground_truth(path)[1]
+    return cameras

@@ -1,0 +1,56 @@
+import json
+
+import numpy as np
+import pytest
+
+from kalicalib.challenge import read_ground_truth_P
+from kalicalib.errors import InputError
+from kalicalib.metric import metric_points_px, per_image_errors_cm, summarize
+
+MEAN_H = np.array([[1.94421059e+03, -2.34553735e+02, 1.61330395e+02, -1.89485410e+06],
+                   [-1.72322461e+01, 5.88543639e+02, 1.93678628e+03, 2.69150981e+05],
+                   [4.89042879e-02, -8.25861073e-01, 4.17496411e-01, 2.73299170e+03]])
+
+
+def test_official_reference_values(dsr_val_path):
+    size, gt = read_ground_truth_P(dsr_val_path)
+    assert size == (960, 540) and len(gt) == 164
+    assert per_image_errors_cm(gt, gt).mean() == pytest.approx(0.0, abs=1e-6)
+    missing = np.full_like(gt, np.nan)
+    assert per_image_errors_cm(missing, gt).mean() == pytest.approx(828.11, abs=0.01)
+    constant = np.broadcast_to(MEAN_H, gt.shape)
+    assert per_image_errors_cm(constant, gt).mean() == pytest.approx(489.13, abs=0.01)
+    none_list = [None] * len(gt)
+    assert per_image_errors_cm(none_list, gt).mean() == pytest.approx(828.11, abs=0.01)
+
+
+def test_metric_formula_by_hand():
+    # Two "cameras" whose floor homographies are pure translations on the floor.
+    gt = np.zeros((1, 3, 4))
+    gt[0][:, [0, 1, 3]] = np.eye(3)
+    pred = gt.copy()
+    pred[0][:, [0, 1, 3]] = [[1, 0, -30], [0, 1, -40], [0, 0, 1]]  # floor shifted by (30, 40)
+    # every metric point moves 50 cm: e = sqrt(6 * 50² / 18)
+    assert per_image_errors_cm(pred, gt)[0] == pytest.approx(np.sqrt(6 * 2500 / 18))
+    assert metric_points_px().tolist()[3] == [480, 270]
+
+
+def test_length_mismatch_is_an_error():
+    gt = np.tile(MEAN_H, (3, 1, 1))
+    with pytest.raises(InputError, match="2 entries for 3"):
+        per_image_errors_cm(gt[:2], gt)
+
+
+def test_singular_prediction_scores_as_missing():
+    gt = np.tile(MEAN_H, (2, 1, 1))
+    pred = gt.copy()
+    pred[1] = 0.0
+    missing_err = per_image_errors_cm([None, None], gt)
+    assert per_image_errors_cm(pred, gt)[1] == pytest.approx(missing_err[1])
+
+
+def test_summary():
+    s = summarize(np.array([10.0, 60.0, 120.0, 40.0]), missing=1)
+    assert s.as_dict() == {"mse_cm": 57.5, "median_cm": 50.0, "under_50": 0.5, "under_100": 0.75,
+                           "missing": 1, "n": 4}
+    json.dumps(s.as_dict())
