@@ -1,5 +1,7 @@
 """The KaliCalib network: shapes, parameter count, torchvision key loading, checkpoints."""
 
+import warnings
+
 import pytest
 import torch
 
@@ -142,7 +144,7 @@ def test_gradients_flow_through_the_skips(monkeypatch):
         captured["f1"] = output
 
     model.encoder.layer1.register_forward_hook(keep)
-    x = torch.randn(1, 3, 32, 32)
+    x = torch.randn(2, 3, 64, 64)
     model(x).square().sum().backward()
     with_skip = captured["f1"].grad.clone()
     model.zero_grad()
@@ -165,7 +167,9 @@ def test_release_round_trip_and_trace_at_a_new_size(tmp_path):
     x = torch.randn(1, 3, 48, 64)
     with torch.no_grad():
         assert torch.allclose(loaded(x), model(x), atol=2e-2)
-        traced = torch.jit.trace(model, x)
+        with warnings.catch_warnings():  # jit.trace is deprecated but shows size-generic ops
+            warnings.simplefilter("ignore", DeprecationWarning)
+            traced = torch.jit.trace(model, x)
         x2 = torch.randn(1, 3, 60, 100)
         assert torch.allclose(traced(x2), model(x2), atol=1e-5)
 
