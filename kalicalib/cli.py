@@ -82,6 +82,14 @@ def _cmd_overlay(args) -> int:
     return 0
 
 
+def _cmd_dataset_info(args) -> int:
+    from .datasets.dsr import format_report, scan
+
+    report = scan(args.root, decode=args.decode, progress=not args.json)
+    print(json.dumps(report.as_dict()) if args.json else format_report(report))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kalicalib",
@@ -107,6 +115,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output image (.png, .jpg)")
     p.add_argument("--thickness", type=int, default=2, help="line thickness in px")
     p.set_defaults(func=_cmd_overlay)
+
+    p = sub.add_parser("dataset", help="inspect a DeepSportRadar dataset folder")
+    dataset_sub = p.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
+    q = dataset_sub.add_parser("info", help="arenas, instants, views, image sizes, problems")
+    q.add_argument("root", help="folder holding basketball-instants-dataset.json")
+    q.add_argument("--decode", action="store_true", help="decode every image, not just headers")
+    q.add_argument("--json", action="store_true", help="print one JSON object")
+    q.set_defaults(func=_cmd_dataset_info)
 
     return parser
 

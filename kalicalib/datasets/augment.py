@@ -1,0 +1,109 @@
+"""The paper's training augmentations (§3.6, §4.1): flip, colour jitter, normalisation.
+
+Each is a switch of :class:`AugmentConfig` so the ablation can turn it off. Randomness comes
+only from the ``numpy.random.Generator`` passed in, so an augmented item is a pure function
+of its seed.
+
+- Horizontal flip (p = 0.5): the image is mirrored (``cv2.flip``) and the camera replaced by
+  :meth:`Camera.flipped`, the camera of the mirrored image looking at the mirrored court.
+  Projecting the grid with it yields the keypoint labels already permuted by
+  ``grid.mirror_permutation`` (rows reversed, rims swapped).
+- Colour jitter: albumentations' ``ColorJitter`` (brightness 0.7, contrast 0.5, saturation
+  0.5, hue 0.5 — the paper's torchvision parameters).
+- ImageNet normalisation of RGB in [0, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..camera import Camera
+from ..court import FIBA, CourtSpec
+
+IMAGENET_MEAN_RGB = (0.485, 0.456, 0.406)
+IMAGENET_STD_RGB = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Training augmentations; ``AugmentConfig(False, False)`` gives clean frames."""
+
+    flip: bool = True
+    color_jitter: bool = True
+    normalize: bool = True
+    flip_probability: float = 0.5
+    brightness: float = 0.7
+    contrast: float = 0.5
+    saturation: float = 0.5
+    hue: float = 0.5
+
+
+NO_AUGMENT = AugmentConfig(flip=False, color_jitter=False)
+
+
+def flip_frame(image: np.ndarray, camera: Camera,
+               court: CourtSpec = FIBA) -> tuple[np.ndarray, Camera]:
+    """Mirror an (H, W, 3) image left–right with the camera that sees the mirrored court."""
+    width = image.shape[1]
+    return cv2.flip(image, 1), camera.flipped(court.length_cm, width)
+
+
+class ColorJitter:
+    """Seeded colour jitter of an RGB uint8 image (albumentations ``ColorJitter``)."""
+
+    def __init__(self, config: AugmentConfig = AugmentConfig()):
+        import albumentations as A
+
+        self._transform = A.ColorJitter(brightness=config.brightness, contrast=config.contrast,
+                                        saturation=config.saturation, hue=config.hue, p=1.0)
+
+    def __call__(self, image_rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """(H, W, 3) RGB uint8 → jittered (H, W, 3) RGB uint8, drawn from ``rng``."""
+        self._transform.set_random_seed(int(rng.integers(0, 2 ** 31 - 1)))
+        return self._transform(image=image_rgb)["image"]
+
+
+def normalize_rgb(image_rgb: np.ndarray, imagenet: bool = True) -> np.ndarray:
+    """(H, W, 3) RGB uint8 → (3, H, W) float32 in [0, 1], ImageNet-standardised if asked."""
+    x = image_rgb.astype(np.float32) / 255.0
+    if imagenet:
+        x = (x - np.asarray(IMAGENET_MEAN_RGB, np.float32)) / np.asarray(IMAGENET_STD_RGB,
+                                                                         np.float32)
+    return np.ascontiguousarray(x.transpose(2, 0, 1))
+
+
+def denormalize_rgb(tensor_chw: np.ndarray, imagenet: bool = True) -> np.ndarray:
+    """Inverse of :func:`normalize_rgb`: (3, H, W) float → (H, W, 3) RGB uint8 (for figures)."""
+    x = np.asarray(tensor_chw, np.float32).transpose(1, 2, 0)
+    if imagenet:
+        x = x * np.asarray(IMAGENET_STD_RGB, np.float32) + np.asarray(IMAGENET_MEAN_RGB,
+                                                                      np.float32)
+    return np.clip(np.round(x * 255.0), 0, 255).astype(np.uint8)
+
+
+class Augmenter:
+    """Applies an :class:`AugmentConfig` to a BGR frame: flip, then colour jitter.
+
+    Returns the RGB uint8 image and the (possibly flipped) camera; normalisation is left to
+    :func:`normalize_rgb` so that figures can show the jittered image.
+    """
+
+    def __init__(self, config: AugmentConfig = AugmentConfig(), court: CourtSpec = FIBA):
+        self.config = config
+        self.court = court
+        self._jitter = ColorJitter(config) if config.color_jitter else None
+
+    def __call__(self, image_bgr: np.ndarray, camera: Camera,
+                 rng: np.random.Generator) -> tuple[np.ndarray, Camera, bool]:
+        """Returns ``(image_rgb, camera, flipped)``."""
+        do_flip = bool(rng.random() < self.config.flip_probability)  # drawn always: stable rng
+        flipped = self.config.flip and do_flip
+        if flipped:
+            image_bgr, camera = flip_frame(image_bgr, camera, self.court)
+        image_rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
+        if self._jitter is not None:
+            image_rgb = self._jitter(image_rgb, rng)
+        return image_rgb, camera, flipped
