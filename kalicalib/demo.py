@@ -10,7 +10,7 @@ import numpy as np
 from .camera import Camera
 from .court import FIBA
 from .images import write_image
-from .overlay import draw_court, project_polyline
+from .overlay import draw_court
 
 DEMO_SIZE = (960, 540)
 
@@ -21,16 +21,24 @@ def broadcast_camera(image_size=DEMO_SIZE) -> Camera:
                           focal_px=1.05 * image_size[0], image_size=image_size, roll_deg=1.5)
 
 
-def render_blank_court(camera: Camera, image_size=DEMO_SIZE) -> np.ndarray:
+def render_blank_court(camera: Camera, image_size=DEMO_SIZE, margin_cm: float = 200.0) -> np.ndarray:
     """A flat wooden floor seen by ``camera`` (BGR), the court lines left to the overlay."""
     w, h = image_size
-    image = np.full((h, w, 3), (60, 60, 70), np.uint8)
-    m = 200.0
-    surround = np.array([[-m, -m, 0], [FIBA.length_cm + m, -m, 0],
-                         [FIBA.length_cm + m, FIBA.width_cm + m, 0], [-m, FIBA.width_cm + m, 0],
-                         [-m, -m, 0]])
-    for piece in project_polyline(camera, surround, image_size, step_cm=20.0):
-        cv2.fillPoly(image, [np.round(piece).astype(np.int32)], (95, 155, 205), cv2.LINE_AA)
+    court_to_px = camera.floor_homography
+    # texture pixel (i, j) ↦ court (j·s − margin, i·s − margin), s = 10 cm
+    s = 10.0
+    tex_to_court = np.array([[s, 0, -margin_cm], [0, s, -margin_cm], [0, 0, 1.0]])
+    tex_w = int((FIBA.length_cm + 2 * margin_cm) / s)
+    tex_h = int((FIBA.width_cm + 2 * margin_cm) / s)
+    floor = np.full((tex_h, tex_w, 3), (95, 155, 205), np.uint8)
+    image = cv2.warpPerspective(floor, court_to_px @ tex_to_court, (w, h), flags=cv2.INTER_NEAREST,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(60, 60, 70))
+    # warpPerspective also maps the floor behind the camera above the horizon: mask it
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    w_floor = np.linalg.inv(court_to_px)[2] @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+    reference = camera.P[2] @ [FIBA.length_cm / 2, FIBA.width_cm / 2, 0, 1]  # court centre depth
+    in_front = np.sign(w_floor) == np.sign(reference)
+    image[~in_front.reshape(h, w)] = (60, 60, 70)
     return image
 
 
