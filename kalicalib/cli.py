@@ -90,6 +90,29 @@ def _cmd_dataset_info(args) -> int:
     return 0
 
 
+def _cmd_predict(args) -> int:
+    from .predict import predict
+
+    summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
+                      backend=args.backend, device=args.device, batch_size=args.batch_size,
+                      progress=not args.quiet)
+    for line in summary.errors:
+        print(f"error: {line}", file=sys.stderr)
+    print(summary.text())
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from .export import export_onnx
+    from .registration import default_weights_path
+
+    report = export_onnx(args.weights or default_weights_path(), args.onnx, opset=args.opset)
+    w, h = report.input_size
+    print(f"exported {report.path} (input {w}x{h}); max abs diff vs eager: "
+          f"{report.max_abs_diff:.3g}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kalicalib",
@@ -123,6 +146,24 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--decode", action="store_true", help="decode every image, not just headers")
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.set_defaults(func=_cmd_dataset_info)
+
+    p = sub.add_parser("predict", help="register images: cameras, overlays, predictions.json")
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="images, folders or globs")
+    p.add_argument("--weights", help="checkpoint .pt or exported .onnx (default: bundled model)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--overlay", action="store_true", help="also write <stem>.png overlays")
+    p.add_argument("--backend", choices=("torch", "onnx"),
+                   help="network runtime (default: by the weights' suffix)")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
+    p.add_argument("--batch-size", type=int, default=1, help="images per network call")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_predict)
+
+    p = sub.add_parser("export", help="export the network to ONNX and verify it against eager")
+    p.add_argument("--weights", help="checkpoint .pt (default: bundled model)")
+    p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="output file")
+    p.add_argument("--opset", type=int, default=18, help="ONNX opset (default 18)")
+    p.set_defaults(func=_cmd_export)
 
     return parser
 

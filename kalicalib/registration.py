@@ -296,3 +296,182 @@ def _fallback(state: _State, reason: str, image_size, fallback_camera, inliers=N
         state.points_px, state.kp.scores, state.used,
         np.zeros(n, bool) if inliers is None else inliers, rmse, 0.0, distance,
         state.timings(time.perf_counter()))
+
+
+# ---------------------------------------------------------------------------------- Registrar
+ONNX_META_KEY = "kalicalib_meta"
+
+
+def default_weights_path():
+    """The release model bundled in the package, ``kalicalib/assets/model.pt``."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent / "assets" / "model.pt"
+    if not path.is_file():
+        raise InputError(f"no weights given and no bundled model at {path}: pass --weights "
+                         "(a checkpoint .pt or an exported .onnx)")
+    return path
+
+
+class _TorchBackend:
+    """Eager PyTorch network: (B, 3, H, W) float32 → (B, C, H/4, W/4) logits."""
+
+    def __init__(self, model, device: str = "cpu"):
+        import torch
+
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise InputError(f"device: {device!r} asked for, but torch sees no CUDA device")
+        self.torch = torch
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+
+    def __call__(self, batch: np.ndarray) -> np.ndarray:
+        with self.torch.inference_mode():
+            x = self.torch.from_numpy(batch).to(self.device)
+            return self.model(x).float().cpu().numpy()
+
+
+class _OnnxBackend:
+    """An exported network run by onnxruntime."""
+
+    def __init__(self, path, device: str = "cpu"):
+        import onnxruntime as ort
+
+        providers = ["CPUExecutionProvider"]
+        if device.startswith("cuda"):
+            if "CUDAExecutionProvider" not in ort.get_available_providers():
+                raise InputError(f"device: {device!r} asked for, but onnxruntime has no CUDA "
+                                 "provider (install onnxruntime-gpu)")
+            providers.insert(0, "CUDAExecutionProvider")
+        try:
+            self.session = ort.InferenceSession(str(path), providers=providers)
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise InputError(f"{path}: not a readable ONNX model ({str(exc)[:200]})") from None
+        self.input_name = self.session.get_inputs()[0].name
+        meta = self.session.get_modelmeta().custom_metadata_map
+        if ONNX_META_KEY not in meta:
+            raise InputError(f"{path}: ONNX model has no {ONNX_META_KEY!r} metadata "
+                             "(export it with `kalicalib export`)")
+        import json
+
+        self.meta = json.loads(meta[ONNX_META_KEY])
+
+    def __call__(self, batch: np.ndarray) -> np.ndarray:
+        return self.session.run(None, {self.input_name: batch})[0]
+
+
+class Registrar:
+    """Image → :class:`Registration` with a trained network.
+
+    Preprocessing: resize to the network's ``input_size``, BGR → RGB, ImageNet
+    normalisation; keypoints are mapped back to the original image size.
+    """
+
+    def __init__(self, network, grid: KeypointGrid, input_size,
+                 config: RegistrationConfig = RegistrationConfig(),
+                 fallback_camera: Camera | None = None):
+        """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits."""
+        self.network = network
+        self.grid = grid
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.config = config
+        self.fallback_camera = fallback_camera
+
+    @classmethod
+    def from_meta(cls, network, meta: dict, config: RegistrationConfig = RegistrationConfig(),
+                  where: str = "checkpoint") -> "Registrar":
+        """Build from a network and checkpoint ``meta`` (keys grid, input_size, mean_camera)."""
+        from .challenge import camera_from_entry
+        from .court import COURTS, CourtSpec
+
+        grid_kwargs = dict(meta.get("grid") or {})
+        try:
+            court = grid_kwargs.get("court", "fiba")
+            if isinstance(court, str):
+                grid_kwargs["court"] = COURTS[court]
+            elif isinstance(court, dict):
+                grid_kwargs["court"] = CourtSpec(**court)
+            grid = KeypointGrid(**grid_kwargs)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise InputError(f"{where}: bad grid meta ({exc})") from None
+        fallback = None
+        if meta.get("mean_camera"):
+            fallback = camera_from_entry(meta["mean_camera"], f"{where}: mean_camera")
+        return cls(network, grid, meta["input_size"], config, fallback)
+
+    @classmethod
+    def from_checkpoint(cls, path=None, device: str = "cpu", backend: str | None = None,
+                        config: RegistrationConfig = RegistrationConfig()) -> "Registrar":
+        """Load a checkpoint (``.pt``) or an exported ``.onnx`` file (default: bundled model).
+
+        ``backend`` is ``"torch"`` or ``"onnx"``; by default it follows the file suffix.
+        """
+        from pathlib import Path
+
+        path = Path(path) if path is not None else default_weights_path()
+        if not path.is_file():
+            raise InputError(f"{path}: weights not found")
+        backend = backend or ("onnx" if path.suffix.lower() == ".onnx" else "torch")
+        if backend == "onnx":
+            if path.suffix.lower() != ".onnx":
+                raise InputError(f"{path}: the onnx backend needs an .onnx file "
+                                 "(make one with `kalicalib export`)")
+            net = _OnnxBackend(path, device)
+            return cls.from_meta(net, net.meta, config, str(path))
+        if backend != "torch":
+            raise InputError(f"backend: must be 'torch' or 'onnx', got {backend!r}")
+        if path.suffix.lower() == ".onnx":
+            raise InputError(f"{path}: an ONNX file needs --backend onnx")
+        from .model import load_checkpoint
+
+        model, meta = load_checkpoint(path, map_location="cpu")
+        return cls.from_meta(_TorchBackend(model, device), meta, config, str(path))
+
+    def preprocess(self, images) -> np.ndarray:
+        """List of (H, W, 3) BGR uint8 images → (B, 3, h, w) float32 network input."""
+        import cv2
+
+        from .datasets.augment import normalize_rgb
+
+        batch = []
+        w, h = self.input_size
+        for i, image in enumerate(images):
+            image = np.asarray(image)
+            if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+                raise InputError(f"image {i}: expected (H, W, 3) uint8 BGR, got "
+                                 f"{image.shape} {image.dtype}")
+            interp = cv2.INTER_AREA if image.shape[1] > w else cv2.INTER_LINEAR
+            resized = cv2.resize(image, (w, h), interpolation=interp)
+            batch.append(normalize_rgb(cv2.cvtColor(resized, cv2.COLOR_BGR2RGB)))
+        return np.stack(batch).astype(np.float32, copy=False)
+
+    def register(self, image_bgr) -> Registration:
+        """Register one (H, W, 3) BGR uint8 image."""
+        return self.register_batch([image_bgr])[0]
+
+    def register_batch(self, images) -> list[Registration]:
+        """Register a list of BGR images (sizes may differ) in one network call."""
+        from .keypoints import softmax
+
+        if len(images) == 0:
+            return []
+        t0 = time.perf_counter()
+        x = self.preprocess(images)
+        t1 = time.perf_counter()
+        logits = np.asarray(self.network(x))
+        t2 = time.perf_counter()
+        expected = (len(images), self.grid.n_channels)
+        if logits.shape[:2] != expected:
+            raise InputError(f"network: output shape {logits.shape}, expected {expected} + (h, w)")
+        out = []
+        for image, lg in zip(images, logits):
+            t3 = time.perf_counter()
+            probs = softmax(lg, axis=0)
+            t4 = time.perf_counter()
+            reg = register_heatmaps(probs, self.grid, (image.shape[1], image.shape[0]),
+                                    self.config, self.fallback_camera)
+            reg.timings_ms = {"preprocess": 1e3 * (t1 - t0) / len(images),
+                              "network": 1e3 * (t2 - t1) / len(images),
+                              "softmax": 1e3 * (t4 - t3), **reg.timings_ms}
+            out.append(reg)
+        return out

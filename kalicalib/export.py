@@ -1,0 +1,86 @@
+"""``kalicalib export``: the network as an ONNX file, verified against eager PyTorch.
+
+The ONNX graph maps (B, 3, H, W) normalised images to (B, C, H/4, W/4) logits, exactly like
+``KaliCalibNet.forward``; the batch dimension is dynamic, the image size fixed to the
+checkpoint's ``input_size``. The checkpoint meta (grid, input size, mean camera) is stored as
+JSON in the model's metadata (key :data:`~kalicalib.registration.ONNX_META_KEY`), so
+``Registrar.from_checkpoint("model.onnx")`` needs nothing else.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, atomic_write_bytes
+from .registration import ONNX_META_KEY
+
+
+@dataclass(frozen=True)
+class ExportReport:
+    """Result of an export: the file and the verification against eager (float32 logits)."""
+
+    path: Path
+    max_abs_diff: float
+    input_size: tuple[int, int]
+
+
+def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
+                seed: int = 0) -> ExportReport:
+    """Export a checkpoint to ONNX, then run both on random inputs and compare.
+
+    Args:
+        weights: a checkpoint or release file readable by ``model.load_checkpoint``.
+        onnx_path: output file, written atomically.
+        tolerance: largest acceptable max-abs difference of the logits.
+    Raises:
+        InputError: unreadable weights, or the exported model disagrees with eager.
+    """
+    import onnx
+    import torch
+
+    from .model import load_checkpoint
+
+    model, meta = load_checkpoint(weights, map_location="cpu")
+    w, h = (int(s) for s in meta["input_size"])
+    generator = torch.Generator().manual_seed(seed)
+    example = torch.randn(2, 3, h, w, generator=generator)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_path = Path(tmp) / "model.onnx"
+        with torch.inference_mode(False), torch.no_grad():
+            torch.onnx.export(model, (example,), str(tmp_path), input_names=["images"],
+                              output_names=["logits"], opset_version=opset,
+                              dynamic_shapes=({0: torch.export.Dim.DYNAMIC},),
+                              dynamo=True, external_data=False, verbose=False)
+        proto = onnx.load(str(tmp_path))
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = ONNX_META_KEY, json.dumps(meta)
+    data = proto.SerializeToString()
+    batch = torch.randn(3, 3, h, w, generator=generator)
+    diff = _max_abs_diff(model, data, batch)
+    if not diff <= tolerance:
+        raise InputError(f"{onnx_path}: the exported model differs from eager by {diff:.3g} "
+                         f"(> {tolerance:g}); not written")
+    atomic_write_bytes(onnx_path, data)
+    return ExportReport(Path(onnx_path), diff, (w, h))
+
+
+def _max_abs_diff(model, onnx_bytes: bytes, batch) -> float:
+    """Largest |eager − onnxruntime| over the logits of ``batch`` (B, 3, H, W)."""
+    import onnxruntime as ort
+    import torch
+
+    session = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
+    with torch.no_grad():
+        eager = model(batch).numpy()
+    ours = session.run(None, {session.get_inputs()[0].name: batch.numpy()})[0]
+    if ours.shape != eager.shape:
+        raise InputError(f"export: ONNX output shape {ours.shape} != eager {eager.shape}")
+    return float(np.abs(ours - eager).max())
+
+
+__all__ = ["export_onnx", "ExportReport"]

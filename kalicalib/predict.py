@@ -1,0 +1,217 @@
+"""``kalicalib predict``: register a batch of images into an output folder.
+
+Writes ``OUT/predictions.json`` (EvalAI format, one entry per input in input order; an
+errored item has ``"status": "error"`` and no ``P``, which the metric scores as missing),
+``OUT/<stem>.json`` with the full registration, and with ``overlay`` ``OUT/<stem>.png``:
+the court lines of the camera, inlier keypoints green, outliers red, unused ones grey. A
+failure on one item is recorded and the batch goes on; a rerun into the same folder skips
+the items already finished.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .challenge import camera_from_entry, camera_to_entry, write_json
+from .errors import InputError, KalicalibError
+from .images import IMAGE_SUFFIXES, read_image, write_image
+
+INLIER_BGR = (0, 200, 0)
+OUTLIER_BGR = (0, 0, 255)
+UNUSED_BGR = (160, 160, 160)
+
+
+def natural_key(path: Path) -> list:
+    """Sort key that orders 2.png before 10.png."""
+    return [int(part) if part.isdigit() else part.lower()
+            for part in re.split(r"(\d+)", str(path))]
+
+
+def collect_inputs(inputs: list[str]) -> list[Path]:
+    """Expand image files, folders (their images, natural order) and globs, in order.
+
+    A path that does not exist is kept (it becomes a per-item error); a folder without
+    images or a glob that matches nothing is an input error.
+    """
+    paths: list[Path] = []
+    for text in inputs:
+        path = Path(text)
+        if path.is_dir():
+            found = sorted((p for p in path.iterdir()
+                            if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES), key=natural_key)
+            if not found:
+                raise InputError(f"{path}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
+            paths += found
+        elif not path.exists() and glob.has_magic(text):
+            found = sorted((Path(p) for p in glob.glob(text, recursive=True)
+                            if Path(p).is_file()), key=natural_key)
+            if not found:
+                raise InputError(f"{text}: the pattern matches no files")
+            paths += found
+        else:
+            paths.append(path)
+    if not paths:
+        raise InputError("predict: no inputs given")
+    return paths
+
+
+def unique_stems(paths: list[Path]) -> list[str]:
+    """Output names: the file stems, made unique with ``-2``, ``-3`` … in input order."""
+    seen: dict[str, int] = {}
+    stems = []
+    for path in paths:
+        n = seen.get(path.stem, 0) + 1
+        seen[path.stem] = n
+        stems.append(path.stem if n == 1 else f"{path.stem}-{n}")
+    return stems
+
+
+@dataclass
+class PredictSummary:
+    """Counts of one ``predict`` run and where its outputs are."""
+
+    out_dir: Path
+    n: int = 0
+    ok: int = 0
+    fallback: int = 0
+    error: int = 0
+    skipped: int = 0
+    errors: list[str] = field(default_factory=list)
+
+    def text(self) -> str:
+        return (f"{self.n} images: {self.ok} ok, {self.fallback} fallback, {self.error} errors "
+                f"({self.skipped} already done) → {self.out_dir / 'predictions.json'}")
+
+
+def _finished(record_path: Path, source: Path, overlay_path: Path | None) -> dict | None:
+    """The saved record of a finished item (same input, not an error), else None."""
+    if not record_path.is_file() or (overlay_path is not None and not overlay_path.is_file()):
+        return None
+    try:
+        record = json.loads(record_path.read_text())
+    except (OSError, ValueError):
+        return None
+    done = record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
+    return record if done and isinstance(record.get("camera"), dict) else None
+
+
+def _entry(record: dict) -> dict:
+    """The predictions.json entry of a per-item record."""
+    if record.get("status") not in ("ok", "fallback"):
+        return {"status": "error", "error": record.get("error", "")}
+    camera = camera_from_entry(record["camera"], record.get("input", "record"))
+    return {**camera_to_entry(camera), "status": record["status"]}
+
+
+def overlay_image(image_bgr: np.ndarray, registration) -> np.ndarray:
+    """Court lines of the registration's camera and its keypoints coloured by role."""
+    from .overlay import draw_court, draw_points
+
+    out = draw_court(image_bgr, registration.camera)
+    colors = np.where(registration.inliers[:, None], INLIER_BGR,
+                      np.where(registration.used[:, None], OUTLIER_BGR, UNUSED_BGR))
+    return draw_points(out, registration.keypoints_px, colors, radius=4)
+
+
+def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
+            backend: str | None = None, device: str = "cpu", batch_size: int = 1,
+            registrar=None, progress: bool = True) -> PredictSummary:
+    """Register every input image into ``out_dir``; see the module docstring.
+
+    ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights``; it is
+    loaded only when some item still needs work.
+    """
+    if batch_size < 1:
+        raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"{out_dir}: exists and is not a folder")
+    paths = collect_inputs(inputs)
+    stems = unique_stems(paths)
+    summary = PredictSummary(out_dir, n=len(paths))
+    records: list[dict | None] = [None] * len(paths)
+    todo = []
+    for i, (path, stem) in enumerate(zip(paths, stems)):
+        png = out_dir / f"{stem}.png" if overlay else None
+        records[i] = _finished(out_dir / f"{stem}.json", path, png)
+        if records[i] is None:
+            todo.append(i)
+    summary.skipped = len(paths) - len(todo)
+    if todo and registrar is None:
+        from .registration import Registrar
+
+        registrar = Registrar.from_checkpoint(weights, device=device, backend=backend)
+    bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
+    for start in range(0, len(todo), batch_size):
+        chunk = todo[start:start + batch_size]
+        for i, record in zip(chunk, _run_batch(registrar, [paths[i] for i in chunk],
+                                               [out_dir / stems[i] for i in chunk], overlay)):
+            records[i] = record
+        _write_predictions(out_dir, records)
+        bar.update(len(chunk))
+    bar.close()
+    _write_predictions(out_dir, records)
+    for path, record in zip(paths, records):
+        status = record.get("status")
+        if status == "ok":
+            summary.ok += 1
+        elif status == "fallback":
+            summary.fallback += 1
+        else:
+            summary.error += 1
+            summary.errors.append(f"{path}: {record.get('error')}")
+    return summary
+
+
+def _write_predictions(out_dir: Path, records: list[dict | None]) -> None:
+    entries = [_entry(r) if r is not None else {"status": "pending"} for r in records]
+    write_json(out_dir / "predictions.json", entries)
+
+
+def _beside(base: Path, suffix: str) -> Path:
+    """``base`` + suffix (stems may contain dots, so not ``with_suffix``)."""
+    return base.parent / (base.name + suffix)
+
+
+def _error_record(path: Path, message: str) -> dict:
+    return {"input": str(path), "status": "error", "error": message}
+
+
+def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool) -> list[dict]:
+    """Register one batch; unreadable images and failing items become error records."""
+    images, records = {}, {}
+    for j, path in enumerate(paths):
+        try:
+            images[j] = read_image(path)
+        except KalicalibError as exc:
+            records[j] = _error_record(path, str(exc))
+    readable = sorted(images)
+    try:
+        results = dict(zip(readable, registrar.register_batch([images[j] for j in readable])))
+    except KalicalibError:  # isolate the item that failed
+        results = {}
+        for j in readable:
+            try:
+                results[j] = registrar.register(images[j])
+            except KalicalibError as exc:
+                records[j] = _error_record(paths[j], str(exc))
+    for j, reg in results.items():
+        record = {"input": str(paths[j]), **reg.to_dict()}
+        try:
+            if overlay:
+                write_image(_beside(stems[j], ".png"), overlay_image(images[j], reg))
+            write_json(_beside(stems[j], ".json"), record)
+        except (KalicalibError, OSError) as exc:
+            record = _error_record(paths[j], f"cannot write outputs ({exc})")
+        records[j] = record
+    for j in records:
+        if records[j].get("status") == "error":
+            write_json(_beside(stems[j], ".json"), records[j])
+    return [records[j] for j in range(len(paths))]
