@@ -1,0 +1,138 @@
+"""Training: configs, a short run's outputs, exact resume, the fallback camera."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from train_sources import BlankCourtFrames
+
+from kalicalib.errors import InputError
+from kalicalib.model import load_checkpoint
+from kalicalib.train import mean_camera_entry, train
+from kalicalib.train_config import config_from_dict, deep_merge, load_config
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "configs"
+
+
+def tiny_raw(**over) -> dict:
+    raw = {"seed": 3, "input_size": [64, 48], "net": {"width": 8},
+           "targets": {"radius_hm": 1.0}, "augment": {"color_jitter": False},
+           "optim": {"batch_size": 2, "epochs": 2, "lr": 1e-3},
+           "run": {"val_every": 1, "num_workers": 0, "mean_camera_samples": 4,
+                   "tensorboard": False}}
+    return deep_merge(raw, over)
+
+
+@pytest.fixture(autouse=True)
+def _few_threads():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def sources(n_train=4, n_val=2, size=(64, 48)):
+    return BlankCourtFrames(n_train, size, seed=1), BlankCourtFrames(n_val, size, seed=2)
+
+
+def test_paper_config_is_the_papers_recipe():
+    cfg = load_config(CONFIGS / "paper.yaml")
+    assert cfg.input_size == (960, 540)
+    assert (cfg.optim.lr, cfg.optim.batch_size, cfg.optim.epochs) == (1e-4, 2, 500)
+    assert cfg.optim.lr_drop_epoch == 333
+    assert cfg.loss.keypoint_weight == 1000 and cfg.loss.background_weight == 1
+    assert cfg.net_config().n_channels == 94 and cfg.net_config().pretrained == "imagenet"
+    aug = cfg.augment_config()
+    assert aug.flip and aug.color_jitter and (aug.brightness, aug.hue) == (0.7, 0.5)
+
+
+def test_ablation_configs_change_one_thing_each():
+    paper = load_config(CONFIGS / "paper.yaml")
+    by_name = {p.stem: load_config(p) for p in sorted((CONFIGS / "ablation").glob("*.yaml"))}
+    assert not by_name["no_color_jitter"].augment_config().color_jitter
+    assert not by_name["no_flip"].augment_config().flip
+    assert by_name["uniform_grid"].keypoint_grid().sampling == "uniform"
+    assert by_name["no_rims"].net_config().n_channels == 92
+    nie = by_name["nie_et_al"]
+    assert nie.keypoint_grid().sampling == "uniform" and not nie.keypoint_grid().with_rims
+    assert nie.ablation_label
+    for cfg in by_name.values():  # everything else stays the paper's
+        assert cfg.optim == paper.optim and cfg.input_size == paper.input_size
+    small = load_config(CONFIGS / "cpu_small.yaml")
+    assert small.input_size == (192, 108) and small.net_config().width == 16
+
+
+def test_config_errors_name_the_file_and_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("optim: {lrr: 1}\n")
+    with pytest.raises(InputError, match="optim: unknown keys \\['lrr'\\]"):
+        load_config(bad)
+    bad.write_text("input_size: [100, 50]\n")
+    with pytest.raises(InputError, match="bad.yaml: input_size"):
+        load_config(bad)
+    bad.write_text("colour: 1\n")
+    with pytest.raises(InputError, match="unknown sections"):
+        load_config(bad)
+    with pytest.raises(InputError, match="config not found"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_mean_camera_of_identical_cameras_is_that_camera():
+    from kalicalib.challenge import camera_from_entry
+
+    cam = BlankCourtFrames(1, (64, 48)).camera(0)
+    entry = mean_camera_entry([cam, cam, cam], (64, 48))
+    mean = camera_from_entry(entry, "mean")
+    H0, H1 = cam.floor_homography, mean.floor_homography
+    assert np.allclose(H1 / H1[2, 2], H0 / H0[2, 2], rtol=1e-6, atol=1e-9)
+
+
+def test_short_run_writes_checkpoints_metrics_and_curves(tmp_path):
+    cfg = config_from_dict(tiny_raw(augment={"color_jitter": True}))
+    result = train(cfg, tmp_path / "run", *sources(), progress=False)
+    run = tmp_path / "run"
+    for name in ("last.pt", "best.pt", "model.pt", "metrics.csv", "curves.png"):
+        assert (run / name).is_file(), name
+    assert [r["epoch"] for r in result.history] == [1, 2]
+    assert all(np.isfinite(r["val_mse_cm"]) and r["val_n"] == 2 for r in result.history)
+    lines = (run / "metrics.csv").read_text().splitlines()
+    assert lines[0].startswith("epoch,step,lr,train_loss") and len(lines) == 3
+    model, meta = load_checkpoint(run / "model.pt")
+    assert meta["input_size"] == [64, 48] and meta["grid"]["court"] == "fiba"
+    assert set(meta["mean_camera"]) >= {"P", "K", "R", "T"}
+    with torch.no_grad():
+        assert model(torch.zeros(1, 3, 48, 64)).shape == (1, 94, 12, 16)
+    with pytest.raises(InputError, match="already holds a run"):
+        train(cfg, run, *sources(), progress=False)
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_resume_after_a_crash_matches_an_uninterrupted_run(tmp_path):
+    cfg = config_from_dict(tiny_raw(optim={"epochs": 3}, run={"val_every": 2}))
+    full = train(cfg, tmp_path / "full", *sources(), progress=False)
+
+    def crash_at(step):
+        if step == 5:  # mid-epoch 3 (2 steps per epoch): last.pt holds epoch 2
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(cfg, tmp_path / "cut", *sources(), progress=False, step_callback=crash_at)
+    assert torch.load(tmp_path / "cut" / "last.pt", weights_only=True)["epoch"] == 2
+    resumed = train(cfg, tmp_path / "cut", *sources(), progress=False, resume=True)
+    a, b = full.model.state_dict(), resumed.model.state_dict()
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a), "resumed weights differ"
+    assert [r["train_loss"] for r in full.history] == [r["train_loss"] for r in resumed.history]
+
+
+def test_resume_refuses_another_network(tmp_path):
+    cfg = config_from_dict(tiny_raw(optim={"epochs": 1}))
+    train(cfg, tmp_path / "run", *sources(), progress=False)
+    other = config_from_dict(tiny_raw(optim={"epochs": 2}, net={"width": 16}))
+    with pytest.raises(InputError, match="another 'net'"):
+        train(other, tmp_path / "run", *sources(), progress=False, resume=True)
