@@ -113,6 +113,27 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_dataset_sample(args) -> int:
+    from .datasets.augment import NO_AUGMENT, AugmentConfig
+    from .datasets.challenge_views import ChallengeViews
+    from .datasets.dsr import DeepSportDataset
+    from .datasets.training import TrainingDataset, sample_figure
+    from .errors import InputError
+    from .images import write_image
+
+    views = ChallengeViews(DeepSportDataset(args.root, split=args.split),
+                           distortion=args.distortion, seed=args.seed)
+    data = TrainingDataset(views, augment=NO_AUGMENT if args.no_augment else AugmentConfig(),
+                           seed=args.seed)
+    if not 0 <= args.index < len(data):
+        raise InputError(f"--index: {args.index} is outside the {len(data)} views of "
+                         f"split {args.split!r}")
+    data.set_epoch(args.epoch)
+    write_image(args.out, sample_figure(data.sample(args.index)))
+    print(f"training sample written to {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kalicalib",
@@ -146,6 +167,17 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--decode", action="store_true", help="decode every image, not just headers")
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.set_defaults(func=_cmd_dataset_info)
+    q = dataset_sub.add_parser("sample", help="write a training item with its targets (PNG)")
+    q.add_argument("root", help="folder holding basketball-instants-dataset.json")
+    q.add_argument("--out", required=True, help="output image (.png)")
+    q.add_argument("--split", default="train", help="train, val, test, trainval or all")
+    q.add_argument("--index", type=int, default=0, help="view index in the split")
+    q.add_argument("--epoch", type=int, default=0, help="epoch (train views change with it)")
+    q.add_argument("--seed", type=int, default=0, help="base seed")
+    q.add_argument("--distortion", default="challenge", choices=["challenge", "undistort"],
+                   help="the challenge's quirk (default) or proper undistortion")
+    q.add_argument("--no-augment", action="store_true", help="no flip, no colour jitter")
+    q.set_defaults(func=_cmd_dataset_sample)
 
     p = sub.add_parser("predict", help="register images: cameras, overlays, predictions.json")
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="images, folders or globs")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -16,9 +17,18 @@ from kalicalib.errors import InputError
 from kalicalib.images import read_image
 
 
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory):
+    root = tmp_path_factory.mktemp("kaggle")
+    return root, write_kaggle_fixture(root)
+
+
 @pytest.fixture()
-def dsr(tmp_path):
-    return tmp_path, write_kaggle_fixture(tmp_path)
+def dsr(pristine, tmp_path):
+    """A fresh copy of the fixture dataset (tests may break its files)."""
+    root = tmp_path / "dataset"
+    shutil.copytree(pristine[0], root)
+    return root, pristine[1]
 
 
 def test_reads_back_identical_calibrations(dsr):
@@ -130,3 +140,15 @@ def test_image_size_mismatch_is_reported(dsr):
     with pytest.raises(InputError, match="490x410 but its calibration says 2456x410"):
         data[0]
     assert any("2456x410" in p for p in scan(root, progress=False).problems)
+
+
+def test_dataset_sample_cli_writes_a_figure(dsr, tmp_path_factory, capsys):
+    root, _ = dsr
+    out = tmp_path_factory.mktemp("fig") / "sample.png"
+    assert main(["dataset", "sample", str(root), "--split", "val", "--out", str(out),
+                 "--no-augment"]) == 0
+    figure = read_image(out)
+    assert figure.shape[1] == 2 * 960 and figure.shape[0] > 540
+    assert figure[:540, 960:].max() > 0  # the label map has disks
+    assert main(["dataset", "sample", str(root), "--index", "9", "--out", str(out)]) == 2
+    assert "--index: 9 is outside the 2 views" in capsys.readouterr().err
