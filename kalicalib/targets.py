@@ -151,7 +151,7 @@ def draw_targets(points_px, visible, image_size: tuple[int, int], n_channels: in
     target = np.zeros((n_channels, h_hm, w_hm), np.float32)
     rows, cols = np.nonzero(owner >= 0)
     target[owner[rows, cols], rows, cols] = 1.0
-    target[-1] = 1.0 - target[:-1].sum(axis=0)
+    target[-1] = owner < 0  # 1 − union: cells are one-hot
     for k, (rr, cc) in cells.items():
         complete[k] &= bool(np.all(owner[rr, cc] == k))
     return target, complete
