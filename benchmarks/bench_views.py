@@ -78,7 +78,8 @@ def main() -> dict:
         result[f"views_per_s_{mode}"] = _rate(lambda i: views[i], N_VIEWS)
     items = TrainingDataset(ChallengeViews(source, fixed=False))
     result["training_items_per_s"] = _rate(lambda i: items[i], N_ITEMS)
-    print(f"challenge views from a {RAW_SIZE[0]}x{RAW_SIZE[1]} raw frame, one core (target >= 50/s):")
+    print(f"challenge views from a {RAW_SIZE[0]}x{RAW_SIZE[1]} raw frame, one core "
+          "(target >= 50/s):")
     print(f"  distortion='challenge'  {result['views_per_s_challenge']:.0f} views/s")
     print(f"  distortion='undistort'  {result['views_per_s_undistort']:.0f} views/s")
     print(f"  full training item (view + flip + jitter + normalise + targets) "
