@@ -47,6 +47,8 @@ class RegistrationConfig:
         min_points: fewest grid keypoints for a homography.
         min_distance_cm, max_distance_cm: plausible floor distance between the
             back-projections of (W/4, H/2) and (3W/4, H/2).
+        refine_threshold_px: threshold (at 960 px wide) of a second RANSAC pass over the
+            first pass's inliers; 0 keeps the paper's single pass.
     """
 
     decoder: str = "argmax"
@@ -56,6 +58,7 @@ class RegistrationConfig:
     min_points: int = 4
     min_distance_cm: float = 100.0
     max_distance_cm: float = 1800.0
+    refine_threshold_px: float = 8.0
 
 
 def mean_camera(image_size=REFERENCE_SIZE) -> Camera:
@@ -214,25 +217,31 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=REFEREN
     kp = decode_keypoints(p, grid.n_keypoints, config.decoder, config.min_score)
     points_px = input_to_image_px(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))
     t1 = time.perf_counter()
-    used = _select(kp, grid, config)
-    fit = _fit(points_px, used, grid, (w, h), config)
-    t2 = time.perf_counter()
-    state = _State(kp, points_px, used, t0, t1, t2)
-    if isinstance(fit, str):
+    used, fit = _fit_any(points_px, kp, grid, (w, h), config)
+    state = _State(kp, points_px, used, t0, t1, time.perf_counter() - 1e-3 * fit.camera_ms)
+    if fit.reason:
         return _fallback(state, fit, (w, h), fallback_camera)
-    H, inliers, rmse, distance = fit
-    try:
-        camera = homography_to_camera(H, (w, h), visible_px=points_px[inliers])
-    except KalicalibError as exc:
-        return _fallback(state, f"camera: {exc}", (w, h), fallback_camera, inliers, rmse, distance)
     threshold = config.ransac_threshold_px * w / REFERENCE_SIZE[0]
-    n_in, n_used = int(inliers.sum()), int(used.sum())
-    confidence = (float(kp.scores[inliers].mean()) * n_in / n_used * min(1.0, n_in / 8)
-                  * max(0.0, 1.0 - rmse / threshold))
+    n_in, n_used = int(fit.inliers.sum()), int(used.sum())
+    confidence = (float(kp.scores[fit.inliers].mean()) * n_in / n_used * min(1.0, n_in / 8)
+                  * max(0.0, 1.0 - fit.rmse / threshold))
     return Registration(
-        "ok", "", camera, H, _normalized(np.linalg.inv(H)), (w, h), points_px, kp.scores,
-        used, inliers, rmse, float(np.clip(confidence, 0, 1)), distance,
-        state.timings(time.perf_counter()))
+        "ok", "", fit.camera, fit.H, _normalized(np.linalg.inv(fit.H)), (w, h), points_px,
+        kp.scores, used, fit.inliers, fit.rmse, float(np.clip(confidence, 0, 1)),
+        fit.distance, state.timings(time.perf_counter()))
+
+
+@dataclass
+class _Fit:
+    """Outcome of one fitting attempt; ``reason`` is empty when it succeeded."""
+
+    reason: str
+    H: np.ndarray | None = None
+    inliers: np.ndarray | None = None
+    rmse: float = float("nan")
+    distance: float = float("nan")
+    camera: Camera | None = None
+    camera_ms: float = 0.0
 
 
 @dataclass
@@ -249,52 +258,97 @@ class _State:
                 "camera": 1e3 * (t3 - self.t2)}
 
 
-def _select(kp: Keypoints, grid: KeypointGrid, config: RegistrationConfig) -> np.ndarray:
-    """(K,) mask of the grid keypoints given to RANSAC (rims are never: they are off the floor)."""
-    used = kp.detected.copy()
-    used[grid.n_grid:] = False
-    if config.drop_border_keypoints:
-        complete = used & ~kp.touches_border
-        if complete.sum() >= config.min_points:
-            used = complete
-    return used
+def _candidate_sets(kp: Keypoints, grid: KeypointGrid,
+                    config: RegistrationConfig) -> list[np.ndarray]:
+    """(K,) masks of grid keypoints to try in turn (rims never: they are off the floor).
+
+    First without the border-cut keypoints (biased), then, if that fit fails or too few
+    remain, with every detected keypoint.
+    """
+    detected = kp.detected.copy()
+    detected[grid.n_grid:] = False
+    complete = detected & ~kp.touches_border
+    if (config.drop_border_keypoints and complete.sum() >= config.min_points
+            and complete.sum() < detected.sum()):
+        return [complete, detected]
+    return [detected]
 
 
-def _fit(points_px, used, grid, image_size, config):
-    """RANSAC homography + plausibility → (H, inliers, rmse, distance) or a failure reason."""
+def _fit_any(points_px, kp, grid, image_size, config) -> tuple[np.ndarray, _Fit]:
+    """Try the candidate keypoint sets in turn → (the set used, its fit)."""
+    for used in _candidate_sets(kp, grid, config):
+        fit = _fit(points_px, used, grid, image_size, config)
+        if not fit.reason:
+            break
+    return used, fit
+
+
+def _residuals_px(H, grid, points_px, mask) -> np.ndarray:
+    return np.linalg.norm(apply_homography(H, grid.grid_points_cm[mask[: grid.n_grid]])
+                          - points_px[mask], axis=1)
+
+
+def _refine(H, inliers, grid, points_px, config, image_width):
+    """Second, tighter RANSAC pass over the first pass's inliers.
+
+    The 35 px threshold lets wrong keypoints that land near their true place into the
+    consensus, and OpenCV's final fit bends toward them. A pass at ``refine_threshold_px``
+    drops them; its result is kept when at least ``min_points + 1`` inliers remain (any 4
+    points fit a homography exactly, so 4 prove nothing).
+    """
+    idx = np.flatnonzero(inliers)
+    if config.refine_threshold_px <= 0 or len(idx) <= config.min_points:
+        return H, inliers
+    threshold = config.refine_threshold_px * image_width / REFERENCE_SIZE[0]
+    try:
+        H2, mask = estimate_homography(grid.grid_points_cm[idx], points_px[idx], threshold)
+    except KalicalibError:
+        return H, inliers
+    if mask.sum() < config.min_points + 1:
+        return H, inliers
+    refined = np.zeros_like(inliers)
+    refined[idx[mask]] = True
+    return H2, refined
+
+
+def _fit(points_px, used, grid, image_size, config) -> _Fit:
+    """RANSAC homography, plausibility check, camera."""
     n = int(used.sum())
     if n < config.min_points:
-        return f"{n} grid keypoints detected, at least {config.min_points} needed"
+        return _Fit(f"{n} grid keypoints detected, at least {config.min_points} needed")
     idx = np.flatnonzero(used)
     threshold = config.ransac_threshold_px * image_size[0] / REFERENCE_SIZE[0]
     try:
         H, mask = estimate_homography(grid.grid_points_cm[idx], points_px[idx], threshold)
     except KalicalibError as exc:
-        return f"homography: {exc}"
+        return _Fit(f"homography: {exc}")
     inliers = np.zeros(len(points_px), bool)
     inliers[idx[mask]] = True
     if inliers.sum() < config.min_points:
-        return f"homography: only {int(inliers.sum())} RANSAC inliers"
-    residual = apply_homography(H, grid.grid_points_cm[inliers[: grid.n_grid]]) - points_px[inliers]
-    rmse = float(np.sqrt(np.mean(np.sum(residual ** 2, axis=1))))
+        return _Fit(f"homography: only {int(inliers.sum())} RANSAC inliers", H, inliers)
+    H, inliers = _refine(H, inliers, grid, points_px, config, image_size[0])
+    rmse = float(np.sqrt(np.mean(_residuals_px(H, grid, points_px, inliers) ** 2)))
     distance = plausibility_distance_cm(_normalized(np.linalg.inv(H)), image_size)
     if not config.min_distance_cm <= distance <= config.max_distance_cm:
-        return (f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} cm "
-                f"apart on the floor, outside [{config.min_distance_cm:.0f}, "
-                f"{config.max_distance_cm:.0f}] cm")
-    return H, inliers, rmse, distance
+        return _Fit(f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} "
+                    f"cm apart on the floor, outside [{config.min_distance_cm:.0f}, "
+                    f"{config.max_distance_cm:.0f}] cm", H, inliers, rmse, distance)
+    t0 = time.perf_counter()
+    try:
+        camera = homography_to_camera(H, image_size, visible_px=points_px[inliers])
+    except KalicalibError as exc:
+        return _Fit(f"camera: {exc}", H, inliers, rmse, distance)
+    return _Fit("", H, inliers, rmse, distance, camera, 1e3 * (time.perf_counter() - t0))
 
 
-def _fallback(state: _State, reason: str, image_size, fallback_camera, inliers=None,
-              rmse=float("nan"), distance=float("nan")) -> Registration:
+def _fallback(state: _State, fit: _Fit, image_size, fallback_camera) -> Registration:
     camera = _rescaled(fallback_camera, image_size) if fallback_camera is not None \
         else mean_camera(image_size)
     H = _normalized(camera.floor_homography)
-    n = len(state.points_px)
+    inliers = fit.inliers if fit.inliers is not None else np.zeros(len(state.points_px), bool)
     return Registration(
-        "fallback", reason, camera, H, _normalized(np.linalg.inv(H)), tuple(image_size),
-        state.points_px, state.kp.scores, state.used,
-        np.zeros(n, bool) if inliers is None else inliers, rmse, 0.0, distance,
+        "fallback", fit.reason, camera, H, _normalized(np.linalg.inv(H)), tuple(image_size),
+        state.points_px, state.kp.scores, state.used, inliers, fit.rmse, 0.0, fit.distance,
         state.timings(time.perf_counter()))
 
 
