@@ -134,6 +134,45 @@ def _cmd_dataset_sample(args) -> int:
     return 0
 
 
+def _parse_size(text: str) -> tuple[int, int]:
+    from .errors import InputError
+
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size: expected WIDTHxHEIGHT such as 960x540, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise InputError(f"--size: width and height must be at least 16 px, got {text!r}")
+    return w, h
+
+
+def _cmd_render(args) -> int:
+    from .errors import InputError
+    from .synthetic.appearance import AppearanceConfig
+    from .synthetic.job import render_dataset
+    from .synthetic.poses import PoseConfig, PosePool
+    from .synthetic.render import SyntheticRenderer
+
+    size = _parse_size(args.size)
+    appearance = AppearanceConfig(lens_distortion=not args.no_distortion)
+    poses = None
+    if args.poses:
+        lens = appearance.lens_distortion_probability if appearance.lens_distortion else 0.0
+        poses = PosePool.from_file(args.poses, size=size, seed=args.seed,
+                                   config=PoseConfig(lens_probability=lens))
+        n = len(poses)
+    else:
+        n = args.random
+        if n < 1:
+            raise InputError(f"--random: need at least 1 frame, got {n}")
+    renderer = SyntheticRenderer(seed=args.seed, size=size, poses=poses, appearance=appearance)
+    summary = render_dataset(args.out, renderer, n, instants=args.write_instants,
+                             progress=not args.quiet)
+    print(f"{summary['frames']} frames written to {args.out}/ "
+          f"({summary['failures']} failed)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kalicalib",
@@ -196,6 +235,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="output file")
     p.add_argument("--opset", type=int, default=18, help="ONNX opset (default 18)")
     p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser("render", help="render synthetic broadcast frames with exact cameras")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--poses", metavar="FILE", help="challenge ground-truth JSON of real poses")
+    src.add_argument("--random", type=int, metavar="N", help="N frames of sampled poses")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--size", default="960x540", help="frame size WxH (default 960x540)")
+    p.add_argument("--write-instants", action="store_true",
+                   help="also write the Kaggle basketball-instants layout under OUT/instants/")
+    p.add_argument("--no-distortion", action="store_true", help="no radial lens distortion")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_render)
 
     return parser
 

@@ -1,0 +1,52 @@
+"""``kalicalib render``: synthetic frames + challenge ground truth (+ Kaggle instants) on disk.
+
+    <out>/images/0.png, 1.png, …      the frames, in ground-truth order
+    <out>/ground_truth.json            challenge ground-truth format (kalicalib.challenge)
+    <out>/frames.json                  per image: source index, instant, camera, raw→view map
+    <out>/failures.json                frames that could not be rendered (only if any)
+    <out>/instants/                    with ``write_instants``: the Kaggle layout
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..challenge import write_ground_truth, write_json
+from ..errors import KalicalibError
+from ..images import write_image
+from .instants import crop_entry, write_instants
+from .render import SyntheticRenderer
+
+
+def render_dataset(out_dir: str | Path, renderer: SyntheticRenderer, n_frames: int,
+                   instants: bool = False, epoch: int = 0, progress: bool = True) -> dict:
+    """Render frames ``0 … n_frames - 1`` of ``renderer`` into ``out_dir``; returns a summary.
+
+    A frame that fails is recorded in ``failures.json`` and skipped, so image ``k`` is always
+    the ``k``-th entry of the ground truth.
+    """
+    out_dir = Path(out_dir)
+    cameras, records, failures = [], [], []
+    for i in tqdm(range(n_frames), desc="render", unit="frame", disable=not progress):
+        try:
+            result = renderer.frame(i, epoch)
+        except KalicalibError as exc:
+            failures.append({"index": i, "error": str(exc)})
+            continue
+        view = result.info["view"]
+        name = f"images/{len(cameras)}.png"
+        write_image(out_dir / name, result.image)
+        cameras.append(result.camera)
+        records.append({"image": name, "index": i, "instant": view.instant,
+                        "camera": view.camera_index, "raw_to_view": crop_entry(view)})
+    if not cameras:
+        raise KalicalibError(f"{out_dir}: no frame could be rendered ({failures[0]['error']})")
+    write_ground_truth(out_dir / "ground_truth.json", cameras, renderer.size)
+    write_json(out_dir / "frames.json", records)
+    if failures:
+        write_json(out_dir / "failures.json", failures)
+    if instants:
+        write_instants(out_dir / "instants", renderer, n_frames, epoch, progress)
+    return {"frames": len(cameras), "failures": len(failures), "out": str(out_dir)}

@@ -1,0 +1,121 @@
+"""Photometric effects of a broadcast camera, applied to a rendered BGR uint8 image.
+
+Lighting (low-frequency gain and highlights) and vignetting act as one gain field built at
+1/8 resolution; then motion blur, sensor noise, an optional score bar and JPEG artefacts.
+Lens distortion is geometric and lives in :mod:`kalicalib.synthetic.lens`.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from .appearance import AppearanceConfig, random_colour
+
+_FIELD_STEP = 8
+_NOISE_PAD = 64
+
+
+@lru_cache(maxsize=8)
+def _radius2(w: int, h: int) -> np.ndarray:
+    """Squared distance to the image centre, normalised to 1 at the corners (1/8 scale)."""
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    return ((xs - (w - 1) / 2) ** 2 + (ys - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2 + ((h - 1) / 2) ** 2 + 1e-9)
+
+
+def gain_and_offset(rng: np.random.Generator, size: tuple[int, int],
+                    appearance: AppearanceConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    """(H, W, 3) uint8 gain (×128) and additive highlight fields, or None when both are off."""
+    if not (appearance.lighting or appearance.vignetting):
+        return None
+    w, h = size
+    sw, sh = max(2, w // _FIELD_STEP), max(2, h // _FIELD_STEP)
+    gain = np.ones((sh, sw), np.float32)
+    add = np.zeros((sh, sw), np.float32)
+    if appearance.lighting:
+        coarse = rng.uniform(1 - 0.25, 1 + 0.15, (3, 4)).astype(np.float32)
+        gain *= cv2.resize(coarse, (sw, sh), interpolation=cv2.INTER_CUBIC)
+        gain *= np.float32(rng.uniform(0.75, 1.2))
+        ys, xs = np.mgrid[0:sh, 0:sw].astype(np.float32)
+        for _ in range(int(rng.integers(0, 5))):  # reflections of ceiling lights
+            cx, cy = rng.uniform(0, sw), rng.uniform(0, sh * 0.8)
+            rx, ry = rng.uniform(1.5, 6), rng.uniform(4, 14)
+            add += np.float32(rng.uniform(15, 50)) * np.exp(
+                -(((xs - cx) / rx) ** 2 + ((ys - cy) / ry) ** 2))
+    if appearance.vignetting:
+        gain *= 1 - np.float32(rng.uniform(0.0, 0.35)) * _radius2(sw, sh)
+
+    def up(field, alpha):
+        small = cv2.convertScaleAbs(field, alpha=alpha)
+        return cv2.resize(cv2.merge([small] * 3), (w, h), interpolation=cv2.INTER_LINEAR)
+
+    return up(gain, 128.0), (up(add, 1.0) if add.max() >= 0.5 else None)
+
+
+@lru_cache(maxsize=12)
+def _noise_tiles(w: int, h: int, sigma: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed (positive, negative) parts of a Gaussian field of ``sigma``, uint8, (h+pad, w+pad, 3).
+
+    Luma noise: the same value in all three channels.
+    """
+    rng = np.random.default_rng(20220601 + sigma)
+    field = rng.standard_normal((h + _NOISE_PAD, w + _NOISE_PAD), dtype=np.float32) * sigma
+    pos, neg = cv2.convertScaleAbs(np.maximum(field, 0)), cv2.convertScaleAbs(np.maximum(-field, 0))
+    return cv2.merge([pos] * 3), cv2.merge([neg] * 3)
+
+
+def apply_photometry(image: np.ndarray, rng: np.random.Generator,
+                     appearance: AppearanceConfig) -> tuple[np.ndarray, int]:
+    """Lighting, vignetting, motion blur, noise; returns (image, blur length in px).
+
+    Works in saturating uint8 arithmetic (one pass per effect); the noise is a window of a
+    fixed Gaussian field at a random offset, so it costs no random draws per pixel.
+    """
+    h, w = image.shape[:2]
+    fields = gain_and_offset(rng, (w, h), appearance)
+    blur = 0
+    if appearance.motion_blur and rng.uniform() < 0.3:
+        blur = int(rng.integers(2, 8))
+        image = cv2.blur(image, (blur, 1 + int(rng.uniform() < 0.3)))
+    if fields is not None:
+        gain3, add3 = fields
+        image = cv2.multiply(image, gain3, scale=1.0 / 128.0)
+        if add3 is not None:
+            image = cv2.add(image, add3)
+    if appearance.noise:
+        dx, dy = (int(v) for v in rng.integers(0, _NOISE_PAD, 2))
+        pos, neg = _noise_tiles(w, h, int(rng.integers(1, 6)))
+        window = np.s_[dy:dy + h, dx:dx + w]
+        image = cv2.subtract(cv2.add(image, pos[window]), neg[window])
+    return image, blur
+
+
+def draw_score_bar(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
+                   team_bgr) -> None:
+    """A broadcast score bar (teams, score, clock) in a corner; marks it in ``mask``."""
+    h, w = image.shape[:2]
+    bw, bh = int(w * rng.uniform(0.28, 0.4)), max(8, int(h * rng.uniform(0.045, 0.07)))
+    x0 = int(w * 0.03) if rng.uniform() < 0.7 else w - bw - int(w * 0.03)
+    y0 = int(h * 0.04) if rng.uniform() < 0.5 else h - bh - int(h * 0.05)
+    bar = np.s_[y0:y0 + bh, x0:x0 + bw]
+    image[bar] = random_colour(rng, saturation=(0.0, 0.6), value=(0.05, 0.3))
+    seg = bw // 4
+    texts = ["".join(rng.choice(list("ABCDEFGHLMNPRSTV"), 3)), str(rng.integers(0, 110)),
+             "".join(rng.choice(list("ABCDEFGHLMNPRSTV"), 3)), str(rng.integers(0, 110))]
+    (tw, _), _ = cv2.getTextSize("WWW", cv2.FONT_HERSHEY_SIMPLEX, 1.0, 2)
+    scale = min(bh / 30.0, 0.7 * seg / tw)  # the widest text fits its quarter of the bar
+    for i, text in enumerate(texts):
+        cell = np.s_[y0:y0 + bh, x0 + i * seg:x0 + i * seg + max(2, bh // 6)]
+        image[cell] = team_bgr[i // 2]
+        cv2.putText(image, text, (x0 + i * seg + bh // 4, y0 + int(bh * 0.75)),
+                    cv2.FONT_HERSHEY_SIMPLEX, scale, (240, 240, 240), max(1, int(scale * 1.5)),
+                    cv2.LINE_AA)
+    mask[bar] = 255
+
+
+def jpeg(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Re-encode as JPEG at a random quality (35–90)."""
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(35, 91))])
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else image

@@ -1,0 +1,275 @@
+"""The 3-D scene around the floor: advertising boards, stands with crowd, backboards, players.
+
+An :class:`Arena` (floor texture, boards, stands, colours) is reused by many frames; the
+:class:`Players` of an instant are shared by its two cameras. World cm, +z down.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..court import FIBA, CourtSpec, backboards_cm, rims_cm
+from .appearance import AppearanceConfig, jitter, random_colour
+from .drawing import Target, draw_polyline, draw_polylines, fill_polygon, fill_polygons, warp_plane
+from .floor import WORDS, FloorTexture, build_floor
+
+SKINS_BGR = [(60, 90, 140), (90, 130, 190), (120, 160, 215), (40, 60, 95), (140, 180, 230)]
+CLOTHES_BGR = [(30, 30, 30), (230, 230, 230), (40, 40, 160), (150, 60, 20), (60, 120, 60),
+               (40, 160, 220), (120, 120, 120), (90, 40, 110)]
+
+
+@dataclass
+class Arena:
+    """Everything of an arena that does not change between frames."""
+
+    floor: FloorTexture
+    board_texture: np.ndarray | None
+    crowd_texture: np.ndarray | None
+    board_far_cm: float  # boards stand this far outside the far sideline
+    board_end_cm: float  # ... and outside the baselines
+    board_height_cm: float
+    stand_gap_cm: float
+    stand_slope_deg: float
+    stand_depth_cm: float
+    wall_bgr: tuple
+    background_bgr: tuple
+    team_bgr: tuple
+    backboards: bool
+    support_bgr: tuple
+    court: CourtSpec = field(default=FIBA)
+
+
+def _board_texture(rng: np.random.Generator) -> np.ndarray:
+    """A strip of sponsor panels, 2.5 cm/px, 40 m × 0.9 m."""
+    h, w = 36, 1600
+    strip = np.zeros((h, w, 3), np.uint8)
+    x = 0
+    while x < w:
+        n = int(rng.integers(100, 240))
+        colour = random_colour(rng, value=(0.3, 1.0))
+        strip[:, x:x + n] = colour
+        text = str(rng.choice(WORDS))
+        ink = (255, 255, 255) if sum(colour) < 380 else (20, 20, 20)
+        scale = rng.uniform(0.7, 1.0)
+        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_DUPLEX, scale, 2)
+        cv2.putText(strip, text, (x + max(2, (n - tw) // 2), (h + th) // 2),
+                    cv2.FONT_HERSHEY_DUPLEX, scale, ink, 2, cv2.LINE_AA)
+        x += n
+    return strip
+
+
+def _crowd_texture(rng: np.random.Generator, team_bgr) -> np.ndarray:
+    """Rows of seats with spectators, 5 cm/px; seat pitch 50 cm × 85 cm along the slope."""
+    rows, cols, tw, th = 24, 110, 10, 17
+    seat = jitter(random_colour(rng, saturation=(0.2, 0.9), value=(0.15, 0.6)), rng, 10)
+    palette = np.array(CLOTHES_BGR + [team_bgr[0], team_bgr[1]] * 2, np.float32)
+    clothes = palette[rng.integers(len(palette), size=(rows, cols))]
+    clothes += rng.normal(0, 18, clothes.shape).astype(np.float32)
+    skins = np.array(SKINS_BGR, np.float32)[rng.integers(len(SKINS_BGR), size=(rows, cols))]
+    occupied = (rng.uniform(size=(rows, cols)) < rng.uniform(0.45, 0.95)).astype(np.float32)
+    yy, xx = np.mgrid[0:th, 0:tw]
+    head = (((xx - 4.5) ** 2 + (yy - 4.0) ** 2) < 7.0).astype(np.float32)
+    body = ((np.abs(xx - 4.5) < 4.0) & (yy >= 6) & (yy < 15)).astype(np.float32)
+    jitter_x = rng.integers(-1, 2, size=(rows, cols))
+
+    def up(a):
+        return np.repeat(np.repeat(a, th, axis=0), tw, axis=1)
+
+    occ = up(occupied)[..., None]
+    head_a = np.tile(head, (rows, cols))[..., None] * occ
+    body_a = np.tile(body, (rows, cols))[..., None] * occ
+    img = np.empty((rows * th, cols * tw, 3), np.float32)
+    img[:] = seat
+    img[::th] *= 0.6  # row edges
+    img = img * (1 - body_a) + up(clothes) * body_a
+    img = img * (1 - head_a) + up(skins) * head_a
+    img = np.roll(img, int(jitter_x[0, 0]), axis=1)
+    return np.clip(img, 0, 255).astype(np.uint8)[::-1]  # row 0 = top of the stand
+
+
+def build_arena(rng: np.random.Generator, appearance: AppearanceConfig,
+                court: CourtSpec = FIBA) -> Arena:
+    """A random arena: floor, boards, stands, team colours."""
+    floor = build_floor(rng, appearance, court)
+    team = (random_colour(rng, value=(0.4, 1.0)), random_colour(rng, value=(0.4, 1.0)))
+    if rng.uniform() < 0.5:
+        team = ((235, 235, 235), team[1])
+    return Arena(
+        floor=floor,
+        board_texture=_board_texture(rng) if appearance.boards else None,
+        crowd_texture=_crowd_texture(rng, team) if appearance.stands else None,
+        board_far_cm=rng.uniform(150, 350),
+        board_end_cm=rng.uniform(200, 450),
+        board_height_cm=rng.uniform(80, 100),
+        stand_gap_cm=rng.uniform(100, 300),
+        stand_slope_deg=rng.uniform(25, 38),
+        stand_depth_cm=rng.uniform(1200, 2500),
+        wall_bgr=jitter((45, 40, 40), rng, 25),
+        background_bgr=jitter((30, 30, 35), rng, 20),
+        team_bgr=team,
+        backboards=appearance.backboards,
+        support_bgr=jitter((rng.choice([30, 200]),) * 3, rng, 25),
+        court=court,
+    )
+
+
+# ---------------------------------------------------------------- surroundings
+def draw_surroundings(target: Target, arena: Arena) -> None:
+    """Stands (far, left, right) then boards, back to front."""
+    L, W = arena.court.length_cm, arena.court.width_cm
+    yb, xb = -arena.board_far_cm, arena.board_end_cm
+    h = arena.board_height_cm
+    if arena.crowd_texture is not None:
+        slope = np.deg2rad(arena.stand_slope_deg)
+        d = arena.stand_depth_cm
+        gap = arena.stand_gap_cm
+        run, rise = d * np.cos(slope), d * np.sin(slope)
+        y0, xl, xr = yb - gap, -xb - gap, L + xb + gap
+        tex = arena.crowd_texture
+        # far stand over the whole far side, end stands from the far stand to the near side
+        warp_plane(target, tex, [xl - run, y0, -h], [xr - xl + 2 * run, 0, 0],
+                   [0, -run, -rise])
+        for x_edge, sign in ((xl, -1), (xr, 1)):
+            warp_plane(target, tex, [x_edge, y0, -h], [0, W + 2500, 0], [sign * run, 0, -rise])
+        top = -h - rise
+        wall = np.array([[xl - run, y0 - run, top], [xr + run, y0 - run, top],
+                         [xr + run, y0 - run, top - 2500], [xl - run, y0 - run, top - 2500]])
+        fill_polygon(target, wall, arena.wall_bgr)
+        # the front faces of the stands under the first row
+        for face in (np.array([[xl, y0, 0], [xr, y0, 0], [xr, y0, -h], [xl, y0, -h]]),
+                     np.array([[xl, y0, 0], [xl, W + 2500, 0], [xl, W + 2500, -h], [xl, y0, -h]]),
+                     np.array([[xr, y0, 0], [xr, W + 2500, 0], [xr, W + 2500, -h], [xr, y0, -h]])):
+            fill_polygon(target, face, arena.wall_bgr)
+    if arena.board_texture is not None:
+        tex = arena.board_texture
+        warp_plane(target, tex, [-xb, yb, -h], [L + 2 * xb, 0, 0], [0, 0, h])
+        # end boards read left to right from inside the court
+        warp_plane(target, tex[:, :700], [-xb, W + 300, -h], [0, yb - W - 300, 0], [0, 0, h])
+        warp_plane(target, tex[:, 700:1400], [L + xb, yb, -h], [0, W + 300 - yb, 0], [0, 0, h])
+
+
+# ---------------------------------------------------------------- players
+@dataclass
+class Player:
+    foot_cm: np.ndarray  # (2,) floor position
+    height_cm: float
+    jersey_bgr: tuple
+    skin_bgr: tuple
+    shoe_bgr: tuple
+    stride_cm: float  # feet apart
+    arm_spread: float
+
+
+def sample_players(rng: np.random.Generator, arena: Arena, max_players: int) -> list[Player]:
+    """0–``max_players`` players, crowded around one half of the court."""
+    L, W = arena.court.length_cm, arena.court.width_cm
+    n = int(rng.integers(0, max_players + 1))
+    centre_x = rng.uniform(0.15, 0.85) * L
+    players = []
+    for i in range(n):
+        x = float(np.clip(rng.normal(centre_x, 500), -100, L + 100))
+        y = float(rng.uniform(-80, W + 80))
+        referee = i == n - 1 and n > 4
+        jersey = (60, 60, 60) if referee else arena.team_bgr[i % 2]
+        players.append(Player(np.array([x, y]), rng.uniform(180, 215), jitter(jersey, rng, 12),
+                              SKINS_BGR[rng.integers(len(SKINS_BGR))],
+                              jitter((25, 25, 25) if rng.uniform() < 0.6 else (230, 230, 230), rng),
+                              rng.uniform(10, 45), rng.uniform(0, 1)))
+    return players
+
+
+def _quad(a, b, half_a, half_b, side) -> np.ndarray:
+    """A vertical-ish quad between 3-D points a (top) and b (bottom) of given half widths."""
+    return np.array([a - side * half_a, a + side * half_a, b + side * half_b, b - side * half_b])
+
+
+def draw_player(target: Target, p: Player) -> None:
+    """A standing figure in the plane facing the camera; shadow first, then body parts."""
+    C = target.camera.C
+    to_cam = np.array([C[0] - p.foot_cm[0], C[1] - p.foot_cm[1], 0.0])
+    to_cam /= np.linalg.norm(to_cam) + 1e-9
+    side = np.array([-to_cam[1], to_cam[0], 0.0])
+    s = p.height_cm / 200.0
+    base = np.array([p.foot_cm[0], p.foot_cm[1], 0.0])
+    up = np.array([0, 0, -1.0]) * s
+
+    t = np.linspace(0, 2 * np.pi, 16)
+    shadow = base + np.stack([45 * s * np.cos(t), 25 * s * np.sin(t) + 10, 0 * t], 1)
+    fill_polygon(target, shadow, (10, 10, 10), alpha=0.35, occludes=False)
+
+    hip = base + 100 * up
+    polys, colours = [], []
+
+    def add(poly, colour):
+        polys.append(poly)
+        colours.append(colour)
+
+    for k in (-1, 1):
+        foot = base + side * k * p.stride_cm / 2
+        knee = base + 50 * up + side * k * p.stride_cm / 4
+        add(_quad(hip + side * k * 10 * s, knee, 9 * s, 7 * s, side), p.skin_bgr)
+        add(_quad(knee, foot, 7 * s, 6 * s, side), p.skin_bgr)
+        add(_quad(foot + 6 * up, foot, 8 * s, 9 * s, side), p.shoe_bgr)
+    add(_quad(hip + 5 * up, hip - 28 * up, 22 * s, 24 * s, side), p.jersey_bgr)
+    shoulder = base + 152 * up
+    add(_quad(shoulder, hip, 23 * s, 20 * s, side), p.jersey_bgr)
+    for k in (-1, 1):
+        top = shoulder + side * k * 21 * s
+        hand = base + 88 * up + side * k * (25 + 25 * p.arm_spread) * s
+        add(_quad(top, hand, 6 * s, 5 * s, side), p.skin_bgr)
+    add(_quad(shoulder + 10 * up, shoulder, 5 * s, 5 * s, side), p.skin_bgr)
+    head_c = base + 173 * up
+    add(head_c + np.stack([11 * s * np.cos(t), 0 * t, 13 * s * np.sin(t)], 1) @ np.stack(
+        [side, [0, 1.0, 0], [0, 0, 1.0]]), p.skin_bgr)
+    fill_polygons(target, polys, colours)
+
+
+def draw_backboard(target: Target, arena: Arena, left: bool) -> None:
+    """Support, glass board with frame and target box, rim and net."""
+    court = arena.court
+    name = "left" if left else "right"
+    board = backboards_cm(court)[f"backboard_{name}"][:4]
+    rim = rims_cm(court)[f"rim_{name}"]
+    x_board = board[0, 0]
+    back = -1 if left else 1
+    y = court.width_cm / 2
+    pole_x = (-130.0 if left else court.length_cm + 130.0)
+    # the stanchion: padded base, pole, arm to the board
+    base = np.array([[pole_x - 40 * back, y - 45, 0], [pole_x + 30 * back, y - 45, 0],
+                     [pole_x + 30 * back, y - 45, -90], [pole_x - 40 * back, y - 45, -90]])
+    fill_polygon(target, base + [0, 90, 0], tuple(min(255, int(c) + 30) for c in arena.support_bgr))
+    fill_polygon(target, base, arena.support_bgr)
+    draw_polyline(target, np.array([[pole_x, y, -100], [pole_x, y, -330]]),
+                  arena.support_bgr, 14)
+    draw_polyline(target, np.array([[pole_x, y, -330], [x_board + 10 * back, y, -330]]),
+                  arena.support_bgr, 10)
+    fill_polygon(target, board, (225, 225, 225), alpha=0.35)
+    draw_polyline(target, np.vstack([board, board[:1]]), (240, 240, 240), 5)
+    z0 = board[0, 2]
+    box = np.array([[x_board, y - 29.5, z0 - 15], [x_board, y + 29.5, z0 - 15],
+                    [x_board, y + 29.5, z0 - 60], [x_board, y - 29.5, z0 - 60]])
+    draw_polyline(target, np.vstack([box, box[:1]]), (245, 245, 245), 5)
+    # net: lines from the ring down to a narrower ring
+    centre = rim.mean(axis=0)
+    low = centre + (rim - centre) * 0.6 + [0, 0, 40]
+    net = [np.array([rim[i], low[i]]) for i in range(0, len(rim) - 1, 4)]
+    draw_polylines(target, net + [low], (235, 235, 235), 1.5)
+    draw_polyline(target, rim, (30, 90, 230), 2.5, min_px=1)
+
+
+def draw_scene_objects(target: Target, arena: Arena, players: list[Player]) -> None:
+    """Backboards and players, far to near (depth along the optical axis)."""
+    items = []
+    cam = target.camera
+    if arena.backboards:
+        for left, x in ((True, 0.0), (False, arena.court.length_cm)):
+            items.append((float(cam.R[2] @ np.array([x, arena.court.width_cm / 2, -300]) + cam.T[2]),
+                          lambda left=left: draw_backboard(target, arena, left)))
+    for p in players:
+        depth = float(cam.R[2] @ np.array([p.foot_cm[0], p.foot_cm[1], -100]) + cam.T[2])
+        items.append((depth, lambda p=p: draw_player(target, p)))
+    for _, draw in sorted(items, key=lambda it: -it[0]):
+        draw()
