@@ -1,0 +1,180 @@
+"""``kalicalib predict`` / ``export``: batch registration into a folder, ONNX export."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kalicalib.challenge import write_ground_truth
+from kalicalib.cli import main
+from kalicalib.court import PAPER_GRID
+from kalicalib.demo import broadcast_camera, render_blank_court
+from kalicalib.images import write_image
+from kalicalib.predict import collect_inputs, predict, unique_stems
+from kalicalib.registration import Registrar, mean_camera
+from kalicalib.targets import frame_targets
+
+FRAME_SIZE = (192, 108)
+INPUT_SIZE = [128, 64]
+CORRUPT = (3, 10)
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory) -> Path:
+    """A real KaliCalibNet, tiny and untrained, saved as a release file."""
+    torch = pytest.importorskip("torch")
+    from kalicalib.model import KaliCalibNet, NetConfig, save_release
+
+    torch.manual_seed(0)
+    model = KaliCalibNet(NetConfig(width=8, nonlocal_stages=(4,)))
+    meta = {"net": model.config.as_dict(), "grid": {}, "input_size": INPUT_SIZE}
+    path = tmp_path_factory.mktemp("weights") / "tiny.pt"
+    save_release(model, meta, path, fp16=False)
+    return path
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory) -> Path:
+    """12 frames 0.png … 11.png; 3.png holds garbage and 10.png is empty."""
+    folder = tmp_path_factory.mktemp("frames")
+    camera = broadcast_camera(FRAME_SIZE)
+    for i in range(12):
+        path = folder / f"{i}.png"
+        if i == CORRUPT[0]:
+            path.write_bytes(b"definitely not a PNG")
+        elif i == CORRUPT[1]:
+            path.write_bytes(b"")
+        else:
+            image = render_blank_court(camera, FRAME_SIZE)
+            write_image(path, np.clip(image.astype(int) + 7 * i, 0, 255).astype(np.uint8))
+    return folder
+
+
+def _run(capsys, *argv) -> tuple[int, str, str]:
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_predict_folder_with_corrupt_frames_then_evaluate_then_rerun(
+        tiny_checkpoint, frames, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc, stdout, stderr = _run(capsys, "predict", frames, "--weights", tiny_checkpoint,
+                              "--out", out, "--overlay", "--batch-size", 5, "--quiet")
+    assert rc == 0
+    assert "12 images" in stdout and "2 errors" in stdout
+    assert "3.png" in stderr and "10.png" in stderr
+    entries = json.loads((out / "predictions.json").read_text())
+    assert len(entries) == 12
+    for i, entry in enumerate(entries):
+        record = json.loads((out / f"{i}.json").read_text())
+        assert record["input"] == str(frames / f"{i}.png")  # natural order: 10 after 9
+        if i in CORRUPT:
+            assert entry["status"] == "error" and "P" not in entry
+            assert record["status"] == "error" and "image" in record["error"]
+            assert not (out / f"{i}.png").exists()
+        else:
+            assert entry["status"] in ("ok", "fallback") and len(entry["P"]) == 12
+            assert record["camera"]["P"] == entry["P"]
+            assert (out / f"{i}.png").stat().st_size > 0
+
+    gt = tmp_path / "gt.json"
+    write_ground_truth(gt, [mean_camera(FRAME_SIZE)] * 12, size=FRAME_SIZE)
+    rc, stdout, _ = _run(capsys, "evaluate", out / "predictions.json", gt, "--json")
+    assert rc == 0
+    summary = json.loads(stdout)
+    assert summary["n"] == 12 and summary["missing"] == 2
+
+    before = (out / "0.json").stat().st_mtime_ns
+    rc, stdout, _ = _run(capsys, "predict", frames, "--weights", tiny_checkpoint,
+                         "--out", out, "--overlay", "--quiet")
+    assert rc == 0 and "10 already done" in stdout and "2 errors" in stdout
+    assert (out / "0.json").stat().st_mtime_ns == before
+    assert json.loads((out / "predictions.json").read_text()) == entries
+
+
+class _OracleNetwork:
+    """Stand-in network: logits whose softmax is the disk targets of a known camera."""
+
+    def __init__(self, camera):
+        self.camera = camera
+
+    def __call__(self, batch):
+        target = frame_targets(self.camera, PAPER_GRID, (batch.shape[3], batch.shape[2]))["target"]
+        return np.repeat(20.0 * target[None], len(batch), axis=0)
+
+
+def test_predict_output_scores_under_3_cm_with_exact_heatmaps(tmp_path, capsys):
+    size = (480, 272)
+    camera = broadcast_camera(size)
+    folder = tmp_path / "frames"
+    for name in ("b.png", "a.png", "c.jpg"):
+        write_image(folder / name, render_blank_court(camera, size))
+    registrar = Registrar(_OracleNetwork(camera), PAPER_GRID, size)
+    summary = predict([str(folder / "*.*")], tmp_path / "out", registrar=registrar,
+                      progress=False)
+    assert (summary.n, summary.ok, summary.error) == (3, 3, 0)
+    inputs = [json.loads((tmp_path / "out" / f"{s}.json").read_text())["input"]
+              for s in ("a", "b", "c")]
+    assert [Path(p).name for p in inputs] == ["a.png", "b.png", "c.jpg"]
+    gt = tmp_path / "gt.json"
+    write_ground_truth(gt, [camera] * 3, size=size)
+    rc, stdout, _ = _run(capsys, "evaluate", tmp_path / "out" / "predictions.json", gt, "--json")
+    assert rc == 0 and json.loads(stdout)["mse_cm"] < 3.0
+
+
+def test_export_onnx_matches_eager_and_predicts_the_same(tiny_checkpoint, frames, tmp_path,
+                                                         capsys):
+    onnx_path = tmp_path / "tiny.onnx"
+    rc, stdout, _ = _run(capsys, "export", "--weights", tiny_checkpoint, "--onnx", onnx_path)
+    assert rc == 0 and onnx_path.stat().st_size > 0
+    diff = float(re.search(r"max abs diff vs eager: (\S+)", stdout).group(1))
+    assert diff < 1e-4
+
+    eager = Registrar.from_checkpoint(tiny_checkpoint)
+    onnx = Registrar.from_checkpoint(onnx_path)
+    assert onnx.input_size == eager.input_size == tuple(INPUT_SIZE)
+    images = [np.random.default_rng(i).integers(0, 256, (108, 192, 3), np.uint8)
+              for i in range(3)]
+    x = eager.preprocess(images)
+    np.testing.assert_allclose(onnx.network(x), eager.network(x), atol=1e-4)
+
+    out = tmp_path / "out"
+    rc, _, _ = _run(capsys, "predict", frames / "0.png", frames / "1.png", "--weights",
+                    onnx_path, "--backend", "onnx", "--out", out, "--quiet")
+    assert rc == 0
+    assert len(json.loads((out / "predictions.json").read_text())) == 2
+
+
+def test_bad_inputs_are_one_line_errors(tiny_checkpoint, frames, tmp_path, capsys):
+    rc, _, err = _run(capsys, "predict", tmp_path / "nothing*.png", "--weights",
+                      tiny_checkpoint, "--out", tmp_path / "o")
+    assert rc == 2 and "matches no files" in err and len(err.strip().splitlines()) == 1
+    rc, _, err = _run(capsys, "predict", frames, "--weights", tmp_path / "missing.pt",
+                      "--out", tmp_path / "o")
+    assert rc == 2 and "weights not found" in err
+    rc, _, err = _run(capsys, "predict", frames, "--weights", tiny_checkpoint, "--backend",
+                      "onnx", "--out", tmp_path / "o")
+    assert rc == 2 and "needs an .onnx file" in err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"junk")
+    rc, _, err = _run(capsys, "export", "--weights", bad, "--onnx", tmp_path / "x.onnx")
+    assert rc == 2 and "bad.pt" in err and not (tmp_path / "x.onnx").exists()
+    (tmp_path / "empty").mkdir()
+    rc, _, err = _run(capsys, "predict", tmp_path / "empty", "--weights", tiny_checkpoint,
+                      "--out", tmp_path / "o")
+    assert rc == 2 and "holds no images" in err
+
+
+def test_inputs_expand_in_natural_order_with_unique_stems(tmp_path):
+    for name in ("10.png", "2.png", "1.png", "notes.txt"):
+        (tmp_path / name).write_bytes(b"x")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "1.png").write_bytes(b"x")
+    paths = collect_inputs([str(tmp_path), str(tmp_path / "sub" / "*.png"), "missing.png"])
+    assert [p.name for p in paths] == ["1.png", "2.png", "10.png", "1.png", "missing.png"]
+    assert unique_stems(paths) == ["1", "2", "10", "1-2", "missing"]
