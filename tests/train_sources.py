@@ -27,6 +27,7 @@ class BlankCourtFrames:
                  thickness: int = 1):
         self.n, self.size, self.seed, self.thickness = n, tuple(size), seed, thickness
         self.epoch = 0
+        self._cache: dict[int, Frame] = {}  # frames are pure functions of (seed, index)
 
     def __len__(self) -> int:
         return self.n
@@ -40,7 +41,11 @@ class BlankCourtFrames:
     def __getitem__(self, index: int) -> Frame:
         if not 0 <= index < self.n:
             raise IndexError(index)
+        if index in self._cache:
+            frame = self._cache[index]
+            return Frame(frame.image.copy(), frame.camera, frame.key)
         camera = self.camera(index)
         image = draw_court(render_blank_court(camera, self.size), camera,
                            thickness=self.thickness)
-        return Frame(image=image, camera=camera, key=f"blank-{self.seed}-{index}")
+        self._cache[index] = Frame(image=image, camera=camera, key=f"blank-{self.seed}-{index}")
+        return self[index]
