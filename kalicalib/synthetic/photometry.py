@@ -77,7 +77,7 @@ def apply_photometry(image: np.ndarray, rng: np.random.Generator,
     fields = gain_and_offset(rng, (w, h), appearance)
     blur = 0
     if appearance.motion_blur and rng.uniform() < 0.3:
-        blur = int(rng.integers(2, 8))
+        blur = max(2, int(round(rng.uniform(2, 7) * w / 960)))  # the same smear at any size
         image = cv2.blur(image, (blur, 1 + int(rng.uniform() < 0.3)))
     if fields is not None:
         gain3, add3 = fields
