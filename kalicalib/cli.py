@@ -173,6 +173,36 @@ def _cmd_render(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    from .train import run_from_args
+
+    result = run_from_args(args.config, args.out, args.data, args.synthetic, args.resume,
+                           args.epochs, args.pretrained, args.device, not args.quiet)
+    best = result.best_val_mse_cm
+    print(f"trained {result.epochs_done} epochs into {args.out}/ (best val "
+          f"{best:.2f} cm)" if best < float("inf") else
+          f"trained {result.epochs_done} epochs into {args.out}/")
+    return 0
+
+
+def _cmd_ablate(args) -> int:
+    from pathlib import Path
+
+    from .ablate import default_configs, load_rows, run_ablation
+    from .train import make_sources
+
+    overrides = {"optim": {"epochs": args.epochs}} if args.epochs else None
+    paths = [Path(p) for p in args.configs] if args.configs else default_configs()
+    rows = load_rows(paths, Path(args.base) if args.base else None, overrides)
+    split = "real val split (folds B)" if args.data else "synthetic val frames"
+    table = run_ablation(rows, args.out, lambda cfg: make_sources(cfg, args.data, args.synthetic),
+                         split, progress=not args.quiet, resume=args.resume)
+    failed = [r.name for r in rows if r.error]
+    print(table.read_text(), end="")
+    print(f"table written to {table}" + (f" ({len(failed)} runs failed: {failed})" if failed else ""))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kalicalib",
@@ -248,6 +278,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-distortion", action="store_true", help="no radial lens distortion")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("train", help="train the network (resume, DDP via torchrun, AMP)")
+    p.add_argument("--config", required=True, help="training config YAML (e.g. configs/paper.yaml)")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", metavar="ROOT", help="the Kaggle basketball-instants-dataset folder")
+    src.add_argument("--synthetic", action="store_true", help="synthetic frames (config data.synthetic)")
+    p.add_argument("--resume", action="store_true", help="continue RUN_DIR/last.pt exactly")
+    p.add_argument("--epochs", type=int, help="override optim.epochs")
+    p.add_argument("--pretrained", metavar="PATH|imagenet|none", help="override net.pretrained")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("ablate", help="rerun the paper's ablation table (Markdown)")
+    p.add_argument("--out", required=True, help="folder for the runs and ablation.md")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", metavar="ROOT", help="the Kaggle basketball-instants-dataset folder")
+    src.add_argument("--synthetic", action="store_true", help="synthetic frames")
+    p.add_argument("--configs", nargs="+", metavar="CFG",
+                   help="row configs (default configs/paper.yaml + configs/ablation/*.yaml)")
+    p.add_argument("--base", metavar="CFG", help="replace each row's base: config (e.g. a small CPU one)")
+    p.add_argument("--epochs", type=int, help="override optim.epochs for every row")
+    p.add_argument("--resume", action="store_true", help="continue unfinished runs")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_ablate)
 
     return parser
 

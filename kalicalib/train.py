@@ -614,13 +614,55 @@ def make_sources(config: TrainConfig, data_root=None, synthetic: bool = False):
     return _synthetic_sources(config)
 
 
+SYNTHETIC_KEYS = {"train_frames": 480, "val_frames": 164, "size": None, "arena_pool": 16,
+                  "poses": None, "val_poses": None}
+
+
 def _synthetic_sources(config: TrainConfig):
-    try:
-        from .synthetic import synthetic_sources
-    except ImportError as exc:
-        raise InputError(f"--synthetic: the synthetic engine is not available ({exc})") from None
-    return synthetic_sources(dict(config.data.get("synthetic", {})), seed=config.seed)
+    """Synthetic train/val frames (``data.synthetic``: train_frames, val_frames, size,
+    arena_pool, poses / val_poses = a challenge-format pose JSON, or null for the built-in
+    pose sampler).
+    Train frames change every epoch; the val frames stay those of epoch 0, seeded apart."""
+    from .synthetic import PosePool, SyntheticFrames
+
+    opts = dict(config.data.get("synthetic") or {})
+    unknown = sorted(set(opts) - set(SYNTHETIC_KEYS))
+    if unknown:
+        raise InputError(f"config data.synthetic: unknown keys {unknown} "
+                         f"(known: {sorted(SYNTHETIC_KEYS)})")
+    opts = {**SYNTHETIC_KEYS, **opts}
+    size = tuple(opts["size"] or config.input_size)
+    val_seed = config.seed + 1_000_003
+
+    def pool(path, seed):
+        return PosePool.from_file(path, size=size, seed=seed) if path else None
+
+    common = dict(size=size, arena_pool=int(opts["arena_pool"]))
+    train = SyntheticFrames(int(opts["train_frames"]), seed=config.seed,
+                            poses=pool(opts["poses"], config.seed), **common)
+    val = None
+    if int(opts["val_frames"]) > 0:
+        val = SyntheticFrames(int(opts["val_frames"]), seed=val_seed,
+                              poses=pool(opts["val_poses"], val_seed), **common)
+    return train, val
 
 
 __all__ = ["train", "evaluate", "make_sources", "mean_camera_entry", "TrainResult",
            "plot_curves"]
+
+
+def run_from_args(config_path, out_dir, data_root=None, synthetic: bool = False,
+                  resume: bool = False, epochs: int | None = None, pretrained: str | None = None,
+                  device: str | None = None, progress: bool = True) -> TrainResult:
+    """What ``kalicalib train`` does: config (+ overrides) → sources → :func:`train`."""
+    from .train_config import load_config
+
+    overrides: dict = {}
+    if epochs is not None:
+        overrides["optim"] = {"epochs": int(epochs)}
+    if pretrained is not None:
+        overrides["net"] = {"pretrained": None if pretrained == "none" else pretrained}
+    config = load_config(config_path, None, overrides)
+    train_source, val_source = make_sources(config, data_root, synthetic)
+    return train(config, out_dir, train_source, val_source, resume=resume, progress=progress,
+                 device=device)
