@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -46,6 +47,7 @@ def main() -> None:
         "p95_ms": float(1000 * np.percentile(times, 95)),
         "target_frames_per_s": 25.0,
         "machine": platform.processor() or platform.machine(),
+        "load_average_1min": os.getloadavg()[0],  # other jobs on the machine slow it down
     }
     print(f"{w}x{h}: {result['frames_per_s']:.1f} frames/s on one core "
           f"(median {result['median_ms']:.1f} ms, p95 {result['p95_ms']:.1f} ms)")

@@ -116,9 +116,11 @@ def _tint(gain: np.ndarray, bgr) -> np.ndarray:
 
 
 def _painted(rng, h, w, base_bgr) -> np.ndarray:
+    """A painted surface with faint low-frequency unevenness (built at 1/4, resized)."""
     small = rng.normal(0.0, 0.025, (max(2, h // 30), max(2, w // 30))).astype(np.float32)
-    gain = 1.0 + cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-    return _tint(gain, base_bgr)
+    quarter = (max(2, w // 4), max(2, h // 4))
+    gain = 1.0 + cv2.resize(small, quarter, interpolation=cv2.INTER_LINEAR)
+    return cv2.resize(_tint(gain, base_bgr), (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 def _contrasting_line_colour(rng, surfaces: list[tuple]) -> tuple:

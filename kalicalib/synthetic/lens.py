@@ -1,7 +1,7 @@
 """Radial lens distortion of a rendered pinhole image, exact to the camera's ``kc``.
 
 For every output (distorted) pixel the source pinhole pixel is ``undistort(p)``; it is
-computed with ``cv2.undistortPoints`` on a coarse grid (every 4 px) and interpolated
+computed with ``cv2.undistortPoints`` on a coarse grid (every 8 px) and interpolated
 bilinearly (``cv2.resize``), which is smooth to well below a pixel. The pinhole image is rendered on a canvas
 that covers the whole source region, so barrel distortion does not bring in black borders.
 """
@@ -13,7 +13,7 @@ import numpy as np
 
 from ..camera import Camera
 
-_STEP = 4
+_STEP = 8
 _MAX_CANVAS_FACTOR = 3.0
 
 

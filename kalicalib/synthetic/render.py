@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -43,17 +42,12 @@ class RenderResult:
     info: dict = field(default_factory=dict)
 
 
-@lru_cache(maxsize=16)
-def _cached_background(size: tuple[int, int], bgr: tuple) -> np.ndarray:
-    w, h = size
-    top = np.asarray(bgr, np.float32) * 0.6
-    ramp = np.stack([top, np.asarray(bgr, np.float32)])[:, None, :]
-    return cv2.resize(ramp, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.uint8)
-
-
 def _background(size: tuple[int, int], bgr) -> np.ndarray:
     """A dark vertical gradient: what shows where nothing else is drawn."""
-    return _cached_background(tuple(size), tuple(int(c) for c in bgr)).copy()
+    w, h = size
+    t = np.linspace(0.6, 1.0, h, dtype=np.float32)[:, None]
+    column = (t * np.asarray(bgr, np.float32)).astype(np.uint8)
+    return np.ascontiguousarray(np.broadcast_to(column[:, None, :], (h, w, 3)))
 
 
 def _floor_level(camera: Camera, floor: FloorTexture) -> FloorTexture:
@@ -125,7 +119,7 @@ class SyntheticRenderer:
     def __init__(self, seed: int = 0, size: tuple[int, int] = (960, 540),
                  poses: PosePool | PoseSampler | None = None,
                  appearance: AppearanceConfig = AppearanceConfig(),
-                 frames_per_arena: int = 16, arena_pool: int | None = None,
+                 frames_per_arena: int = 32, arena_pool: int | None = None,
                  cache_size: int = 8, court: CourtSpec = FIBA):
         self.seed, self.size, self.appearance, self.court = int(seed), tuple(size), appearance, court
         lens = appearance.lens_distortion_probability if appearance.lens_distortion else 0.0

@@ -71,23 +71,19 @@ def _crowd_texture(rng: np.random.Generator, team_bgr) -> np.ndarray:
     skins = np.array(SKINS_BGR, np.float32)[rng.integers(len(SKINS_BGR), size=(rows, cols))]
     occupied = (rng.uniform(size=(rows, cols)) < rng.uniform(0.45, 0.95)).astype(np.float32)
     yy, xx = np.mgrid[0:th, 0:tw]
-    head = (((xx - 4.5) ** 2 + (yy - 4.0) ** 2) < 7.0).astype(np.float32)
-    body = ((np.abs(xx - 4.5) < 4.0) & (yy >= 6) & (yy < 15)).astype(np.float32)
-    jitter_x = rng.integers(-1, 2, size=(rows, cols))
+    head = (((xx - 4.5) ** 2 + (yy - 4.0) ** 2) < 7.0).astype(np.uint8)
+    body = ((np.abs(xx - 4.5) < 4.0) & (yy >= 6) & (yy < 15)).astype(np.uint8)
 
     def up(a):
         return np.repeat(np.repeat(a, th, axis=0), tw, axis=1)
 
-    occ = up(occupied)[..., None]
-    head_a = np.tile(head, (rows, cols))[..., None] * occ
-    body_a = np.tile(body, (rows, cols))[..., None] * occ
-    img = np.empty((rows * th, cols * tw, 3), np.float32)
+    occ = up(occupied.astype(np.uint8))
+    img = np.empty((rows * th, cols * tw, 3), np.uint8)
     img[:] = seat
-    img[::th] *= 0.6  # row edges
-    img = img * (1 - body_a) + up(clothes) * body_a
-    img = img * (1 - head_a) + up(skins) * head_a
-    img = np.roll(img, int(jitter_x[0, 0]), axis=1)
-    return np.clip(img, 0, 255).astype(np.uint8)[::-1]  # row 0 = top of the stand
+    img[::th] = (np.asarray(seat) * 0.6).astype(np.uint8)  # row edges
+    cv2.copyTo(up(np.clip(clothes, 0, 255).astype(np.uint8)), np.tile(body, (rows, cols)) * occ, img)
+    cv2.copyTo(up(skins.astype(np.uint8)), np.tile(head, (rows, cols)) * occ, img)
+    return np.ascontiguousarray(img[::-1])  # row 0 = top of the stand
 
 
 def build_arena(rng: np.random.Generator, appearance: AppearanceConfig,
