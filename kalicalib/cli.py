@@ -174,11 +174,15 @@ def _cmd_render(args) -> int:
 
 
 def _cmd_train(args) -> int:
+    import os
+
     from .train import run_from_args
 
     result = run_from_args(args.config, args.out, args.data, args.synthetic, args.resume,
                            args.epochs, args.pretrained, args.device, not args.quiet)
     best = result.best_val_mse_cm
+    if int(os.environ.get("RANK", "0")) != 0:  # torchrun: rank 0 reports
+        return 0
     print(f"trained {result.epochs_done} epochs into {args.out}/ (best val "
           f"{best:.2f} cm)" if best < float("inf") else
           f"trained {result.epochs_done} epochs into {args.out}/")

@@ -481,14 +481,13 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
             model.train()
             t0, loss_sum, n_steps = time.perf_counter(), torch.zeros((), device=dev), 0
             for batch in loader:
-                t_step = time.perf_counter()
                 loss = _train_step(model, batch, criterion, optimizer, scaler, config, dev, dtype,
                                    channels_last)
-                loss_sum += loss.detach()
+                loss_sum += loss
                 n_steps += 1
                 step += 1
                 if bar is not None:
-                    rate = imgs_per_step / max(time.perf_counter() - t_step, 1e-9)
+                    rate = n_steps * imgs_per_step / max(time.perf_counter() - t0, 1e-9)
                     bar.set_postfix(epoch=epoch + 1, loss=f"{float(loss):.4g}",
                                     lr=f"{optimizer.param_groups[0]['lr']:.1e}",
                                     img_s=f"{rate:.1f}", refresh=False)
@@ -546,7 +545,7 @@ def _train_step(model, batch, criterion, optimizer, scaler, config, dev, dtype,
         torch.nn.utils.clip_grad_norm_(model.parameters(), config.optim.grad_clip_norm)
     scaler.step(optimizer)
     scaler.update()
-    return loss
+    return loss.detach()
 
 
 def _finish(out_dir: Path, model, history: list[dict], meta: dict) -> None:
