@@ -1,7 +1,8 @@
 """Which appearance groups the renderer uses, and shared colour helpers.
 
-Each flag switches one group off without changing the random numbers of the others (every
-group draws from its own seeded stream).
+Each flag switches one group off. Poses, arenas, players and per-frame photometry draw
+from separate seeded streams, so e.g. switching players off leaves poses and arenas as they
+were; flags inside one stream (say ``floor_logos``) may change that stream's later choices.
 """
 
 from __future__ import annotations

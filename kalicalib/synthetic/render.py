@@ -113,7 +113,9 @@ class SyntheticRenderer:
     instant see the same arena and players. Arenas are cached: with ``arena_pool`` None,
     consecutive blocks of ``frames_per_arena`` frames share one (fast for sequential
     rendering); with ``arena_pool = n`` every instant picks one of ``n`` arenas per epoch
-    (fast under shuffled access, e.g. training).
+    (fast under shuffled access, e.g. training). With ``poses`` None the built-in
+    :class:`PoseSampler` is used, with lens distortion as ``appearance`` says; a given
+    sampler or pool brings its own lens settings (``PoseConfig.lens_probability``).
     """
 
     def __init__(self, seed: int = 0, size: tuple[int, int] = (960, 540),
