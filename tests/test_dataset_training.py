@@ -179,3 +179,24 @@ def test_distorted_frames_get_distorted_targets():
     assert resized.has_distortion
     want, ok = project_keypoints(resized, PAPER_GRID, (488, 408))
     np.testing.assert_allclose(item["keypoints_px"][ok], want[ok], atol=1e-3)
+
+
+def test_synthetic_instants_through_the_real_pipeline(tmp_path):
+    """The synthetic engine's Kaggle-layout writer, read back by the real-data pipeline."""
+    instants = pytest.importorskip("kalicalib.synthetic.instants",
+                                   reason="the synthetic engine has no instants writer")
+    from kalicalib.synthetic import SyntheticRenderer
+
+    instants.write_instants(tmp_path, SyntheticRenderer(seed=3, size=INPUT), 2, progress=False)
+    raw = DeepSportDataset(tmp_path, "all")
+    assert len(raw) == 2 and len(DeepSportDataset(tmp_path, "train")) == 0  # outside the folds
+    frame = raw[0]
+    assert frame.camera.image_size == (frame.image.shape[1], frame.image.shape[0])
+    # a third of the 960×540 view size, so a third of the challenge's px/m keeps its field
+    views = ChallengeViews(raw, out_size=INPUT, fixed=True, px_per_m_range=(40 / 3, 40))
+    data = TrainingDataset(views, input_size=INPUT, augment=NO_AUGMENT)
+    for i in range(2):
+        s = data.sample(i)
+        assert s["visible"].sum() >= 4
+        drawn = s["target"][:-1].sum(axis=(1, 2)) > 0
+        np.testing.assert_array_equal(drawn, s["visible"])

@@ -188,7 +188,11 @@ def sample_figure(sample: dict, grid: KeypointGrid = PAPER_GRID,
                   stride: int = 4) -> np.ndarray:
     """A BGR figure of one :meth:`TrainingDataset.sample`: left, the augmented input with its
     target disks blended in and the keypoint labels; right, the target label map (each cell's
-    channel, background black) at heatmap resolution, enlarged ``stride`` times."""
+    channel, background black) at heatmap resolution, enlarged ``stride`` times.
+
+    ``docs/augmented_sample.png`` is ``kalicalib render --random 8 --seed 11 --write-instants
+    --out R`` then ``kalicalib dataset sample R/instants --split all --index 1 --out ...``.
+    """
     from ..overlay import draw_points
 
     image = cv2.cvtColor(sample["image_rgb"], cv2.COLOR_RGB2BGR)
