@@ -46,15 +46,20 @@ class AblationRow:
         return f"| {marks} | {value} |"
 
 
+PAPER_ORDER = ("no_color_jitter", "no_flip", "uniform_grid", "no_rims", "nie_et_al")
+
+
 def default_configs() -> list[Path]:
-    """The paper's rows: ``configs/paper.yaml`` then ``configs/ablation/*.yaml`` (sorted,
-    Nie et al. last) from a source checkout."""
+    """The paper's rows in Table 1's order: ``configs/paper.yaml``, then
+    ``configs/ablation/*.yaml`` (the paper's five first, any others after) from a source
+    checkout."""
     paper = CONFIG_DIR / "paper.yaml"
     if not paper.is_file():
         raise InputError(f"{CONFIG_DIR}: no bundled configs (not a source checkout); pass "
                          "--configs FILE ...")
-    rows = sorted((CONFIG_DIR / "ablation").glob("*.yaml"), key=lambda p: (p.stem == "nie_et_al",
-                                                                          p.stem))
+    order = {name: i for i, name in enumerate(PAPER_ORDER)}
+    rows = sorted((CONFIG_DIR / "ablation").glob("*.yaml"),
+                  key=lambda p: (order.get(p.stem, len(order)), p.stem))
     return [paper, *rows]
 
 
