@@ -21,6 +21,7 @@ from ..camera import Camera
 from ..challenge import write_json
 from ..images import write_image
 from .render import SyntheticRenderer
+from .scene import Ball
 
 INSTANTS_FILE = "basketball-instants-dataset.json"
 FIRST_TIMESTAMP_MS = 1_600_000_000_000
@@ -40,6 +41,9 @@ def _player_annotations(renderer: SyntheticRenderer, instant: int, epoch: int) -
     arena = renderer.arena(renderer.arena_key(instant, epoch))
     out = []
     for p in renderer.players(arena, instant, epoch):
+        if isinstance(p, Ball):
+            out.append({"type": "ball", "center": [float(v) for v in p.centre_cm]})
+            continue
         s = p.height_cm / 200.0
         x, y = (float(v) for v in p.foot_cm)
         out.append({"type": "player", "head": [x, y, -173 * s], "hips": [x, y, -100 * s],

@@ -24,7 +24,7 @@ from .floor import FloorTexture
 from .lens import distort, distortion_map, pinhole_canvas
 from .photometry import apply_photometry, draw_score_bar, jpeg
 from .poses import PoseConfig, PosePool, PoseSampler, View
-from .scene import Arena, Player, build_arena, draw_scene_objects, draw_surroundings, sample_players
+from .scene import Arena, build_arena, draw_scene_objects, draw_surroundings, sample_players
 from .seeding import stream_rng
 
 _FAR_CM = 12000.0  # the floor plane is drawn this far around the court
@@ -75,7 +75,7 @@ def draw_floor(target: Target, floor: FloorTexture) -> None:
                occludes=False, border=cv2.BORDER_REPLICATE)
 
 
-def render_frame(camera: Camera, arena: Arena, players: list[Player], rng: np.random.Generator,
+def render_frame(camera: Camera, arena: Arena, players: list, rng: np.random.Generator,
                  appearance: AppearanceConfig) -> RenderResult:
     """Render one frame of ``arena`` seen by ``camera`` (image_size required).
 
@@ -148,7 +148,8 @@ class SyntheticRenderer:
             self._cache.popitem(last=False)
         return arena
 
-    def players(self, arena: Arena, instant: int, epoch: int = 0) -> list[Player]:
+    def players(self, arena: Arena, instant: int, epoch: int = 0) -> list:
+        """The players (and ball) of ``instant``, shared by its two cameras."""
         if not self.appearance.players:
             return []
         rng = stream_rng(self.seed, "players", epoch, instant)

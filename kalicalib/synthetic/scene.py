@@ -157,24 +157,59 @@ class Player:
     shoe_bgr: tuple
     stride_cm: float  # feet apart
     arm_spread: float
+    hair_bgr: tuple = (20, 20, 25)
+    number: int = 0
+
+    @property
+    def anchor_cm(self) -> np.ndarray:
+        """The 3-D point whose depth orders drawing (the hips)."""
+        return np.array([self.foot_cm[0], self.foot_cm[1], -100.0])
+
+    def draw(self, target: Target) -> None:
+        draw_player(target, self)
 
 
-def sample_players(rng: np.random.Generator, arena: Arena, max_players: int) -> list[Player]:
-    """0–``max_players`` players, crowded around one half of the court."""
+@dataclass
+class Ball:
+    centre_cm: np.ndarray  # (3,) world point, z < 0 above the floor
+    radius_cm: float = 12.0
+
+    @property
+    def anchor_cm(self) -> np.ndarray:
+        return self.centre_cm
+
+    def draw(self, target: Target) -> None:
+        t = np.linspace(0, 2 * np.pi, 20)
+        cam = target.camera
+        right, down = cam.R[0], cam.R[1]  # a disc facing the camera
+        ring = self.centre_cm + self.radius_cm * (np.cos(t)[:, None] * right
+                                                  + np.sin(t)[:, None] * down)
+        fill_polygon(target, ring, (30, 110, 210))
+
+
+def sample_players(rng: np.random.Generator, arena: Arena, max_players: int
+                   ) -> list[Player | Ball]:
+    """0–``max_players`` players crowded around one half of the court, and often a ball."""
     L, W = arena.court.length_cm, arena.court.width_cm
     n = int(rng.integers(0, max_players + 1))
     centre_x = rng.uniform(0.15, 0.85) * L
-    players = []
+    items: list[Player | Ball] = []
     for i in range(n):
         x = float(np.clip(rng.normal(centre_x, 500), -100, L + 100))
         y = float(rng.uniform(-80, W + 80))
         referee = i == n - 1 and n > 4
         jersey = (60, 60, 60) if referee else arena.team_bgr[i % 2]
-        players.append(Player(np.array([x, y]), rng.uniform(180, 215), jitter(jersey, rng, 12),
-                              SKINS_BGR[rng.integers(len(SKINS_BGR))],
-                              jitter((25, 25, 25) if rng.uniform() < 0.6 else (230, 230, 230), rng),
-                              rng.uniform(10, 45), rng.uniform(0, 1)))
-    return players
+        items.append(Player(np.array([x, y]), rng.uniform(180, 215), jitter(jersey, rng, 12),
+                            SKINS_BGR[rng.integers(len(SKINS_BGR))],
+                            jitter((25, 25, 25) if rng.uniform() < 0.6 else (230, 230, 230), rng),
+                            rng.uniform(10, 45), rng.uniform(0, 1),
+                            jitter((20, 20, 25), rng, 15), int(rng.integers(0, 100))))
+    if n and rng.uniform() < 0.7:
+        holder = items[int(rng.integers(n))]
+        offset = rng.normal(0, 40, 2)
+        items.append(Ball(np.array([holder.foot_cm[0] + offset[0], holder.foot_cm[1] + offset[1],
+                                    -rng.uniform(15, 260)])))
+    return items
 
 
 def _quad(a, b, half_a, half_b, side) -> np.ndarray:
@@ -220,7 +255,29 @@ def draw_player(target: Target, p: Player) -> None:
     head_c = base + 173 * up
     add(head_c + np.stack([11 * s * np.cos(t), 0 * t, 13 * s * np.sin(t)], 1) @ np.stack(
         [side, [0, 1.0, 0], [0, 0, 1.0]]), p.skin_bgr)
+    hair = head_c + np.stack([12 * s * np.cos(t[:9] * 0 + np.linspace(0, np.pi, 9)), 0 * t[:9],
+                              -14 * s * np.sin(np.linspace(0, np.pi, 9))], 1) @ np.stack(
+        [side, [0, 1.0, 0], [0, 0, 1.0]])
+    add(hair, p.hair_bgr)
     fill_polygons(target, polys, colours)
+    _jersey_number(target, p, (shoulder + hip) / 2, shoulder, hip)
+
+
+def _jersey_number(target: Target, p: Player, centre, top, bottom) -> None:
+    """The player's number on the torso, where the torso is tall enough to read it."""
+    pts, ok = target.camera.without_distortion().world_to_image(np.array([centre, top, bottom]))
+    if not ok.all():
+        return
+    height = float(np.linalg.norm(pts[1] - pts[2]))
+    if height < 14:
+        return
+    scale = height / 60.0
+    text = str(p.number)
+    thick = max(1, int(round(scale * 2)))
+    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_DUPLEX, scale, thick)
+    ink = (20, 20, 20) if sum(p.jersey_bgr) > 400 else (240, 240, 240)
+    org = (int(round(pts[0, 0] - tw / 2)), int(round(pts[0, 1] + th / 2)))
+    cv2.putText(target.image, text, org, cv2.FONT_HERSHEY_DUPLEX, scale, ink, thick, cv2.LINE_AA)
 
 
 def draw_backboard(target: Target, arena: Arena, left: bool) -> None:
@@ -256,16 +313,16 @@ def draw_backboard(target: Target, arena: Arena, left: bool) -> None:
     draw_polyline(target, rim, (30, 90, 230), 2.5, min_px=1)
 
 
-def draw_scene_objects(target: Target, arena: Arena, players: list[Player]) -> None:
-    """Backboards and players, far to near (depth along the optical axis)."""
+def draw_scene_objects(target: Target, arena: Arena, players: list) -> None:
+    """Backboards, players and the ball, far to near (depth along the optical axis)."""
     items = []
     cam = target.camera
     if arena.backboards:
         for left, x in ((True, 0.0), (False, arena.court.length_cm)):
             items.append((float(cam.R[2] @ np.array([x, arena.court.width_cm / 2, -300]) + cam.T[2]),
                           lambda left=left: draw_backboard(target, arena, left)))
-    for p in players:
-        depth = float(cam.R[2] @ np.array([p.foot_cm[0], p.foot_cm[1], -100]) + cam.T[2])
-        items.append((depth, lambda p=p: draw_player(target, p)))
+    for item in players:
+        depth = float(cam.R[2] @ item.anchor_cm + cam.T[2])
+        items.append((depth, lambda item=item: item.draw(target)))
     for _, draw in sorted(items, key=lambda it: -it[0]):
         draw()
