@@ -85,3 +85,33 @@ def test_render_input_errors_are_one_line(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and message in err
     assert not (tmp_path / "o" / "ground_truth.json").exists()
+
+
+class _FailingPoses:
+    """A pose source whose second view cannot be made (as a degenerate pose would)."""
+
+    def __init__(self):
+        self.inner = PoseSampler(seed=4, size=(160, 96))
+
+    def view(self, index, epoch=0):
+        from kalicalib.errors import DegenerateGeometryError
+
+        if index == 1:
+            raise DegenerateGeometryError("pose 1: camera on the floor plane")
+        return self.inner.view(index, epoch)
+
+
+def test_a_failing_frame_is_recorded_and_the_rest_written(tmp_path):
+    from kalicalib.synthetic.job import render_dataset
+
+    renderer = SyntheticRenderer(seed=4, size=(160, 96), poses=_FailingPoses())
+    summary = render_dataset(tmp_path, renderer, 3, progress=False)
+    assert summary == {"frames": 2, "failures": 1, "out": str(tmp_path)}
+    failures = json.loads((tmp_path / "failures.json").read_text())
+    assert failures == [{"index": 1, "error": "pose 1: camera on the floor plane"}]
+    _, cameras = read_ground_truth(tmp_path / "ground_truth.json")
+    assert len(cameras) == 2 and sorted(p.name for p in (tmp_path / "images").iterdir()) == [
+        "0.png", "1.png"]
+    frames = json.loads((tmp_path / "frames.json").read_text())
+    assert [f["index"] for f in frames] == [0, 2]
+    assert np.allclose(cameras[1].P, renderer.view(2).camera.P)
