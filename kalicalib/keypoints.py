@@ -109,20 +109,26 @@ def _decode_argmax(p: np.ndarray, n_keypoints: int, min_score: float, window_hm:
     points = np.full((n_keypoints, 2), np.nan)
     scores = np.zeros(n_keypoints)
     touches = np.zeros(n_keypoints, bool)
-    won = np.bincount(labels.ravel(), minlength=p.shape[0])[:n_keypoints] > 0
-    for k in np.flatnonzero(won):
-        owned = np.where(labels == k, p[k], 0.0)
-        peak = int(owned.argmax())
-        pv, pu = divmod(peak, w)
+    # each channel's peak inside its own region: the cell with the largest winning
+    # probability among those it wins (group cells by label, sort by probability)
+    flat_labels = labels.ravel()
+    winning = np.take_along_axis(p, labels[None], axis=0).ravel()
+    order = np.lexsort((winning, flat_labels))
+    last = np.flatnonzero(np.diff(flat_labels[order], append=-1))
+    peaks = dict(zip(flat_labels[order][last].tolist(), order[last].tolist()))
+    for k in (k for k in sorted(peaks) if k < n_keypoints):
+        pv, pu = divmod(peaks[k], w)
         v0, v1 = max(pv - window_hm, 0), min(pv + window_hm + 1, h)
         u0, u1 = max(pu - window_hm, 0), min(pu + window_hm + 1, w)
-        window = owned[None, v0:v1, u0:u1]
-        scores[k] = float(owned.flat[peak])
+        window = np.where(labels[v0:v1, u0:u1] == k, p[k, v0:v1, u0:u1], 0.0)[None]
+        scores[k] = float(p[k, pv, pu])
         points[k] = _centre_of_mass(window, u0, v0)[0][0]
         ring = max(window[0, 0].max() if v0 == 0 else 0, window[0, -1].max() if v1 == h else 0,
                    window[0, :, 0].max() if u0 == 0 else 0,
                    window[0, :, -1].max() if u1 == w else 0)
         touches[k] = ring >= border_fraction * scores[k]
+    won = np.zeros(n_keypoints, bool)
+    won[[k for k in peaks if k < n_keypoints]] = True
     detected = won & (scores >= min_score)
     points[~detected] = np.nan
     return Keypoints(points, np.clip(scores, 0, 1), detected, touches & detected)

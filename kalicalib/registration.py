@@ -397,8 +397,11 @@ class _OnnxBackend:
                 raise InputError(f"device: {device!r} asked for, but onnxruntime has no CUDA "
                                  "provider (install onnxruntime-gpu)")
             providers.insert(0, "CUDAExecutionProvider")
+        options = ort.SessionOptions()
+        # idle worker threads would otherwise spin and slow the post-processing down
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
-            self.session = ort.InferenceSession(str(path), providers=providers)
+            self.session = ort.InferenceSession(str(path), options, providers=providers)
         except Exception as exc:  # onnxruntime raises its own exception types
             raise InputError(f"{path}: not a readable ONNX model ({str(exc)[:200]})") from None
         self.input_name = self.session.get_inputs()[0].name
