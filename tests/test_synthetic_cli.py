@@ -66,13 +66,20 @@ def test_render_from_a_pose_file(tmp_path):
     write_ground_truth(poses, cameras)
     out = tmp_path / "out"
     assert main(["render", "--poses", str(poses), "--out", str(out), "--size", "480x270",
-                 "--no-distortion", "--quiet"]) == 0
+                 "--no-distortion", "--write-instants", "--quiet"]) == 0
     size, back = read_ground_truth(out / "ground_truth.json")
     assert size == (480, 270) and len(back) == 2
     for cam, src in zip(back, cameras):
         scaled = src.scaled(0.5)
         assert np.allclose(cam.P, scaled.P, rtol=1e-9)
         assert not cam.has_distortion
+    # pool poses have no raw frame: the instants hold the views themselves
+    views = list_views(out / "instants")
+    assert len(views) == 2
+    for record, cam in zip(views, back):
+        written = read_calibration(record.calibration_path)
+        assert np.array_equal(written.P, cam.P) and written.image_size == (480, 270)
+        assert read_image(record.image_path).shape == (270, 480, 3)
 
 
 @pytest.mark.parametrize("argv, message", [
