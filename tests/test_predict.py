@@ -164,6 +164,12 @@ def test_bad_inputs_are_one_line_errors(tiny_checkpoint, frames, tmp_path, capsy
     bad.write_bytes(b"junk")
     rc, _, err = _run(capsys, "export", "--weights", bad, "--onnx", tmp_path / "x.onnx")
     assert rc == 2 and "bad.pt" in err and not (tmp_path / "x.onnx").exists()
+    import torch
+
+    if not torch.cuda.is_available():
+        rc, _, err = _run(capsys, "predict", frames, "--weights", tiny_checkpoint, "--device",
+                          "cuda", "--out", tmp_path / "o")
+        assert rc == 2 and "no CUDA device" in err
     (tmp_path / "empty").mkdir()
     rc, _, err = _run(capsys, "predict", tmp_path / "empty", "--weights", tiny_checkpoint,
                       "--out", tmp_path / "o")
