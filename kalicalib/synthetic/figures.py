@@ -52,7 +52,7 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     out = Path(args.out)
     renderer = SyntheticRenderer(seed=args.seed)
-    sheet, overlay = contact_sheets(renderer, [13 * k for k in range(16)])
+    sheet, overlay = contact_sheets(renderer, [37 * k for k in range(16)])
     write_image(out / "synthetic_contact_sheet.png", sheet)
     write_image(out / "synthetic_contact_sheet_overlay.png", overlay)
     if args.poses:

@@ -70,6 +70,8 @@ def _crowd_texture(rng: np.random.Generator, team_bgr) -> np.ndarray:
     clothes += rng.normal(0, 18, clothes.shape).astype(np.float32)
     skins = np.array(SKINS_BGR, np.float32)[rng.integers(len(SKINS_BGR), size=(rows, cols))]
     occupied = (rng.uniform(size=(rows, cols)) < rng.uniform(0.45, 0.95)).astype(np.float32)
+    aisle = int(rng.integers(14, 30))
+    occupied[:, ::aisle] = 0  # stairs between the blocks of seats
     yy, xx = np.mgrid[0:th, 0:tw]
     head = (((xx - 4.5) ** 2 + (yy - 4.0) ** 2) < 7.0).astype(np.uint8)
     body = ((np.abs(xx - 4.5) < 4.0) & (yy >= 6) & (yy < 15)).astype(np.uint8)
@@ -83,6 +85,10 @@ def _crowd_texture(rng: np.random.Generator, team_bgr) -> np.ndarray:
     img[::th] = (np.asarray(seat) * 0.6).astype(np.uint8)  # row edges
     cv2.copyTo(up(np.clip(clothes, 0, 255).astype(np.uint8)), np.tile(body, (rows, cols)) * occ, img)
     cv2.copyTo(up(skins.astype(np.uint8)), np.tile(head, (rows, cols)) * occ, img)
+    img[:, ::aisle * tw] = (np.asarray(seat) * 0.75).astype(np.uint8)
+    for r in range(rows):  # spectators do not sit on a perfect grid
+        band = img[r * th:(r + 1) * th]
+        band[:] = np.roll(band, int(rng.integers(-3, 4)), axis=1)
     return np.ascontiguousarray(img[::-1])  # row 0 = top of the stand
 
 
