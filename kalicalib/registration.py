@@ -98,7 +98,8 @@ class Registration:
         scores: (K,) keypoint scores in [0, 1].
         used: (K,) keypoints given to RANSAC; inliers: (K,) its inliers.
         reprojection_error_px: RMS inlier residual of the fitted homography (NaN if none).
-        confidence: in [0, 1], 0 for a fallback.
+        confidence: in [0, 1], 0 for a fallback: mean inlier score × inlier fraction ×
+            min(1, inliers / 8) × (1 − RMS residual / RANSAC threshold); a heuristic.
         distance_cm: the plausibility distance (NaN if no homography).
         timings_ms: time spent per stage.
     """
@@ -212,7 +213,9 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=REFEREN
     p = as_array(probs, (None, None, None), "heatmaps", dtype=np.float32)
     if p.shape[0] != grid.n_channels:
         raise InputError(f"heatmaps: {p.shape[0]} channels, the grid needs {grid.n_channels}")
-    w, h = (int(s) for s in image_size)
+    w, h = (int(round(s)) for s in as_array(image_size, (2,), "image_size"))
+    if w <= 0 or h <= 0:
+        raise InputError(f"image_size: must be positive, got {w}x{h}")
     input_size = (p.shape[2] * stride, p.shape[1] * stride)
     kp = decode_keypoints(p, grid.n_keypoints, config.decoder, config.min_score)
     points_px = input_to_image_px(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))

@@ -192,6 +192,8 @@ def test_registration_api_image_court_round_trip_in_units():
 def test_register_heatmaps_rejects_wrong_channel_counts():
     with pytest.raises(InputError, match="channels"):
         register_heatmaps(np.zeros((10, 8, 8), np.float32), GRID, SIZE)
+    with pytest.raises(InputError, match="image_size"):
+        register_heatmaps(_empty_heatmaps(), GRID, (0, 540))
 
 
 def test_mean_camera_is_the_challenge_baseline_camera():
