@@ -221,7 +221,7 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=REFEREN
     points_px = input_to_image_px(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))
     t1 = time.perf_counter()
     used, fit = _fit_any(points_px, kp, grid, (w, h), config)
-    state = _State(kp, points_px, used, t0, t1, time.perf_counter() - 1e-3 * fit.camera_ms)
+    state = _State(kp, points_px, used, t0, t1, time.perf_counter(), fit.camera_ms)
     if fit.reason:
         return _fallback(state, fit, (w, h), fallback_camera)
     threshold = config.ransac_threshold_px * w / REFERENCE_SIZE[0]
@@ -231,7 +231,7 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=REFEREN
     return Registration(
         "ok", "", fit.camera, fit.H, _normalized(np.linalg.inv(fit.H)), (w, h), points_px,
         kp.scores, used, fit.inliers, fit.rmse, float(np.clip(confidence, 0, 1)),
-        fit.distance, state.timings(time.perf_counter()))
+        fit.distance, state.timings())
 
 
 @dataclass
@@ -252,13 +252,15 @@ class _State:
     kp: Keypoints
     points_px: np.ndarray
     used: np.ndarray
-    t0: float
+    t0: float  # start, keypoints decoded, fit done (perf_counter s)
     t1: float
     t2: float
+    camera_ms: float  # part of the fit spent on the camera
 
-    def timings(self, t3: float) -> dict:
-        return {"keypoints": 1e3 * (self.t1 - self.t0), "homography": 1e3 * (self.t2 - self.t1),
-                "camera": 1e3 * (t3 - self.t2)}
+    def timings(self) -> dict:
+        return {"keypoints": 1e3 * (self.t1 - self.t0),
+                "homography": 1e3 * (self.t2 - self.t1) - self.camera_ms,
+                "camera": self.camera_ms}
 
 
 def _candidate_sets(kp: Keypoints, grid: KeypointGrid,
@@ -352,7 +354,7 @@ def _fallback(state: _State, fit: _Fit, image_size, fallback_camera) -> Registra
     return Registration(
         "fallback", fit.reason, camera, H, _normalized(np.linalg.inv(H)), tuple(image_size),
         state.points_px, state.kp.scores, state.used, inliers, fit.rmse, 0.0, fit.distance,
-        state.timings(time.perf_counter()))
+        state.timings())
 
 
 # ---------------------------------------------------------------------------------- Registrar
