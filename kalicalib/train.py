@@ -18,6 +18,7 @@ gloo on CPU); rank 0 validates and writes. AMP and channels_last are used on CUD
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 import os
@@ -251,10 +252,15 @@ def evaluate(model: torch.nn.Module, loader, criterion, config: TrainConfig, dev
             logits = model(x)
         losses.append(float(criterion(logits, batch["target"].to(device))) * len(x))
         probs = torch.softmax(logits.float(), dim=1).cpu().numpy()
-        for p, P in zip(probs, batch["P"].numpy()):
-            reg = register_heatmaps(p, grid, config.input_size, fallback_camera=mean_camera)
-            fallbacks += reg.status != "ok"
-            preds.append(reg.camera.P)
+        for p, P, key in zip(probs, batch["P"].numpy(), batch["key"]):
+            try:
+                reg = register_heatmaps(p, grid, config.input_size, fallback_camera=mean_camera)
+                preds.append(reg.camera.P)
+                fallbacks += reg.status != "ok"
+            except KalicalibError as exc:  # scored as the official missing camera
+                print(f"kalicalib train: validation {key}: {exc}", file=sys.stderr)
+                preds.append(np.full((3, 4), np.nan))
+                fallbacks += 1
             gts.append(P)
     if not preds:
         return {}
@@ -406,6 +412,9 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
     if net_config.n_channels != grid.n_channels:
         raise InputError(f"config net.n_channels: {net_config.n_channels}, but the grid has "
                          f"{grid.n_channels} channels (keypoints + background)")
+    resuming = resume and last_path.exists()
+    if resuming:  # the checkpoint holds the weights: no ImageNet download on resume
+        net_config = dataclasses.replace(net_config, pretrained=None)
     model, report = build_model(net_config)
     if env.is_main and net_config.pretrained:
         print(f"pretrained encoder {net_config.pretrained}: {len(report['loaded'])} keys loaded, "
@@ -430,7 +439,7 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
             "input_size": list(config.input_size), "normalize": "imagenet"}
 
     start_epoch, step, history, best = 0, 0, [], math.inf
-    if resume and last_path.exists():
+    if resuming:
         state = _read_state_dict(last_path, "checkpoint")
         _check_resumable(state, config, last_path)
         _unwrap(model).load_state_dict(state["model"])
