@@ -305,7 +305,7 @@ def load_pretrained_encoder(model: KaliCalibNet, path) -> tuple[list[str], list[
     own = model.encoder.state_dict()
     usable = {k: v for k, v in state.items()
               if k in own and torch.is_tensor(v) and v.shape == own[k].shape}
-    if not usable:
+    if not any(not k.endswith("num_batches_tracked") for k in usable):
         raise InputError(f"{path if not isinstance(path, dict) else 'state dict'}: no ResNet-18 "
                          "encoder key matches (expected torchvision names like layer1.0.conv1.weight)")
     model.encoder.load_state_dict(usable, strict=False)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import io
+import json
 import math
 import os
 import random
@@ -419,6 +420,8 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
     if env.is_main and net_config.pretrained:
         print(f"pretrained encoder {net_config.pretrained}: {len(report['loaded'])} keys loaded, "
               f"{len(report['missing'])} missing {report['missing'][:6]}", file=sys.stderr)
+        with atomic_output(out_dir / "pretrained_keys.json") as handle:
+            json.dump({"source": str(net_config.pretrained), **report}, handle, indent=1)
     dtype = amp_dtype(config, dev)
     channels_last = config.run.channels_last and dev.type == "cuda"
     model = model.to(dev, memory_format=torch.channels_last if channels_last else

@@ -136,3 +136,28 @@ def test_resume_refuses_another_network(tmp_path):
     other = config_from_dict(tiny_raw(optim={"epochs": 2}, net={"width": 16}))
     with pytest.raises(InputError, match="another 'net'"):
         train(other, tmp_path / "run", *sources(), progress=False, resume=True)
+
+
+def test_train_command_on_a_kaggle_layout_folder(tmp_path, capsys):
+    import yaml
+    from test_dataset_fixture import write_kaggle_fixture
+
+    from kalicalib.cli import main
+    from test_model import torchvision_resnet18_state_dict
+
+    write_kaggle_fixture(tmp_path / "kaggle")
+    weights = tmp_path / "resnet18.pth"
+    torch.save(torchvision_resnet18_state_dict(), weights)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump(tiny_raw(optim={"epochs": 1})))
+    args = ["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--data",
+            str(tmp_path / "kaggle"), "--quiet", "--pretrained", str(weights)]
+    assert main(args) == 2  # width 8 matches no ImageNet tensor shape
+    assert "no ResNet-18 encoder key matches" in capsys.readouterr().err
+    assert main(args[:-2]) == 0
+    out = capsys.readouterr().out
+    assert "trained 1 epochs" in out and "best val" in out
+    state = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    assert state["history"][0]["val_n"] == 2  # fold B: one instant, two cameras
+    assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "x"), "--data",
+                 str(tmp_path / "nowhere")]) == 2
