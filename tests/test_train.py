@@ -108,26 +108,53 @@ def test_short_run_writes_checkpoints_metrics_and_curves(tmp_path):
         train(cfg, run, *sources(), progress=False)
 
 
-class Interrupt(Exception):
-    pass
+def _killed_run(cfg_raw: dict, out: str, kill_at_step: int) -> None:
+    """Child process: train until ``kill_at_step``, then SIGKILL itself (no cleanup runs)."""
+    import os
+    import signal
+
+    torch.set_num_threads(1)
+
+    def kill(step):
+        if step == kill_at_step:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    train(config_from_dict(cfg_raw), out, *sources(), progress=False, step_callback=kill)
 
 
-def test_resume_after_a_crash_matches_an_uninterrupted_run(tmp_path):
-    cfg = config_from_dict(tiny_raw(optim={"epochs": 3}, run={"val_every": 2}))
-    full = train(cfg, tmp_path / "full", *sources(), progress=False)
+def test_resume_after_a_kill_matches_an_uninterrupted_run(tmp_path):
+    import multiprocessing
 
-    def crash_at(step):
-        if step == 5:  # mid-epoch 3 (2 steps per epoch): last.pt holds epoch 2
-            raise Interrupt
+    raw = tiny_raw(optim={"epochs": 3}, run={"val_every": 2})
+    full = train(config_from_dict(raw), tmp_path / "full", *sources(), progress=False)
 
-    with pytest.raises(Interrupt):
-        train(cfg, tmp_path / "cut", *sources(), progress=False, step_callback=crash_at)
+    child = multiprocessing.get_context("spawn").Process(
+        target=_killed_run, args=(raw, str(tmp_path / "cut"), 5))  # mid-epoch 3 (2 steps/epoch)
+    child.start()
+    child.join(120)
+    assert child.exitcode == -9, child.exitcode
     assert torch.load(tmp_path / "cut" / "last.pt", weights_only=True)["epoch"] == 2
-    resumed = train(cfg, tmp_path / "cut", *sources(), progress=False, resume=True)
+    assert not (tmp_path / "cut" / "model.pt").exists()  # it never finished
+    resumed = train(config_from_dict(raw), tmp_path / "cut", *sources(), progress=False,
+                    resume=True)
     a, b = full.model.state_dict(), resumed.model.state_dict()
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a), "resumed weights differ"
     assert [r["train_loss"] for r in full.history] == [r["train_loss"] for r in resumed.history]
+    assert resumed.history[-1]["val_mse_cm"] == full.history[-1]["val_mse_cm"]
+
+
+def test_amp_dtype_is_cuda_only(monkeypatch):
+    from kalicalib.train import amp_dtype
+
+    cfg = config_from_dict(tiny_raw())
+    assert amp_dtype(cfg, torch.device("cpu")) is None
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: False)
+    assert amp_dtype(cfg, torch.device("cuda")) == torch.float16
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: True)
+    assert amp_dtype(cfg, torch.device("cuda")) == torch.bfloat16
+    off = config_from_dict(tiny_raw(run={"amp": "off"}))
+    assert amp_dtype(off, torch.device("cuda")) is None
 
 
 def test_resume_refuses_another_network(tmp_path):
