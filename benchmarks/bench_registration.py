@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import tempfile
 import time
@@ -87,14 +88,20 @@ class _Replay:
 
 
 def time_backends(registrars: dict, logits, images, iters: int) -> dict:
-    """Interleaved runs (the machine is shared: load hits both backends alike)."""
+    """Blocks of ``iters / 2`` runs per backend, twice in turn (A B A B).
+
+    Runs are not interleaved one by one: OpenMP (torch) and onnxruntime threads linger
+    after a call and would slow the other backend's next call. Two rounds spread the drift
+    of a shared machine's load over both backends.
+    """
     rows = {name: [] for name in registrars}
     for registrar in registrars.values():
         registrar.network = _Replay(registrar.network, logits)
-        registrar.register(images[0])  # warm-up
-    for i in range(iters):
+    for _ in range(2):
         for name, registrar in registrars.items():
-            rows[name].append(registrar.register(images[i % len(images)]).timings_ms)
+            registrar.register(images[0])  # warm-up after the other backend
+            for i in range(max(1, iters // 2)):
+                rows[name].append(registrar.register(images[i % len(images)]).timings_ms)
     out = {}
     for name, timings in rows.items():
         stages = {k: float(np.median([r[k] for r in timings])) for k in timings[0]}
@@ -129,7 +136,8 @@ def main() -> dict:
               for i in range(4)]
     result = {"size": list(size), "iters": args.iters, "parameters": count_parameters(model),
               "torch_threads": torch.get_num_threads(),
-              "machine": platform.processor() or platform.machine()}
+              "machine": platform.processor() or platform.machine(),
+              "load_average_1min_before": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory() as tmp:
         weights = Path(tmp) / "net.pt"
         meta = {"net": model.config.as_dict(), "grid": {}, "input_size": list(size)}
@@ -148,6 +156,7 @@ def main() -> dict:
         result["onnx_speedup_network"] = t["stages_ms"]["network"] / o["stages_ms"]["network"]
         result["onnx_speedup_total"] = t["total_ms"] / o["total_ms"]
         result["onnx_speedup_network_min"] = t["network_min_ms"] / o["network_min_ms"]
+    result["load_average_1min_after"] = os.getloadavg()[0]
     result["decoders"] = measure_decoders(size)
 
     for name in ("torch", "onnx"):
@@ -165,6 +174,8 @@ def main() -> dict:
     for key, value in result["decoders"].items():
         print(f"decoder {key:16s} mean error {value['mean_error_cm']:.2f} cm, "
               f"{value['fallbacks']} fallbacks")
+    print(f"load average (1 min) {result['load_average_1min_before']:.1f} before, "
+          f"{result['load_average_1min_after']:.1f} after, on {os.cpu_count()} cores")
     out = Path(__file__).parent / "results" / "registration.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
