@@ -45,8 +45,9 @@ class Keypoints:
 def softmax(logits: np.ndarray, axis: int = 0) -> np.ndarray:
     """Numerically stable softmax of ``logits`` (e.g. (C, h, w)) along ``axis``, float32."""
     x = np.asarray(logits, np.float32)
-    e = np.exp(x - x.max(axis=axis, keepdims=True))
-    e /= e.sum(axis=axis, keepdims=True)
+    e = np.subtract(x, x.max(axis=axis, keepdims=True))
+    np.exp(e, out=e)
+    e *= np.reciprocal(e.sum(axis=axis, keepdims=True))
     return e
 
 
@@ -111,12 +112,13 @@ def _decode_argmax(p: np.ndarray, n_keypoints: int, min_score: float, window_hm:
     touches = np.zeros(n_keypoints, bool)
     # each channel's peak inside its own region: the cell with the largest winning
     # probability among those it wins (group cells by label, sort by probability)
-    flat_labels = labels.ravel()
-    winning = np.take_along_axis(p, labels[None], axis=0).ravel()
-    order = np.lexsort((winning, flat_labels))
-    last = np.flatnonzero(np.diff(flat_labels[order], append=-1))
-    peaks = dict(zip(flat_labels[order][last].tolist(), order[last].tolist()))
-    for k in (k for k in sorted(peaks) if k < n_keypoints):
+    cells = np.flatnonzero(labels.ravel() < n_keypoints)  # few: most cells are background
+    cell_labels = labels.ravel()[cells]
+    winning = p.reshape(len(p), -1)[cell_labels, cells]
+    order = np.lexsort((winning, cell_labels))
+    last = np.flatnonzero(np.diff(cell_labels[order], append=-1))
+    peaks = dict(zip(cell_labels[order][last].tolist(), cells[order][last].tolist()))
+    for k in sorted(peaks):
         pv, pu = divmod(peaks[k], w)
         v0, v1 = max(pv - window_hm, 0), min(pv + window_hm + 1, h)
         u0, u1 = max(pu - window_hm, 0), min(pu + window_hm + 1, w)
@@ -128,7 +130,7 @@ def _decode_argmax(p: np.ndarray, n_keypoints: int, min_score: float, window_hm:
                    window[0, :, -1].max() if u1 == w else 0)
         touches[k] = ring >= border_fraction * scores[k]
     won = np.zeros(n_keypoints, bool)
-    won[[k for k in peaks if k < n_keypoints]] = True
+    won[list(peaks)] = True
     detected = won & (scores >= min_score)
     points[~detected] = np.nan
     return Keypoints(points, np.clip(scores, 0, 1), detected, touches & detected)
