@@ -1,4 +1,4 @@
-"""Registration: softmax heatmaps → keypoints → RANSAC homography → camera (paper §3.1, §4.2).
+"""Registration: softmax heatmaps → keypoints → RANSAC homography → camera (§3.1, §4.2).
 
 :func:`register_heatmaps` turns the network's probabilities for one image into a
 :class:`Registration`: both floor homographies, a metric-exact camera, the keypoints with

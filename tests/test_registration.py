@@ -180,8 +180,8 @@ def test_registration_api_image_court_round_trip_in_units():
         reg.court_to_image(np.zeros((2, 4)))
     # both homographies agree with the camera
     H = reg.homography_court_to_image
-    np.testing.assert_allclose(H @ reg.homography_image_to_court / (H @ reg.homography_image_to_court)[2, 2],
-                               np.eye(3), atol=1e-9)
+    product = H @ reg.homography_image_to_court
+    np.testing.assert_allclose(product / product[2, 2], np.eye(3), atol=1e-9)
     floor = reg.camera.floor_homography
     np.testing.assert_allclose(floor / floor[2, 2], H, rtol=1e-6, atol=1e-9)
     d = reg.to_dict()
