@@ -522,9 +522,11 @@ class Registrar:
         t1 = time.perf_counter()
         logits = np.asarray(self.network(x))
         t2 = time.perf_counter()
-        expected = (len(images), self.grid.n_channels)
-        if logits.shape[:2] != expected:
-            raise InputError(f"network: output shape {logits.shape}, expected {expected} + (h, w)")
+        w, h = self.input_size
+        expected = (len(images), self.grid.n_channels, h // HEATMAP_STRIDE, w // HEATMAP_STRIDE)
+        if logits.shape != expected:
+            raise InputError(f"network: output shape {logits.shape}, expected {expected} for "
+                             f"{w}x{h} inputs")
         out = []
         for image, lg in zip(images, logits):
             t3 = time.perf_counter()
