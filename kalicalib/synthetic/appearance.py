@@ -7,6 +7,7 @@ were; flags inside one stream (say ``floor_logos``) may change that stream's lat
 
 from __future__ import annotations
 
+import colorsys
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,8 +61,6 @@ def luminance(bgr) -> float:
 
 def random_colour(rng: np.random.Generator, saturation=(0.4, 1.0), value=(0.3, 1.0)) -> tuple:
     """A random BGR colour (ints 0–255) from HSV ranges."""
-    import colorsys
-
     h = rng.uniform(0, 1)
     s = rng.uniform(*saturation)
     v = rng.uniform(*value)

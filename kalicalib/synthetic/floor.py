@@ -28,7 +28,8 @@ WORDS = ["KALI", "ARENA", "BASKET", "SPORT", "CLUB", "LIGUE", "PRO A", "ENERGY",
 
 @dataclass
 class FloorTexture:
-    """A floor image (H, W, 3) BGR and its pixel → court cm map; ``line_bgr`` of the court."""
+    """A floor image (H, W, 3) BGR and its pixel → court cm map; colour and width of the
+    court lines."""
 
     image: np.ndarray
     x_min_cm: float
@@ -36,6 +37,7 @@ class FloorTexture:
     cm_per_px: float
     line_bgr: tuple
     border_bgr: tuple
+    line_width_cm: float = 5.0
 
     @property
     def court_from_texture(self) -> np.ndarray:
@@ -48,7 +50,8 @@ class FloorTexture:
         """The texture one Gaussian pyramid level down (for strongly minified views)."""
         # pyrDown puts level pixel u' at source pixel 2u'
         return FloorTexture(cv2.pyrDown(self.image), self.x_min_cm, self.y_min_cm,
-                            2 * self.cm_per_px, self.line_bgr, self.border_bgr)
+                            2 * self.cm_per_px, self.line_bgr, self.border_bgr,
+                            self.line_width_cm)
 
 
 class _Canvas:
@@ -246,4 +249,4 @@ def build_floor(rng: np.random.Generator, appearance: AppearanceConfig,
     width_cm = rng.uniform(4.5, 8.0)
     for poly in court_markings_cm(court).values():
         canvas.polyline(poly, line, width_cm)
-    return FloorTexture(image, x0, y0, CM_PER_PX, line, border)
+    return FloorTexture(image, x0, y0, CM_PER_PX, line, border, width_cm)

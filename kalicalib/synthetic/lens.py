@@ -17,8 +17,8 @@ _STEP = 8
 _MAX_CANVAS_FACTOR = 3.0
 
 
-def distortion_map(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """(H, W) float32 maps: pinhole pixel (x, y) of every distorted output pixel."""
+def distortion_map(camera: Camera) -> np.ndarray:
+    """(H, W, 2) float32 map: the pinhole pixel (x, y) of every distorted output pixel."""
     w, h = camera.image_size
     # cv2.resize by an integer factor s samples coarse cell j at pixel s·j + (s − 1)/2; one
     # extra cell on each side keeps the border pixels interpolated, not clamped
@@ -27,29 +27,30 @@ def distortion_map(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     xx, yy = np.meshgrid(off + _STEP * np.arange(nx), off + _STEP * np.arange(ny))
     pts = np.stack([xx.ravel(), yy.ravel()], 1).reshape(-1, 1, 2)
     und = cv2.undistortPoints(pts, camera.K, camera.kc, P=camera.K).reshape(ny, nx, 2)
-    full = cv2.resize(und.astype(np.float32), (nx * _STEP, ny * _STEP),
+    return cv2.resize(und.astype(np.float32), (nx * _STEP, ny * _STEP),
                       interpolation=cv2.INTER_LINEAR)[_STEP:_STEP + h, _STEP:_STEP + w]
-    return np.ascontiguousarray(full[..., 0]), np.ascontiguousarray(full[..., 1])
 
 
-def pinhole_canvas(camera: Camera, map_x: np.ndarray, map_y: np.ndarray
-                   ) -> tuple[Camera, np.ndarray, np.ndarray]:
-    """The pinhole camera of a canvas covering the maps' source region, and shifted maps."""
+def pinhole_canvas(camera: Camera, pinhole_map: np.ndarray) -> tuple[Camera, np.ndarray]:
+    """The pinhole camera of a canvas covering the map's source region, and the map shifted
+    into that canvas."""
     w, h = camera.image_size
     lim_w, lim_h = _MAX_CANVAS_FACTOR * w, _MAX_CANVAS_FACTOR * h
-    x0 = float(np.clip(np.floor(map_x.min()) - 2, -lim_w, 0))
-    y0 = float(np.clip(np.floor(map_y.min()) - 2, -lim_h, 0))
-    x1 = float(np.clip(np.ceil(map_x.max()) + 3, w, w + lim_w))
-    y1 = float(np.clip(np.ceil(map_y.max()) + 3, h, h + lim_h))
+    lo = pinhole_map.reshape(-1, 2).min(axis=0)
+    hi = pinhole_map.reshape(-1, 2).max(axis=0)
+    x0 = float(np.clip(np.floor(lo[0]) - 2, -lim_w, 0))
+    y0 = float(np.clip(np.floor(lo[1]) - 2, -lim_h, 0))
+    x1 = float(np.clip(np.ceil(hi[0]) + 3, w, w + lim_w))
+    y1 = float(np.clip(np.ceil(hi[1]) + 3, h, h + lim_h))
     size = (int(x1 - x0), int(y1 - y0))
     canvas_cam = camera.without_distortion().cropped(x0, y0, size)
-    return canvas_cam, map_x - np.float32(x0), map_y - np.float32(y0)
+    return canvas_cam, pinhole_map - np.array([x0, y0], np.float32)
 
 
-def distort(image: np.ndarray, mask: np.ndarray, map_x: np.ndarray, map_y: np.ndarray
+def distort(image: np.ndarray, mask: np.ndarray, pinhole_map: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:
     """Resample the pinhole canvas (and its mask, nearest) into the distorted image."""
-    out = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    out_mask = cv2.remap(mask, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                         borderValue=255)
+    out = cv2.remap(image, pinhole_map, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    out_mask = cv2.remap(mask, pinhole_map, None, cv2.INTER_NEAREST,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=255)
     return out, out_mask

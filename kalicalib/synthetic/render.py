@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
 
 from ..camera import Camera
-from ..court import FIBA, CourtSpec
+from ..court import FIBA, CourtSpec, court_markings_cm, densify
 from ..errors import DegenerateGeometryError
 from ..views import px_per_m_at
 from .appearance import AppearanceConfig
@@ -46,8 +47,8 @@ def _background(size: tuple[int, int], bgr) -> np.ndarray:
     """A dark vertical gradient: what shows where nothing else is drawn."""
     w, h = size
     t = np.linspace(0.6, 1.0, h, dtype=np.float32)[:, None]
-    column = (t * np.asarray(bgr, np.float32)).astype(np.uint8)
-    return np.ascontiguousarray(np.broadcast_to(column[:, None, :], (h, w, 3)))
+    column = (t * np.asarray(bgr, np.float32)).astype(np.uint8)[:, None, :]
+    return cv2.repeat(column, 1, w)
 
 
 def _floor_level(camera: Camera, floor: FloorTexture) -> FloorTexture:
@@ -75,6 +76,65 @@ def draw_floor(target: Target, floor: FloorTexture) -> None:
                occludes=False, border=cv2.BORDER_REPLICATE)
 
 
+_COVERAGE_LEVELS = 8
+
+
+@lru_cache(maxsize=4)
+def _line_segments(court: CourtSpec) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per court marking: points every ≤ 20 cm (N, 2), segment midpoints and unit normals."""
+    out = []
+    for polyline in court_markings_cm(court).values():
+        pts = densify(polyline[:, :2], 20.0)
+        tangent = pts[1:] - pts[:-1]
+        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True) + 1e-12
+        out.append((pts, 0.5 * (pts[1:] + pts[:-1]), normal))
+    return out
+
+
+def draw_thin_lines(target: Target, floor: FloorTexture, court: CourtSpec = FIBA,
+                    max_width_px: float = 1.5) -> None:
+    """Court lines thinner than ``max_width_px`` in the image, drawn with their coverage.
+
+    Sampling the texture skips lines that shrink below a pixel (far sidelines seen at a
+    grazing angle come out dotted); there they are blended in at opacity = projected width,
+    centred on the model polylines, as an ideal camera would integrate them.
+    """
+    cam = target.camera
+    half = floor.line_width_cm / 2
+    w, h = target.size
+    groups: list[list[np.ndarray]] = [[] for _ in range(_COVERAGE_LEVELS)]
+    for pts, mid, normal in _line_segments(court):
+        ends = np.concatenate([pts, mid + half * normal, mid - half * normal])
+        cam_pts = np.column_stack([ends, np.zeros(len(ends))]) @ cam.R.T + cam.T
+        front = cam_pts[:, 2] > 10.0
+        uv = cam_pts @ cam.K.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            px = uv[:, :2] / uv[:, 2:3]
+        n = len(pts)
+        p, a, b = px[:n], px[n:n + len(mid)], px[n + len(mid):]
+        ok = front[:n][1:] & front[:n][:-1] & front[n:n + len(mid)] & front[n + len(mid):]
+        width = np.linalg.norm(a - b, axis=1)
+        inside = (np.minimum(p[1:, 0], p[:-1, 0]) < w) & (np.maximum(p[1:, 0], p[:-1, 0]) >= 0)
+        inside &= (np.minimum(p[1:, 1], p[:-1, 1]) < h) & (np.maximum(p[1:, 1], p[:-1, 1]) >= 0)
+        for k in np.nonzero(ok & inside & (width < max_width_px))[0]:
+            level = min(_COVERAGE_LEVELS - 1, int(width[k] / max_width_px * _COVERAGE_LEVELS))
+            groups[level].append(np.round(p[k:k + 2] * 16).astype(np.int32))
+    if not any(groups):
+        return
+    coverage = np.zeros((h, w), np.uint8)
+    for level, segments in enumerate(groups):
+        if segments:
+            alpha = min(1.0, (level + 0.5) / _COVERAGE_LEVELS * max_width_px)
+            cv2.polylines(coverage, segments, False, int(255 * alpha), 1, cv2.LINE_AA, 4)
+    coverage[target.mask != 0] = 0  # only where the floor shows
+    ys, xs = np.nonzero(coverage)
+    a = coverage[ys, xs].astype(np.float32)[:, None] / 255.0
+    pixels = target.image[ys, xs].astype(np.float32)
+    target.image[ys, xs] = (pixels * (1 - a) + np.asarray(floor.line_bgr, np.float32) * a
+                            ).astype(np.uint8)
+
+
 def render_frame(camera: Camera, arena: Arena, players: list, rng: np.random.Generator,
                  appearance: AppearanceConfig) -> RenderResult:
     """Render one frame of ``arena`` seen by ``camera`` (image_size required).
@@ -83,20 +143,19 @@ def render_frame(camera: Camera, arena: Arena, players: list, rng: np.random.Gen
     """
     if camera.image_size is None:
         raise DegenerateGeometryError("render_frame: the camera has no image_size")
-    maps = None
+    pinhole_map = None
     canvas_cam = camera
     if camera.has_distortion:
-        mx, my = distortion_map(camera)
-        canvas_cam, mx, my = pinhole_canvas(camera, mx, my)
-        maps = (mx, my)
+        canvas_cam, pinhole_map = pinhole_canvas(camera, distortion_map(camera))
     target = Target(_background(canvas_cam.image_size, arena.background_bgr),
                     np.full(canvas_cam.image_size[::-1], 255, np.uint8), canvas_cam)
     draw_floor(target, arena.floor)
+    draw_thin_lines(target, arena.floor, arena.court)
     draw_surroundings(target, arena)
     draw_scene_objects(target, arena, players)
     image, mask = target.image, target.mask
-    if maps is not None:
-        image, mask = distort(image, mask, *maps)
+    if pinhole_map is not None:
+        image, mask = distort(image, mask, pinhole_map)
     image, blur = apply_photometry(image, rng, appearance)
     if appearance.score_bar and rng.uniform() < 0.4:
         draw_score_bar(image, mask, rng, arena.team_bgr)
