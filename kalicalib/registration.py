@@ -431,9 +431,10 @@ class Registrar:
 
     def __init__(self, network, grid: KeypointGrid, input_size,
                  config: RegistrationConfig = RegistrationConfig(),
-                 fallback_camera: Camera | None = None):
+                 fallback_camera: Camera | None = None, imagenet_normalize: bool = True):
         """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits."""
         self.network = network
+        self.imagenet_normalize = imagenet_normalize
         self.grid = grid
         self.input_size = (int(input_size[0]), int(input_size[1]))
         self.config = config
@@ -442,7 +443,8 @@ class Registrar:
     @classmethod
     def from_meta(cls, network, meta: dict, config: RegistrationConfig = RegistrationConfig(),
                   where: str = "checkpoint") -> "Registrar":
-        """Build from a network and checkpoint ``meta`` (keys grid, input_size, mean_camera)."""
+        """Build from a network and checkpoint ``meta`` (grid, input_size, optional
+        mean_camera and normalize: ``"imagenet"`` (default) or ``"none"``)."""
         from .challenge import camera_from_entry
         from .court import COURTS, CourtSpec
 
@@ -459,7 +461,10 @@ class Registrar:
         fallback = None
         if meta.get("mean_camera"):
             fallback = camera_from_entry(meta["mean_camera"], f"{where}: mean_camera")
-        return cls(network, grid, meta["input_size"], config, fallback)
+        normalize = meta.get("normalize", "imagenet")
+        if normalize not in ("imagenet", "none"):
+            raise InputError(f"{where}: normalize must be 'imagenet' or 'none', got {normalize!r}")
+        return cls(network, grid, meta["input_size"], config, fallback, normalize == "imagenet")
 
     @classmethod
     def from_checkpoint(cls, path=None, device: str = "cpu", backend: str | None = None,
@@ -504,7 +509,8 @@ class Registrar:
                                  f"{image.shape} {image.dtype}")
             interp = cv2.INTER_AREA if image.shape[1] > w else cv2.INTER_LINEAR
             resized = cv2.resize(image, (w, h), interpolation=interp)
-            batch.append(normalize_rgb(cv2.cvtColor(resized, cv2.COLOR_BGR2RGB)))
+            batch.append(normalize_rgb(cv2.cvtColor(resized, cv2.COLOR_BGR2RGB),
+                                       self.imagenet_normalize))
         return np.stack(batch).astype(np.float32, copy=False)
 
     def register(self, image_bgr) -> Registration:
