@@ -241,3 +241,23 @@ def test_default_weights_path_names_the_missing_file(monkeypatch, tmp_path):
         default_weights_path()
     with pytest.raises(InputError, match="weights not found"):
         Registrar.from_checkpoint(tmp_path / "missing.pt")
+
+
+def test_registrar_meta_sets_grid_normalisation_and_fallback():
+    fallback = _broadcast_camera()
+    from kalicalib.challenge import camera_to_entry
+
+    meta = {"grid": {"court": "fiba", "rows": 7, "cols": 13}, "input_size": [64, 32],
+            "mean_camera": camera_to_entry(fallback), "normalize": "none"}
+    registrar = Registrar.from_meta(lambda x: x, meta)
+    image = np.full((40, 80, 3), 255, np.uint8)
+    np.testing.assert_allclose(registrar.preprocess([image]), 1.0)
+    assert registrar.fallback_camera is not None and registrar.grid == GRID
+    meta["normalize"] = "imagenet"
+    x = Registrar.from_meta(lambda x: x, meta).preprocess([np.zeros_like(image)])
+    np.testing.assert_allclose(x[0, :, 0, 0], [-0.485 / 0.229, -0.456 / 0.224, -0.406 / 0.225],
+                               rtol=1e-5)
+    with pytest.raises(InputError, match="normalize"):
+        Registrar.from_meta(lambda x: x, {**meta, "normalize": "minmax"})
+    with pytest.raises(InputError, match="grid"):
+        Registrar.from_meta(lambda x: x, {**meta, "grid": {"court": "fiba", "sampling": "x"}})
