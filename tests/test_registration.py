@@ -229,6 +229,9 @@ def test_registrar_maps_keypoints_back_to_the_original_image_size():
     assert all(r.ok and r.image_size == SIZE for r in regs)
     assert _errors(regs, [original, original]).max() < 3.0
     assert set(regs[0].timings_ms) >= {"network", "softmax", "keypoints", "homography", "camera"}
+    half = registrar.register_batch([np.zeros((270, 480, 3), np.uint8)])[0]
+    assert half.ok and half.image_size == (480, 270)
+    assert _errors([half], [original.scaled(0.5, (480, 270))], (480, 270)).max() < 3.0
     with pytest.raises(InputError, match="image 0"):
         registrar.register(np.zeros((540, 960), np.uint8))
 
