@@ -31,6 +31,8 @@ class AblationRow:
     config: TrainConfig
     mse_cm: float = math.nan
     error: str = ""
+    best_epoch: int | None = None
+    fallback: float = math.nan  # share of val images registered by the fallback camera
 
     def flags(self) -> tuple[bool, bool, bool, bool]:
         aug = self.config.augment_config()
@@ -92,9 +94,12 @@ def markdown_table(rows: Sequence[AblationRow], split: str) -> str:
     labelled = [r for r in rows if r.config.ablation_label]
     lines += [r.markdown() for r in rows if not r.config.ablation_label]
     lines += [r.markdown() for r in labelled]
-    lines += ["", "| row | config name | epochs | input |", "|---|---|---:|---|"]
+    lines += ["", "| row | config name | epochs | input | best epoch | val fallback |",
+              "|---|---|---:|---|---:|---:|"]
     lines += [f"| {i + 1} | {r.name} | {r.config.optim.epochs} | "
-              f"{r.config.input_size[0]}×{r.config.input_size[1]} |" for i, r in enumerate(rows)]
+              f"{r.config.input_size[0]}×{r.config.input_size[1]} | {r.best_epoch or '-'} | "
+              + (f"{100 * r.fallback:.0f} % |" if math.isfinite(r.fallback) else "- |")
+              for i, r in enumerate(rows)]
     return "\n".join(lines) + "\n"
 
 
@@ -118,6 +123,10 @@ def run_ablation(rows: Sequence[AblationRow], out_dir, make_sources: Callable,
             result = train(row.config, out_dir / row.name, train_source, val_source,
                            resume=resume, progress=progress)
             row.mse_cm = result.best_val_mse_cm
+            scored = [h for h in result.history if "val_mse_cm" in h]
+            if scored:
+                best = min(scored, key=lambda h: h["val_mse_cm"])
+                row.best_epoch, row.fallback = best["epoch"], best["val_fallback"]
         except KalicalibError as exc:
             row.error = str(exc)
         _write(table, markdown_table(rows, split))

@@ -59,6 +59,8 @@ def test_micro_ablation_writes_the_table(tmp_path):
     assert f"{rows[0].mse_cm:.2f}" in body[0]
     assert seen_seeds == [7] * 6
     assert (tmp_path / "abl" / "no_rims" / "model.pt").is_file()
+    assert all(r.best_epoch == 1 and 0 <= r.fallback <= 1 for r in rows)
+    assert "| 6 | nie_et_al | 1 | 64×48 | 1 |" in text
 
 
 def test_failed_rows_are_recorded_and_the_rest_run(tmp_path):
