@@ -22,7 +22,7 @@ from ..views import px_per_m_at
 from .appearance import AppearanceConfig
 from .drawing import Target, warp_plane
 from .floor import FloorTexture
-from .lens import distort, distortion_map, pinhole_canvas
+from .lens import distort, pinhole_canvas
 from .photometry import apply_photometry, draw_score_bar, jpeg
 from .poses import PoseConfig, PosePool, PoseSampler, View
 from .scene import Arena, build_arena, draw_scene_objects, draw_surroundings, sample_players
@@ -48,7 +48,7 @@ def _background(size: tuple[int, int], bgr) -> np.ndarray:
     w, h = size
     t = np.linspace(0.6, 1.0, h, dtype=np.float32)[:, None]
     column = (t * np.asarray(bgr, np.float32)).astype(np.uint8)[:, None, :]
-    return cv2.repeat(column, 1, w)
+    return cv2.resize(column, (w, h), interpolation=cv2.INTER_NEAREST)
 
 
 def _floor_level(camera: Camera, floor: FloorTexture) -> FloorTexture:
@@ -146,7 +146,7 @@ def render_frame(camera: Camera, arena: Arena, players: list, rng: np.random.Gen
     pinhole_map = None
     canvas_cam = camera
     if camera.has_distortion:
-        canvas_cam, pinhole_map = pinhole_canvas(camera, distortion_map(camera))
+        canvas_cam, pinhole_map = pinhole_canvas(camera)
     target = Target(_background(canvas_cam.image_size, arena.background_bgr),
                     np.full(canvas_cam.image_size[::-1], 255, np.uint8), canvas_cam)
     draw_floor(target, arena.floor)

@@ -232,6 +232,8 @@ def draw_player(target: Target, p: Player) -> None:
     s = p.height_cm / 200.0
     base = np.array([p.foot_cm[0], p.foot_cm[1], 0.0])
     up = np.array([0, 0, -1.0]) * s
+    if not _maybe_visible(target, np.array([base - 80 * side, base + 80 * side + 200 * up])):
+        return
 
     t = np.linspace(0, 2 * np.pi, 16)
     shadow = base + np.stack([45 * s * np.cos(t), 25 * s * np.sin(t) + 10, 0 * t], 1)
@@ -269,10 +271,29 @@ def draw_player(target: Target, p: Player) -> None:
     _jersey_number(target, p, (shoulder + hip) / 2, shoulder, hip)
 
 
+def _pinhole(target: Target, points_cm: np.ndarray) -> np.ndarray | None:
+    """(N, 2) pinhole pixels of world points, or None if any is behind the camera."""
+    cam = points_cm @ target.camera.R.T + target.camera.T
+    if np.any(cam[:, 2] < 10.0):
+        return None
+    uv = cam @ target.camera.K.T
+    return uv[:, :2] / uv[:, 2:3]
+
+
+def _maybe_visible(target: Target, box_cm: np.ndarray) -> bool:
+    """Whether the screen rectangle spanned by two 3-D corners can touch the image."""
+    px = _pinhole(target, box_cm)
+    if px is None:
+        return True  # partly behind the camera: let the clipped drawing decide
+    w, h = target.size
+    lo, hi = px.min(axis=0), px.max(axis=0)
+    return bool(hi[0] >= 0 and hi[1] >= 0 and lo[0] < w and lo[1] < h)
+
+
 def _jersey_number(target: Target, p: Player, centre, top, bottom) -> None:
     """The player's number on the torso, where the torso is tall enough to read it."""
-    pts, ok = target.camera.without_distortion().world_to_image(np.array([centre, top, bottom]))
-    if not ok.all():
+    pts = _pinhole(target, np.array([centre, top, bottom]))
+    if pts is None:
         return
     height = float(np.linalg.norm(pts[1] - pts[2]))
     if height < 14:
