@@ -307,6 +307,27 @@ def _jersey_number(target: Target, p: Player, centre, top, bottom) -> None:
     cv2.putText(target.image, text, org, cv2.FONT_HERSHEY_DUPLEX, scale, ink, thick, cv2.LINE_AA)
 
 
+def fill_box(target: Target, lo_cm, hi_cm, colour) -> None:
+    """An axis-aligned box (world corners ``lo`` < ``hi``), faces far to near, shaded."""
+    lo, hi = np.asarray(lo_cm, float), np.asarray(hi_cm, float)
+    faces = []
+    for axis in range(3):
+        for value, sign in ((lo[axis], -1), (hi[axis], 1)):
+            if axis == 2 and sign == 1:
+                continue  # the bottom lies on the floor
+            a, b = [k for k in range(3) if k != axis]
+            quad = np.zeros((4, 3))
+            quad[:, axis] = value
+            quad[:, a] = [lo[a], hi[a], hi[a], lo[a]]
+            quad[:, b] = [lo[b], lo[b], hi[b], hi[b]]
+            shade = 1.15 if axis == 2 else (0.8 if axis == 0 else 1.0)
+            faces.append((quad, tuple(int(min(255, c * shade)) for c in colour)))
+    cam = target.camera
+    faces.sort(key=lambda f: -float(cam.R[2] @ f[0].mean(axis=0) + cam.T[2]))
+    for quad, shaded in faces:
+        fill_polygon(target, quad, shaded)
+
+
 def draw_backboard(target: Target, arena: Arena, left: bool) -> None:
     """Support, glass board with frame and target box, rim and net."""
     court = arena.court
@@ -318,10 +339,8 @@ def draw_backboard(target: Target, arena: Arena, left: bool) -> None:
     y = court.width_cm / 2
     pole_x = (-130.0 if left else court.length_cm + 130.0)
     # the stanchion: padded base, pole, arm to the board
-    base = np.array([[pole_x - 40 * back, y - 45, 0], [pole_x + 30 * back, y - 45, 0],
-                     [pole_x + 30 * back, y - 45, -90], [pole_x - 40 * back, y - 45, -90]])
-    fill_polygon(target, base + [0, 90, 0], tuple(min(255, int(c) + 30) for c in arena.support_bgr))
-    fill_polygon(target, base, arena.support_bgr)
+    xs = sorted((pole_x - 40 * back, pole_x + 30 * back))
+    fill_box(target, [xs[0], y - 45, -90], [xs[1], y + 45, 0], arena.support_bgr)
     draw_polyline(target, np.array([[pole_x, y, -100], [pole_x, y, -330]]),
                   arena.support_bgr, 14)
     draw_polyline(target, np.array([[pole_x, y, -330], [x_board + 10 * back, y, -330]]),
