@@ -34,7 +34,7 @@ class PoseConfig:
     centre_x_cm: tuple[float, float] = (1376.0, 1502.0)
     centre_y_cm: tuple[float, float] = (2417.0, 4257.0)
     centre_z_cm: tuple[float, float] = (-1593.0, -598.0)
-    tilt_deg: tuple[float, float] = (17.0, 28.5)
+    tilt_deg: tuple[float, float] = (10.5, 28.5)
     pan_left_deg: tuple[float, float] = (-118.0, -103.0)  # camcourt1 looks at the left half
     pan_right_deg: tuple[float, float] = (-77.0, -62.0)
     roll_deg: tuple[float, float] = (-1.0, 8.0)  # signed toward the pan side
@@ -71,9 +71,9 @@ def _rotation(pan_deg: float, tilt_deg: float, roll_deg: float) -> np.ndarray:
     return Rz @ np.stack([x, y, z])
 
 
-def _skewed(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
-    """A value in ``bounds`` crowded toward the lower end (most real rigs sit close)."""
-    return bounds[0] + (bounds[1] - bounds[0]) * rng.uniform() ** 2
+def _skewed(rng: np.random.Generator, bounds: tuple[float, float], power: float = 2.0) -> float:
+    """A value in ``bounds``, crowded toward the lower end for ``power`` > 1, the upper < 1."""
+    return bounds[0] + (bounds[1] - bounds[0]) * rng.uniform() ** power
 
 
 def sample_lens_kc(rng: np.random.Generator, probability: float,
@@ -100,7 +100,7 @@ def sample_raw_camera(rng: np.random.Generator, camera_index: int, config: PoseC
             [rng.uniform(*config.centre_x_cm), _skewed(rng, config.centre_y_cm),
              rng.uniform(*config.centre_z_cm)])
         pan = rng.uniform(*(config.pan_left_deg if camera_index == 0 else config.pan_right_deg))
-        tilt = rng.uniform(*config.tilt_deg)
+        tilt = _skewed(rng, config.tilt_deg, power=0.25)  # most rigs look steeply down
         roll = rng.uniform(*config.roll_deg) * (1 if camera_index == 0 else -1)
         hfov = np.deg2rad(rng.uniform(*config.raw_hfov_deg))
         R = _rotation(pan, tilt, roll)
