@@ -147,25 +147,12 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 
 def _cmd_render(args) -> int:
-    from .errors import InputError
-    from .synthetic.appearance import AppearanceConfig
-    from .synthetic.job import render_dataset
-    from .synthetic.poses import PoseConfig, PosePool
-    from .synthetic.render import SyntheticRenderer
+    from .synthetic.job import render_dataset, renderer_for
 
-    size = _parse_size(args.size)
-    appearance = AppearanceConfig(lens_distortion=not args.no_distortion)
-    poses = None
-    if args.poses:
-        lens = appearance.lens_distortion_probability if appearance.lens_distortion else 0.0
-        poses = PosePool.from_file(args.poses, size=size, seed=args.seed,
-                                   config=PoseConfig(lens_probability=lens))
-        n = len(poses)
-    else:
-        n = args.random
-        if n < 1:
-            raise InputError(f"--random: need at least 1 frame, got {n}")
-    renderer = SyntheticRenderer(seed=args.seed, size=size, poses=poses, appearance=appearance)
+    renderer, n = renderer_for(poses_path=args.poses, random_frames=args.random,
+                               seed=args.seed, size=_parse_size(args.size),
+                               distortion=not args.no_distortion, repeat=args.repeat,
+                               flip=args.flip, rezoom=args.rezoom)
     summary = render_dataset(args.out, renderer, n, instants=args.write_instants,
                              progress=not args.quiet)
     print(f"{summary['frames']} frames written to {args.out}/ "
@@ -280,6 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write-instants", action="store_true",
                    help="also write the Kaggle basketball-instants layout under OUT/instants/")
     p.add_argument("--no-distortion", action="store_true", help="no radial lens distortion")
+    p.add_argument("--repeat", type=int, default=1, metavar="K",
+                   help="with --poses: render each pose K times (default 1)")
+    p.add_argument("--flip", action="store_true", help="with --poses: mirror half the views")
+    p.add_argument("--rezoom", metavar="LO,HI",
+                   help="with --poses: re-crop at LO–HI × the px/m of each view, e.g. 0.8,1.25")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_render)
 

@@ -82,8 +82,23 @@ def test_render_from_a_pose_file(tmp_path):
         assert read_image(record.image_path).shape == (270, 480, 3)
 
 
+def test_render_multiplies_a_pose_file(tmp_path):
+    cameras = [PoseSampler(seed=9).view(i).camera for i in range(2)]
+    poses = tmp_path / "poses.json"
+    write_ground_truth(poses, cameras)
+    out = tmp_path / "out"
+    assert main(["render", "--poses", str(poses), "--out", str(out), "--size", "320x180",
+                 "--repeat", "3", "--flip", "--rezoom", "0.8,1.25", "--quiet"]) == 0
+    _, back = read_ground_truth(out / "ground_truth.json")
+    assert len(back) == 6
+    # copies of one pose differ (mirrored or re-cropped), all keep the court in view
+    assert len({np.round(c.P / c.P[2, 3], 6).tobytes() for c in back}) == 6
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--random", "0"], "--random"),
+    (["--random", "2", "--flip"], "--poses only"),
+    (["--poses", "p.json", "--rezoom", "1.2"], "--rezoom"),
     (["--poses", "missing.json"], "missing.json"),
     (["--random", "2", "--size", "big"], "--size"),
 ])

@@ -14,10 +14,49 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..challenge import write_ground_truth, write_json
-from ..errors import KalicalibError
+from ..errors import InputError, KalicalibError
 from ..images import write_image
+from .appearance import AppearanceConfig
 from .instants import crop_entry, write_instants
+from .poses import PoseConfig, PosePool
 from .render import SyntheticRenderer
+
+
+def _zoom_range(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--rezoom: expected LO,HI such as 0.8,1.25, got {text!r}") from None
+    if not 0 < lo <= hi:
+        raise InputError(f"--rezoom: need 0 < LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def renderer_for(poses_path=None, random_frames: int | None = None, seed: int = 0,
+                 size: tuple[int, int] = (960, 540), distortion: bool = True, repeat: int = 1,
+                 flip: bool = False, rezoom: str | None = None
+                 ) -> tuple[SyntheticRenderer, int]:
+    """The renderer and frame count of ``kalicalib render``'s options.
+
+    ``poses_path``: a challenge ground-truth JSON, rendered ``repeat`` times over (with
+    ``flip`` / ``rezoom`` each copy differs); otherwise ``random_frames`` sampled poses.
+    """
+    appearance = AppearanceConfig(lens_distortion=distortion)
+    if poses_path is None:
+        if random_frames is None or random_frames < 1:
+            raise InputError(f"--random: need at least 1 frame, got {random_frames}")
+        if flip or rezoom or repeat != 1:
+            raise InputError("--flip, --rezoom and --repeat apply to --poses only")
+        return SyntheticRenderer(seed=seed, size=size, appearance=appearance), random_frames
+    if repeat < 1:
+        raise InputError(f"--repeat: need at least 1, got {repeat}")
+    lens = appearance.lens_distortion_probability if distortion else 0.0
+    pool = PosePool.from_file(poses_path, size=size, seed=seed, flip=flip,
+                              rezoom=_zoom_range(rezoom), config=PoseConfig(lens_probability=lens))
+    renderer = SyntheticRenderer(seed=seed, size=size, poses=pool, appearance=appearance)
+    return renderer, repeat * len(pool)
 
 
 def render_dataset(out_dir: str | Path, renderer: SyntheticRenderer, n_frames: int,
