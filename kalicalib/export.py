@@ -52,7 +52,7 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
     with tempfile.TemporaryDirectory() as tmp:
         tmp_path = Path(tmp) / "model.onnx"
         with torch.inference_mode(False), torch.no_grad():
-            torch.onnx.export(model, (example,), str(tmp_path), input_names=["images"],
+            torch.onnx.export(_for_export(model), (example,), str(tmp_path), input_names=["images"],
                               output_names=["logits"], opset_version=opset,
                               dynamic_shapes=({0: torch.export.Dim.DYNAMIC},),
                               dynamo=True, external_data=False, verbose=False)
@@ -67,6 +67,44 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
                          f"(> {tolerance:g}); not written")
     atomic_write_bytes(onnx_path, data)
     return ExportReport(Path(onnx_path), diff, (w, h))
+
+
+def _for_export(model):
+    """A copy of ``model`` with stride-1 transposed convolutions as plain convolutions.
+
+    They compute the same thing (kernel flipped, in/out channels swapped, padding
+    ``d (k − 1) − p``), but onnxruntime's ConvTranspose is several times slower than its
+    Conv: measured 64 → ~10 ms for the 3×3 64-channel decoder layer at 960×540 on CPU.
+    The export is still verified against the original eager model.
+    """
+    import copy
+
+    from torch import nn
+
+    model = copy.deepcopy(model).eval()
+    for parent in list(model.modules()):
+        for name, child in list(parent.named_children()):
+            if (isinstance(child, nn.ConvTranspose2d) and child.stride == (1, 1)
+                    and child.output_padding == (0, 0) and child.groups == 1):
+                parent.add_module(name, _as_conv(child))
+    return model
+
+
+def _as_conv(deconv):
+    import torch
+    from torch import nn
+
+    k, d, p = deconv.kernel_size, deconv.dilation, deconv.padding
+    padding = tuple(d[i] * (k[i] - 1) - p[i] for i in range(2))
+    if min(padding) < 0:
+        return deconv
+    conv = nn.Conv2d(deconv.in_channels, deconv.out_channels, k, padding=padding, dilation=d,
+                     bias=deconv.bias is not None)
+    with torch.no_grad():
+        conv.weight.copy_(deconv.weight.transpose(0, 1).flip(2, 3))
+        if deconv.bias is not None:
+            conv.bias.copy_(deconv.bias)
+    return conv
 
 
 def _max_abs_diff(model, onnx_bytes: bytes, batch) -> float:

@@ -134,6 +134,10 @@ def test_export_onnx_matches_eager_and_predicts_the_same(tiny_checkpoint, frames
     assert rc == 0 and onnx_path.stat().st_size > 0
     diff = float(re.search(r"max abs diff vs eager: (\S+)", stdout).group(1))
     assert diff < 1e-4
+    import onnx
+
+    ops = [node.op_type for node in onnx.load(str(onnx_path)).graph.node]
+    assert ops.count("ConvTranspose") == 3  # the stride-1 decoder layer became a Conv
 
     eager = Registrar.from_checkpoint(tiny_checkpoint)
     onnx = Registrar.from_checkpoint(onnx_path)
