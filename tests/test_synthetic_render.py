@@ -20,15 +20,29 @@ def _bilinear(image: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return cv2.remap(image, x, y, cv2.INTER_LINEAR).reshape(-1, 3).astype(float)
 
 
-def line_alignment(result, offset_px: float | None = None, threshold: float = 25.0):
+def _line_width_px(camera, pixels: np.ndarray, width_cm: float) -> np.ndarray:
+    """Upper bound of a floor line's image width at ``pixels``: ``width_cm`` times the largest
+    stretch of the floor→image map there (1 cm steps in court x and y)."""
+    floor, ok = camera.image_to_floor(pixels)
+    floor[~ok] = 0.0
+    steps = [camera.court_to_image(floor + d)[0] for d in ([1.0, 0.0], [0.0, 1.0])]
+    jac = np.stack([s - camera.court_to_image(floor)[0] for s in steps], axis=2)  # (N, 2, 2)
+    stretch = np.linalg.norm(jac, ord=2, axis=(1, 2))
+    return np.where(ok & np.isfinite(stretch), stretch * width_cm, np.inf)
+
+
+def line_alignment(result, threshold: float = 25.0):
     """(samples, differing): unoccluded points along the projected court lines whose colour
-    differs (max channel difference > threshold) from the floor ``offset_px`` beside them on
-    both sides (default: 4 px plus the motion blur length, which widens the lines)."""
+    differs (max channel difference > threshold) from the floor beside them on both sides.
+
+    "Beside" is 3 px beyond the line's half width (an upper bound from the camera) plus the
+    motion blur length, which widens the lines.
+    """
     w, h = result.camera.image_size
-    if offset_px is None:
-        offset_px = 4.0 + result.info["blur_px"]
+    blur = result.info["blur_px"]
+    # the point and both sides must see the floor (occluders dilated by the blur)
     hidden = cv2.dilate(result.occlusion.astype(np.uint8), np.ones((3, 3), np.uint8),
-                        iterations=int(np.ceil(offset_px)) + 2 + result.info["blur_px"]) > 0
+                        iterations=2 + blur) > 0
     n = differ = 0
     for polyline in court_markings_cm().values():
         for piece in project_polyline(result.camera, polyline, (w, h), step_cm=25.0):
@@ -37,18 +51,20 @@ def line_alignment(result, offset_px: float | None = None, threshold: float = 25
             tangent = np.gradient(piece, axis=0)
             norm = np.linalg.norm(tangent, axis=1, keepdims=True)
             keep = norm[:, 0] > 1e-6
-            normal = np.zeros_like(piece)
-            normal[keep] = np.column_stack([-tangent[keep, 1], tangent[keep, 0]]) / norm[keep]
-            side_a, side_b = piece + offset_px * normal, piece - offset_px * normal
-            inside = keep & np.all((np.minimum(side_a, side_b) >= 1)
-                                   & (np.maximum(side_a, side_b)
-                                      <= np.array([w - 2, h - 2])), axis=1)
-            inside &= np.all((piece >= 0) & (piece <= np.array([w - 1, h - 1])), axis=1)
-            if not inside.any():
+            keep &= np.all((piece >= 0) & (piece <= np.array([w - 1, h - 1])), axis=1)
+            if not keep.any():
                 continue
-            p, a, b = piece[inside], side_a[inside], side_b[inside]
-            visible = ~hidden[np.round(p[:, 1]).astype(int), np.round(p[:, 0]).astype(int)]
-            p, a, b = p[visible], a[visible], b[visible]
+            p = piece[keep]
+            normal = np.column_stack([-tangent[keep, 1], tangent[keep, 0]]) / norm[keep]
+            offset = 0.5 * _line_width_px(result.camera, p, result.info["line_width_cm"])
+            offset = (offset + 3.0 + blur)[:, None]
+            a, b = p + offset * normal, p - offset * normal
+            inside = np.all((np.minimum(a, b) >= 1) & (np.maximum(a, b) <= [w - 2, h - 2]),
+                            axis=1)
+            for q in (p, a, b):
+                qi = np.clip(np.round(q).astype(int), 0, [w - 1, h - 1])
+                inside &= ~hidden[qi[:, 1], qi[:, 0]]
+            p, a, b = p[inside], a[inside], b[inside]
             if not len(p):
                 continue
             on, left, right = (_bilinear(result.image, q) for q in (p, a, b))

@@ -93,7 +93,7 @@ def _line_segments(court: CourtSpec) -> list[tuple[np.ndarray, np.ndarray, np.nd
 
 
 def draw_thin_lines(target: Target, floor: FloorTexture, court: CourtSpec = FIBA,
-                    max_width_px: float = 1.5) -> None:
+                    max_width_px: float = 2.5) -> None:
     """Court lines thinner than ``max_width_px`` in the image, drawn with their coverage.
 
     Sampling the texture skips lines that shrink below a pixel (far sidelines seen at a
@@ -162,7 +162,8 @@ def render_frame(camera: Camera, arena: Arena, players: list, rng: np.random.Gen
     if appearance.jpeg and rng.uniform() < 0.6:
         image = jpeg(image, rng)
     return RenderResult(image, camera, mask > 0,
-                        {"blur_px": blur, "line_bgr": arena.floor.line_bgr})
+                        {"blur_px": blur, "line_bgr": arena.floor.line_bgr,
+                         "line_width_cm": arena.floor.line_width_cm})
 
 
 class SyntheticRenderer:
