@@ -127,10 +127,12 @@ def test_a_failing_frame_is_recorded_and_the_rest_written(tmp_path):
     from kalicalib.synthetic.job import render_dataset
 
     renderer = SyntheticRenderer(seed=4, size=(160, 96), poses=_FailingPoses())
-    summary = render_dataset(tmp_path, renderer, 3, progress=False)
-    assert summary == {"frames": 2, "failures": 1, "out": str(tmp_path)}
+    summary = render_dataset(tmp_path, renderer, 3, instants=True, progress=False)
+    assert summary == {"frames": 2, "failures": 2, "out": str(tmp_path)}
     failures = json.loads((tmp_path / "failures.json").read_text())
-    assert failures == [{"index": 1, "error": "pose 1: camera on the floor plane"}]
+    assert failures == [{"index": 1, "error": "pose 1: camera on the floor plane"},
+                        {"instant": 0, "error": "pose 1: camera on the floor plane"}]
+    assert [v.timestamp for v in list_views(tmp_path / "instants")] == [1_600_000_002_000] * 2
     _, cameras = read_ground_truth(tmp_path / "ground_truth.json")
     assert len(cameras) == 2 and sorted(p.name for p in (tmp_path / "images").iterdir()) == [
         "0.png", "1.png"]

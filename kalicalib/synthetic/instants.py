@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from ..camera import Camera
 from ..challenge import write_json
+from ..errors import KalicalibError
 from ..images import write_image
 from .render import SyntheticRenderer
 from .scene import Ball
@@ -51,24 +52,43 @@ def _player_annotations(renderer: SyntheticRenderer, instant: int, epoch: int) -
     return out
 
 
+def _render_instant(renderer: SyntheticRenderer, j: int, epoch: int) -> list[tuple]:
+    """(raw camera, image) of both cameras of instant ``j``."""
+    out = []
+    for c in range(2):
+        index = 2 * j + c
+        view = renderer.view(index, epoch)
+        raw = view.raw if view.raw is not None else view.camera
+        out.append((raw, renderer.render_camera(raw, index, epoch, stream="photo-raw").image))
+    return out
+
+
 def write_instants(root: str | Path, renderer: SyntheticRenderer, n_frames: int,
-                   epoch: int = 0, progress: bool = True) -> list[dict]:
-    """Write the instants of frames ``0 … n_frames - 1``; returns the instants list."""
+                   epoch: int = 0, progress: bool = True,
+                   failures: list[dict] | None = None) -> list[dict]:
+    """Write the instants of frames ``0 … n_frames - 1``; returns the instants list.
+
+    An instant that cannot be rendered is left out (both cameras) and, when ``failures`` is
+    given, recorded there as ``{"instant": j, "error": ...}``; otherwise it raises.
+    """
     root = Path(root)
     instants = []
     for j in tqdm(range((n_frames + 1) // 2), desc="instants", unit="instant",
                   disable=not progress):
+        try:
+            cameras = _render_instant(renderer, j, epoch)
+        except KalicalibError as exc:
+            if failures is None:
+                raise
+            failures.append({"instant": j, "error": str(exc)})
+            continue
         key = renderer.arena_key(j, epoch)
         arena_label = f"SYNTH-ARENA-{key[0]:02d}{key[1]:04d}"
         game_id = str(renderer.seed)
         timestamp = FIRST_TIMESTAMP_MS + 2000 * j
         folder = root / arena_label / game_id
-        for c in range(2):
-            index = 2 * j + c
-            view = renderer.view(index, epoch)
-            raw = view.raw if view.raw is not None else view.camera
-            result = renderer.render_camera(raw, index, epoch, stream="photo-raw")
-            write_image(folder / f"camcourt{c + 1}_{timestamp}_0.png", result.image)
+        for c, (raw, image) in enumerate(cameras):
+            write_image(folder / f"camcourt{c + 1}_{timestamp}_0.png", image)
             write_json(folder / f"camcourt{c + 1}_{timestamp}.json",
                        {"calibration": calibration_entry(raw)})
         instants.append({"arena_label": arena_label, "num_cameras": 2, "game_id": game_id,

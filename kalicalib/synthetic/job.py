@@ -3,7 +3,7 @@
     <out>/images/0.png, 1.png, …      the frames, in ground-truth order
     <out>/ground_truth.json            challenge ground-truth format (kalicalib.challenge)
     <out>/frames.json                  per image: source index, instant, camera, raw→view map
-    <out>/failures.json                frames that could not be rendered (only if any)
+    <out>/failures.json                frames / instants that could not be rendered (if any)
     <out>/instants/                    with ``write_instants``: the Kaggle layout
 """
 
@@ -84,8 +84,8 @@ def render_dataset(out_dir: str | Path, renderer: SyntheticRenderer, n_frames: i
         raise KalicalibError(f"{out_dir}: no frame could be rendered ({failures[0]['error']})")
     write_ground_truth(out_dir / "ground_truth.json", cameras, renderer.size)
     write_json(out_dir / "frames.json", records)
+    if instants:
+        write_instants(out_dir / "instants", renderer, n_frames, epoch, progress, failures)
     if failures:
         write_json(out_dir / "failures.json", failures)
-    if instants:
-        write_instants(out_dir / "instants", renderer, n_frames, epoch, progress)
     return {"frames": len(cameras), "failures": len(failures), "out": str(out_dir)}
