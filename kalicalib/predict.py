@@ -166,7 +166,9 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             summary.fallback += 1
         else:
             summary.error += 1
-            summary.errors.append(f"{path}: {record.get('error')}")
+            message = str(record.get("error", ""))
+            summary.errors.append(message if message.startswith(str(path))
+                                  else f"{path}: {message}")
     return summary
 
 
