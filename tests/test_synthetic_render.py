@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -164,3 +166,14 @@ def test_render_frame_needs_an_image_size(renderer):
     arena = renderer.arena(renderer.arena_key(0))
     with pytest.raises(DegenerateGeometryError, match="image_size"):
         render_frame(bare, arena, [], np.random.default_rng(0), AppearanceConfig())
+
+
+@pytest.mark.parametrize("group", [f.name for f in dataclasses.fields(AppearanceConfig)
+                                   if f.type in ("bool", bool)])
+def test_each_appearance_group_can_be_switched_off(group):
+    r = SyntheticRenderer(seed=1, size=(160, 96), appearance=AppearanceConfig(**{group: False}))
+    on = SyntheticRenderer(seed=1, size=(160, 96))
+    frames = [r.frame(i) for i in range(2)]
+    assert all(f.image.shape == (96, 160, 3) for f in frames)
+    # the poses do not depend on the appearance
+    assert np.array_equal(frames[1].camera.P, on.frame(1).camera.P)

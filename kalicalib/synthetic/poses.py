@@ -80,8 +80,9 @@ def sample_lens_kc(rng: np.random.Generator, probability: float,
                    k1_range: tuple[float, float]) -> np.ndarray:
     """(5,) distortion: radial k1 in ``k1_range`` with ``probability``, else zeros."""
     kc = np.zeros(5)
-    if rng.uniform() < probability:
-        kc[0] = rng.uniform(*k1_range)
+    use, k1 = rng.uniform(), rng.uniform(*k1_range)  # both drawn: poses do not shift with it
+    if use < probability:
+        kc[0] = k1
     return kc
 
 
