@@ -73,9 +73,10 @@ def _for_export(model):
     """A copy of ``model`` with stride-1 transposed convolutions as plain convolutions.
 
     They compute the same thing (kernel flipped, in/out channels swapped, padding
-    ``d (k − 1) − p``), but onnxruntime's ConvTranspose is several times slower than its
-    Conv: measured 64 → ~10 ms for the 3×3 64-channel decoder layer at 960×540 on CPU.
-    The export is still verified against the original eager model.
+    ``d (k − 1) − p``), but onnxruntime's ConvTranspose is slower than its Conv: measured
+    51 → 26 ms (best of 12) for the 3×3 64-channel decoder layer at 960×540 on the 2-core
+    CPU. (The stride-2 layers as Conv + DepthToSpace were slower: not done.) The export is
+    still verified against the original eager model.
     """
     import copy
 
