@@ -169,3 +169,31 @@ def warp_plane(target: Target, texture: np.ndarray, origin_cm, u_cm, v_cm,
         cv2.bitwise_or(region, sel, dst=region)
     else:
         cv2.bitwise_and(region, cv2.bitwise_not(sel), dst=region)
+
+
+def blend_plane(target: Target, texture: np.ndarray, origin_cm, u_cm, v_cm, alpha: float) -> None:
+    """Blend ``texture`` mapped like :func:`warp_plane` at ``alpha`` over visible floor only
+    (mask 0), e.g. a reflection in a glossy floor; the mask is left unchanged."""
+    origin, u, v = (np.asarray(a, float) for a in (origin_cm, u_cm, v_cm))
+    px = project_polygon(np.array([origin, origin + u, origin + u + v, origin + v]),
+                         target.camera)
+    if px is None:
+        return
+    roi = _roi(px, target.size)
+    if roi is None:
+        return
+    x0, y0, x1, y1 = roi
+    h, w = texture.shape[:2]
+    world_from_tex = np.zeros((4, 3))
+    world_from_tex[:3, 0], world_from_tex[:3, 1] = u / w, v / h
+    world_from_tex[:3, 2] = origin + 0.5 * (u / w + v / h)
+    world_from_tex[3, 2] = 1.0
+    H = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ target.camera.P @ world_from_tex
+    patch = cv2.blur(cv2.warpPerspective(texture, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR),
+                     (3, 3))
+    sel = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.fillPoly(sel, [_fixed(px - [x0, y0])], 255, cv2.LINE_8, _SHIFT)
+    sel[target.mask[y0:y1, x0:x1] != 0] = 0
+    region = target.image[y0:y1, x0:x1]
+    mixed = cv2.addWeighted(patch, alpha, region, 1 - alpha, 0)
+    cv2.copyTo(mixed, sel, region)

@@ -13,7 +13,8 @@ import numpy as np
 
 from ..court import FIBA, CourtSpec, backboards_cm, rims_cm
 from .appearance import AppearanceConfig, jitter, random_colour
-from .drawing import Target, draw_polyline, draw_polylines, fill_polygon, fill_polygons, warp_plane
+from .drawing import (Target, blend_plane, draw_polyline, draw_polylines, fill_polygon,
+                      fill_polygons, warp_plane)
 from .floor import WORDS, FloorTexture, build_floor
 
 SKINS_BGR = [(60, 90, 140), (90, 130, 190), (120, 160, 215), (40, 60, 95), (140, 180, 230)]
@@ -40,6 +41,7 @@ class Arena:
     backboards: bool
     support_bgr: tuple
     court: CourtSpec = field(default=FIBA)
+    gloss: float = 0.0  # opacity of the boards' reflection in the floor
 
 
 def _board_texture(rng: np.random.Generator) -> np.ndarray:
@@ -115,6 +117,7 @@ def build_arena(rng: np.random.Generator, appearance: AppearanceConfig,
         backboards=appearance.backboards,
         support_bgr=jitter((rng.choice([30, 200]),) * 3, rng, 25),
         court=court,
+        gloss=float(rng.uniform(0.1, 0.3)) if rng.uniform() < 0.6 else 0.0,
     )
 
 
@@ -151,6 +154,12 @@ def draw_surroundings(target: Target, arena: Arena) -> None:
         # end boards read left to right from inside the court
         warp_plane(target, tex[:, :700], [-xb, W + 300, -h], [0, yb - W - 300, 0], [0, 0, h])
         warp_plane(target, tex[:, 700:1400], [L + xb, yb, -h], [0, W + 300 - yb, 0], [0, 0, h])
+        if arena.gloss > 0:  # mirror images below the floor plane (z → −z)
+            blend_plane(target, tex, [-xb, yb, h], [L + 2 * xb, 0, 0], [0, 0, -h], arena.gloss)
+            blend_plane(target, tex[:, :700], [-xb, W + 300, h], [0, yb - W - 300, 0],
+                        [0, 0, -h], arena.gloss)
+            blend_plane(target, tex[:, 700:1400], [L + xb, yb, h], [0, W + 300 - yb, 0],
+                        [0, 0, -h], arena.gloss)
 
 
 # ---------------------------------------------------------------- players
