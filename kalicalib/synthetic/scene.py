@@ -272,8 +272,8 @@ def draw_player(target: Target, p: Player) -> None:
     head_c = base + 173 * up
     add(head_c + np.stack([11 * s * np.cos(t), 0 * t, 13 * s * np.sin(t)], 1) @ np.stack(
         [side, [0, 1.0, 0], [0, 0, 1.0]]), p.skin_bgr)
-    hair = head_c + np.stack([12 * s * np.cos(t[:9] * 0 + np.linspace(0, np.pi, 9)), 0 * t[:9],
-                              -14 * s * np.sin(np.linspace(0, np.pi, 9))], 1) @ np.stack(
+    top = np.linspace(0, np.pi, 9)  # the upper half of the head outline
+    hair = head_c + np.stack([12 * s * np.cos(top), 0 * top, -14 * s * np.sin(top)], 1) @ np.stack(
         [side, [0, 1.0, 0], [0, 0, 1.0]])
     add(hair, p.hair_bgr)
     fill_polygons(target, polys, colours)
