@@ -4,8 +4,8 @@ Writes ``OUT/predictions.json`` (EvalAI format, one entry per input in input ord
 errored item has ``"status": "error"`` and no ``P``, which the metric scores as missing),
 ``OUT/<stem>.json`` with the full registration, and with ``overlay`` ``OUT/<stem>.png``:
 the court lines of the camera, inlier keypoints green, outliers red, unused ones grey. A
-failure on one item is recorded and the batch goes on; a rerun into the same folder skips
-the items already finished.
+failure on one item is recorded and the batch goes on; a rerun into the same folder with
+the same weights skips the items already finished (and retries the errors).
 """
 
 from __future__ import annotations
@@ -90,15 +90,17 @@ class PredictSummary:
                 f"({self.skipped} already done) → {self.out_dir / 'predictions.json'}")
 
 
-def _finished(record_path: Path, source: Path, overlay_path: Path | None) -> dict | None:
-    """The saved record of a finished item (same input, not an error), else None."""
+def _finished(record_path: Path, source: Path, overlay_path: Path | None,
+              weights_id: str | None) -> dict | None:
+    """The saved record of a finished item (same input and weights, no error), else None."""
     if not record_path.is_file() or (overlay_path is not None and not overlay_path.is_file()):
         return None
     try:
         record = json.loads(record_path.read_text())
     except (OSError, ValueError):
         return None
-    done = record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
+    done = (record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
+            and record.get("weights") == weights_id)
     return record if done and isinstance(record.get("camera"), dict) else None
 
 
@@ -137,10 +139,11 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
+    weights_id = None if registrar is not None else str(weights or "bundled")
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
         png = out_dir / f"{stem}.png" if overlay else None
-        records[i] = _finished(out_dir / f"{stem}.json", path, png)
+        records[i] = _finished(out_dir / f"{stem}.json", path, png, weights_id)
         if records[i] is None:
             todo.append(i)
     summary.skipped = len(paths) - len(todo)
@@ -149,15 +152,17 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
 
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend)
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
-    for start in range(0, len(todo), batch_size):
-        chunk = todo[start:start + batch_size]
-        for i, record in zip(chunk, _run_batch(registrar, [paths[i] for i in chunk],
-                                               [out_dir / stems[i] for i in chunk], overlay)):
-            records[i] = record
+    try:
+        for start in range(0, len(todo), batch_size):
+            chunk = todo[start:start + batch_size]
+            results = _run_batch(registrar, [paths[i] for i in chunk],
+                                 [out_dir / stems[i] for i in chunk], overlay, weights_id)
+            for i, record in zip(chunk, results):
+                records[i] = record
+            bar.update(len(chunk))
+    finally:  # also when interrupted: the per-item files let a rerun go on from here
+        bar.close()
         _write_predictions(out_dir, records)
-        bar.update(len(chunk))
-    bar.close()
-    _write_predictions(out_dir, records)
     for path, record in zip(paths, records):
         status = record.get("status")
         if status == "ok":
@@ -186,7 +191,8 @@ def _error_record(path: Path, message: str) -> dict:
     return {"input": str(path), "status": "error", "error": message}
 
 
-def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool) -> list[dict]:
+def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
+               weights_id: str | None) -> list[dict]:
     """Register one batch; unreadable images and failing items become error records."""
     images, records = {}, {}
     for j, path in enumerate(paths):
@@ -205,7 +211,7 @@ def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool) -
             except KalicalibError as exc:
                 records[j] = _error_record(paths[j], str(exc))
     for j, reg in results.items():
-        record = {"input": str(paths[j]), **reg.to_dict()}
+        record = {"input": str(paths[j]), "weights": weights_id, **reg.to_dict()}
         try:
             if overlay:
                 write_image(_beside(stems[j], ".png"), overlay_image(images[j], reg))

@@ -96,6 +96,12 @@ def test_predict_folder_with_corrupt_frames_then_evaluate_then_rerun(
     assert (out / "0.json").stat().st_mtime_ns == before
     assert json.loads((out / "predictions.json").read_text()) == entries
 
+    other = tmp_path / "other.pt"  # other weights: nothing is reused
+    other.write_bytes(tiny_checkpoint.read_bytes())
+    rc, stdout, _ = _run(capsys, "predict", frames, "--weights", other, "--out", out, "--quiet")
+    assert rc == 0 and "0 already done" in stdout
+    assert json.loads((out / "0.json").read_text())["weights"] == str(other)
+
 
 class _OracleNetwork:
     """Stand-in network: logits whose softmax is the disk targets of a known camera."""
