@@ -28,7 +28,11 @@ CHALLENGE_SIZE = (960, 540)
 
 @dataclass(frozen=True)
 class PoseConfig:
-    """Ranges of the physical rig and of the challenge crops (real ranges by default)."""
+    """Ranges of the physical rig and of the challenge crops (real ranges by default).
+
+    Uniform draws, except centre y (crowded toward the court: u²) and tilt (crowded toward
+    steep: u^0.25), which reproduce the real medians (tests/test_synthetic_poses.py).
+    """
 
     raw_sizes: tuple[tuple[int, int], ...] = ((2456, 2054), (1624, 1234))
     centre_x_cm: tuple[float, float] = (1376.0, 1502.0)
