@@ -1,4 +1,4 @@
-"""LEARNING TEST (the slowest training test, ~15–40 s on 2 shared cores, budget < 3 min):
+"""LEARNING TEST (the slowest training test, ~35 s on one core, budget < 3 min):
 the full training loop overfits four small synthetic frames until the decoded keypoints
 land within a few pixels and the registered cameras score well on the official metric."""
 
@@ -36,9 +36,10 @@ class Repeated:
 
 
 @pytest.fixture(autouse=True)
-def _two_threads():
+def _one_thread():
+    # one thread: under xdist or other load, spinning OpenMP threads slow a 2-thread run ~10×
     previous = torch.get_num_threads()
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
 
@@ -48,8 +49,8 @@ def test_overfits_a_handful_of_frames_to_within_a_few_pixels(tmp_path):
     cfg = config_from_dict({
         "seed": 0, "input_size": list(SIZE), "net": {"width": 16},
         "targets": {"radius_hm": 1.0}, "augment": {"flip": False, "color_jitter": False},
-        "optim": {"batch_size": 4, "epochs": 12, "lr": 2e-3, "lr_drop_fraction": 0.75},
-        "run": {"val_every": 12, "num_workers": 0, "mean_camera_samples": 4,
+        "optim": {"batch_size": 4, "epochs": 16, "lr": 2e-3, "lr_drop_fraction": 0.75},
+        "run": {"val_every": 16, "num_workers": 0, "mean_camera_samples": 4,
                 "tensorboard": False}})
     result = train(cfg, tmp_path / "run", Repeated(frames, 25), frames, progress=False)
 
