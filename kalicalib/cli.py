@@ -95,7 +95,7 @@ def _cmd_predict(args) -> int:
 
     summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
                       backend=args.backend, device=args.device, batch_size=args.batch_size,
-                      progress=not args.quiet)
+                      progress=not args.quiet, decoder=args.decoder)
     for line in summary.errors:
         print(f"error: {line}", file=sys.stderr)
     print(summary.text())
@@ -248,6 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="network runtime (default: by the weights' suffix)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
     p.add_argument("--batch-size", type=int, default=1, help="images per network call")
+    p.add_argument("--decoder", choices=("argmax", "channel"), default="argmax",
+                   help="keypoint decoder: argmax region (official code, default) or whole "
+                        "channel (paper)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_predict)
 

@@ -124,11 +124,11 @@ def overlay_image(image_bgr: np.ndarray, registration) -> np.ndarray:
 
 def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             backend: str | None = None, device: str = "cpu", batch_size: int = 1,
-            registrar=None, progress: bool = True) -> PredictSummary:
+            registrar=None, progress: bool = True, decoder: str = "argmax") -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
-    ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights``; it is
-    loaded only when some item still needs work.
+    ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
+    ``decoder``; it is loaded only when some item still needs work.
     """
     if batch_size < 1:
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
@@ -139,7 +139,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
-    weights_id = None if registrar is not None else str(weights or "bundled")
+    weights_id = None if registrar is not None else f"{weights or 'bundled'} ({decoder})"
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
         png = out_dir / f"{stem}.png" if overlay else None
@@ -148,9 +148,10 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             todo.append(i)
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
-        from .registration import Registrar
+        from .registration import Registrar, RegistrationConfig
 
-        registrar = Registrar.from_checkpoint(weights, device=device, backend=backend)
+        registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
+                                              config=RegistrationConfig(decoder=decoder))
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
     try:
         for start in range(0, len(todo), batch_size):

@@ -60,6 +60,25 @@ class RegistrationConfig:
     max_distance_cm: float = 1800.0
     refine_threshold_px: float = 8.0
 
+    def __post_init__(self):
+        from .keypoints import DECODERS
+
+        checks = [
+            (self.decoder in DECODERS, f"decoder must be one of {DECODERS}, got {self.decoder!r}"),
+            (0 <= self.min_score <= 1, f"min_score must be in [0, 1], got {self.min_score}"),
+            (self.ransac_threshold_px > 0,
+             f"ransac_threshold_px must be positive, got {self.ransac_threshold_px}"),
+            (self.min_points >= 4, f"min_points must be ≥ 4, got {self.min_points}"),
+            (0 <= self.min_distance_cm < self.max_distance_cm,
+             f"need 0 ≤ min_distance_cm < max_distance_cm, got {self.min_distance_cm}, "
+             f"{self.max_distance_cm}"),
+            (self.refine_threshold_px >= 0,
+             f"refine_threshold_px must be ≥ 0, got {self.refine_threshold_px}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise InputError(f"registration config: {message}")
+
 
 def mean_camera(image_size=REFERENCE_SIZE) -> Camera:
     """The constant fallback camera, rescaled from 960×540 to ``image_size`` (W, H)."""

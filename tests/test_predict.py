@@ -100,7 +100,7 @@ def test_predict_folder_with_corrupt_frames_then_evaluate_then_rerun(
     other.write_bytes(tiny_checkpoint.read_bytes())
     rc, stdout, _ = _run(capsys, "predict", frames, "--weights", other, "--out", out, "--quiet")
     assert rc == 0 and "0 already done" in stdout
-    assert json.loads((out / "0.json").read_text())["weights"] == str(other)
+    assert json.loads((out / "0.json").read_text())["weights"] == f"{other} (argmax)"
 
 
 class _OracleNetwork:

@@ -264,3 +264,12 @@ def test_registrar_meta_sets_grid_normalisation_and_fallback():
         Registrar.from_meta(lambda x: x, {**meta, "normalize": "minmax"})
     with pytest.raises(InputError, match="grid"):
         Registrar.from_meta(lambda x: x, {**meta, "grid": {"court": "fiba", "sampling": "x"}})
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"decoder": "mean"}, "decoder"), ({"min_points": 3}, "min_points"),
+    ({"min_distance_cm": 2000.0}, "min_distance_cm"), ({"ransac_threshold_px": 0}, "ransac"),
+])
+def test_registration_config_rejects_bad_values(kwargs, match):
+    with pytest.raises(InputError, match=match):
+        RegistrationConfig(**kwargs)
