@@ -104,6 +104,12 @@ def test_short_run_writes_checkpoints_metrics_and_curves(tmp_path):
     assert set(meta["mean_camera"]) >= {"P", "K", "R", "T"}
     with torch.no_grad():
         assert model(torch.zeros(1, 3, 48, 64)).shape == (1, 94, 12, 16)
+    best_model, best_meta = load_checkpoint(run / "best.pt")  # training checkpoints load too
+    assert best_meta == meta
+    best_epoch = min(result.history, key=lambda r: r["val_mse_cm"])["epoch"]
+    assert torch.load(run / "best.pt", weights_only=True)["epoch"] == best_epoch
+    for k, v in best_model.state_dict().items():  # the release holds the best weights, fp16
+        assert torch.allclose(model.state_dict()[k].float(), v.float(), atol=1e-2, rtol=1e-3), k
     with pytest.raises(InputError, match="already holds a run"):
         train(cfg, run, *sources(), progress=False)
 
