@@ -1,6 +1,5 @@
 """``kalicalib ablate`` on a micro config: six rows, one tiny epoch each, the paper's table."""
 
-from pathlib import Path
 
 import pytest
 import torch
