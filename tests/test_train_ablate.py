@@ -1,6 +1,5 @@
 """``kalicalib ablate`` on a micro config: six rows, one tiny epoch each, the paper's table."""
 
-
 import pytest
 import torch
 import yaml
