@@ -194,3 +194,35 @@ def test_train_command_on_a_kaggle_layout_folder(tmp_path, capsys):
     assert state["history"][0]["val_n"] == 2  # fold B: one instant, two cameras
     assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "x"), "--data",
                  str(tmp_path / "nowhere")]) == 2
+
+
+def test_run_without_validation_and_tensorboard_events(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    events = []
+
+    class FakeWriter:  # stands in for torch.utils.tensorboard.SummaryWriter
+        def __init__(self, log_dir):
+            events.append(("open", log_dir))
+
+        def add_scalar(self, tag, value, step):
+            events.append((tag, step))
+
+        def flush(self):
+            pass
+
+        def close(self):
+            events.append(("close", None))
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard",
+                        types.SimpleNamespace(SummaryWriter=FakeWriter))
+    cfg = config_from_dict(tiny_raw(optim={"epochs": 2}, run={"tensorboard": True}))
+    result = train(cfg, tmp_path / "run", BlankCourtFrames(4, (64, 48), seed=1), None,
+                   progress=False)
+    run = tmp_path / "run"
+    assert not (run / "best.pt").exists() and (run / "model.pt").is_file()
+    assert (run / "curves.png").stat().st_size > 1000
+    assert result.best_val_mse_cm == float("inf") and "val_mse_cm" not in result.history[-1]
+    assert ("train_loss", 1) in events and ("train_loss", 2) in events
+    assert events[0] == ("open", str(run / "tensorboard")) and events[-1] == ("close", None)
