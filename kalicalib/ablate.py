@@ -5,7 +5,8 @@ its ``base:``), trained with the same seed on the same frames; the row's figure 
 validation error on the official metric (cm, the challenge's "MSE"). The table's columns
 are read from each config — colour jitter and flip from ``augment``, P.A. sampling from
 ``grid.sampling``, basket localisation from ``grid.with_rims`` — and a config with an
-``ablation_label`` is printed as a labelled row (Nie et al.). ``ablation.md`` is rewritten
+``ablation_label`` is printed as a labelled row (Nie et al.); the last row is the
+challenge baseline's constant camera on the same val frames. ``ablation.md`` is rewritten
 after every run, so an interrupted ablation keeps its finished rows; a run that fails is
 recorded in its row and the next one starts.
 """
@@ -87,13 +88,16 @@ def load_rows(config_paths: Sequence[Path], base: Path | None = None,
     return rows
 
 
-def markdown_table(rows: Sequence[AblationRow], split: str) -> str:
+def markdown_table(rows: Sequence[AblationRow], split: str,
+                   baseline_cm: float | None = None) -> str:
     lines = ["# Ablation (KaliCalib Table 1 layout)", "",
              f"Best validation error on the official metric, {split}; same seed for every row.",
              "", HEADER]
     labelled = [r for r in rows if r.config.ablation_label]
     lines += [r.markdown() for r in rows if not r.config.ablation_label]
     lines += [r.markdown() for r in labelled]
+    if baseline_cm is not None:
+        lines.append(f"| Challenge baseline (constant camera) | | | | {baseline_cm:.2f} |")
     lines += ["", "| row | config name | epochs | input | best epoch | val fallback |",
               "|---|---|---:|---|---:|---:|"]
     lines += [f"| {i + 1} | {r.name} | {r.config.optim.epochs} | "
@@ -130,7 +134,23 @@ def run_ablation(rows: Sequence[AblationRow], out_dir, make_sources: Callable,
         except KalicalibError as exc:
             row.error = str(exc)
         _write(table, markdown_table(rows, split))
+    baseline = _baseline_cm(rows[0].config, make_sources) if rows else None
+    _write(table, markdown_table(rows, split, baseline))
     return table
+
+
+def _baseline_cm(config: TrainConfig, make_sources: Callable) -> float | None:
+    """The challenge baseline's constant camera scored on the same val frames."""
+    from .registration import mean_camera
+    from .train_data import constant_camera_error_cm
+
+    try:
+        _, val_source = make_sources(config)
+        if val_source is None:
+            return None
+        return constant_camera_error_cm(config, val_source, mean_camera(config.input_size))
+    except KalicalibError:
+        return None
 
 
 def _write(path: Path, text: str) -> None:

@@ -46,20 +46,34 @@ class SkipBadItems(Dataset):
 
 def make_datasets(config: TrainConfig, train_source, val_source=None):
     """(train, val) TrainingDatasets; validation frames are not augmented."""
+    from .datasets.training import TrainingDataset
+
+    train = TrainingDataset(train_source, config.keypoint_grid(), config.input_size,
+                            config.augment_config(), config.targets_config(), seed=config.seed)
+    val = val_dataset(config, val_source) if val_source is not None else None
+    return SkipBadItems(train), val
+
+
+def val_dataset(config: TrainConfig, source) -> SkipBadItems:
+    """Clean (no flip, no jitter) items of ``source`` at the config's input size."""
     from .datasets.augment import AugmentConfig
     from .datasets.training import TrainingDataset
 
-    grid = config.keypoint_grid()
-    augment = config.augment_config()
-    targets = config.targets_config()
-    train = TrainingDataset(train_source, grid, config.input_size, augment, targets,
-                            seed=config.seed)
-    val = None
-    if val_source is not None:
-        clean = AugmentConfig(flip=False, color_jitter=False, normalize=augment.normalize)
-        val = TrainingDataset(val_source, grid, config.input_size, clean, targets,
-                              seed=config.seed + 1)
-    return SkipBadItems(train), (SkipBadItems(val) if val is not None else None)
+    clean = AugmentConfig(flip=False, color_jitter=False,
+                          normalize=config.augment_config().normalize)
+    return SkipBadItems(TrainingDataset(source, config.keypoint_grid(), config.input_size, clean,
+                                        config.targets_config(), seed=config.seed + 1))
+
+
+def constant_camera_error_cm(config: TrainConfig, source, camera) -> float:
+    """Mean official error (cm) of predicting ``camera`` for every frame of ``source``
+    (the challenge baseline's constant camera, at the config's input size)."""
+    from .metric import per_image_errors_cm
+
+    items = val_dataset(config, source)
+    gt = np.stack([items[i]["P"].numpy() for i in range(len(items))])
+    return float(per_image_errors_cm(np.repeat(camera.P[None], len(gt), axis=0), gt,
+                                     *config.input_size).mean())
 
 
 def collate(items: list[dict]) -> dict:

@@ -53,9 +53,11 @@ def test_micro_ablation_writes_the_table(tmp_path):
     assert len(body) == 5, text
     assert body[0].startswith("| x | x | x | x | ") and body[1].startswith("|   | x | x | x | ")
     assert "| Nie et al. - keypoints only | | | |" in text
+    baseline = [line for line in text.splitlines() if line.startswith("| Challenge baseline")]
+    assert len(baseline) == 1 and float(baseline[0].split("|")[-2]) > 0
     assert all(r.error == "" and r.mse_cm > 0 for r in rows), [r.error for r in rows]
     assert f"{rows[0].mse_cm:.2f}" in body[0]
-    assert seen_seeds == [7] * 6
+    assert seen_seeds == [7] * 7  # six runs, then the baseline row's val frames
     assert (tmp_path / "abl" / "no_rims" / "model.pt").is_file()
     assert all(r.best_epoch == 1 and 0 <= r.fallback <= 1 for r in rows)
     assert "| 6 | nie_et_al | 1 | 64×48 | 1 |" in text
@@ -84,3 +86,29 @@ def test_rows_must_share_a_seed(tmp_path):
     with pytest.raises(InputError, match="share one seed"):
         load_rows([a, b])
     assert "pending" in markdown_table(load_rows([a]), "x")
+
+
+def test_baseline_row_reproduces_the_challenge_figure_on_real_val_poses(dsr_val_path):
+    import numpy as np
+
+    from kalicalib.challenge import read_ground_truth
+    from kalicalib.datasets.base import Frame
+    from kalicalib.registration import mean_camera
+    from kalicalib.train_config import config_from_dict
+    from kalicalib.train_data import constant_camera_error_cm
+
+    _, cameras = read_ground_truth(dsr_val_path)
+
+    class Poses:  # blank 960×540 frames with the real val cameras
+        def __len__(self):
+            return len(cameras)
+
+        def set_epoch(self, epoch):
+            pass
+
+        def __getitem__(self, i):
+            return Frame(np.zeros((540, 960, 3), np.uint8), cameras[i], f"val/{i}")
+
+    cfg = config_from_dict({"input_size": [960, 540]})
+    error = constant_camera_error_cm(cfg, Poses(), mean_camera((960, 540)))
+    assert abs(error - 489.13) < 0.01, error  # shared/README: the baseline on dsr_val.json
