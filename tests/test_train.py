@@ -226,3 +226,18 @@ def test_run_without_validation_and_tensorboard_events(tmp_path, monkeypatch):
     assert result.best_val_mse_cm == float("inf") and "val_mse_cm" not in result.history[-1]
     assert ("train_loss", 1) in events and ("train_loss", 2) in events
     assert events[0] == ("open", str(run / "tensorboard")) and events[-1] == ("close", None)
+
+
+def test_mean_camera_of_real_poses_is_a_plausible_fallback(pose_files, dsr_val_path):
+    from kalicalib.challenge import camera_from_entry, read_ground_truth
+    from kalicalib.metric import per_image_errors_cm
+
+    earlier = [p for p in pose_files if p.name != dsr_val_path.name]
+    if not earlier:
+        pytest.skip("needs a second pose file besides dsr_val.json")
+    cameras = [c for p in earlier for c in read_ground_truth(p)[1]]
+    mean = camera_from_entry(mean_camera_entry(cameras, (960, 540)), "mean")
+    gt = np.stack([c.P for c in read_ground_truth(dsr_val_path)[1]])
+    error = per_image_errors_cm(np.repeat(mean.P[None], len(gt), axis=0), gt).mean()
+    # measured 505.9 cm; the challenge's constant camera scores 489.13, no camera 828.11
+    assert 400 < error < 560, error
