@@ -210,7 +210,7 @@ def train(config: TrainConfig, out_dir, train_source, val_source=None, resume: b
         a :class:`TrainResult` (on every rank; only rank 0 writes files).
     """
     out_dir = Path(out_dir)
-    dev = pick_device(0, device)
+    dev = pick_device(device)
     env = setup_distributed(dev)
     try:
         return _train(config, out_dir, train_source, val_source, resume, progress, dev, env,

@@ -21,6 +21,8 @@ from .train_config import TrainConfig
 
 @dataclass
 class DistEnv:
+    """This process's place in the run: rank 0 of 1 when not distributed."""
+
     rank: int = 0
     world_size: int = 1
     local_rank: int = 0
@@ -36,24 +38,35 @@ class DistEnv:
 
 
 def setup_distributed(device: torch.device) -> DistEnv:
-    """Join the process group torchrun describes in the environment (no-op when alone)."""
+    """Join the process group torchrun describes in the environment (no-op when alone).
+
+    NCCL on CUDA (after binding the process to its GPU, so collectives use it), gloo on CPU.
+    """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return DistEnv()
     env = DistEnv(int(os.environ["RANK"]), world, int(os.environ.get("LOCAL_RANK", "0")))
     if not dist.is_initialized():
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
         env.initialized_here = True
     return env
 
 
-def pick_device(env_local_rank: int = 0, requested: str | None = None) -> torch.device:
+def pick_device(requested: str | None = None) -> torch.device:
+    """``requested`` ("cpu", "cuda", "cuda:N"), else CUDA when present; a bare "cuda" is
+    this process's GPU under torchrun (``LOCAL_RANK``)."""
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     if requested:
         if requested.startswith("cuda") and not torch.cuda.is_available():
             raise InputError(f"device: {requested!r} asked for, but torch sees no CUDA device")
-        return torch.device(requested)
+        device = torch.device(requested)
+        if device.type == "cuda" and device.index is None:
+            return torch.device("cuda", local_rank)
+        return device
     if torch.cuda.is_available():
-        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", env_local_rank)))
+        return torch.device("cuda", local_rank)
     return torch.device("cpu")
 
 
