@@ -87,20 +87,20 @@ class _Replay:
         return fake[None]
 
 
-def time_backends(registrars: dict, logits, images, iters: int) -> dict:
-    """Blocks of ``iters / 2`` runs per backend, twice in turn (A B A B).
+def time_backends(registrars: dict, logits, images, iters: int, rounds: int = 4) -> dict:
+    """Blocks of ``iters / rounds`` runs per backend, in turn (A B A B …).
 
     Runs are not interleaved one by one: OpenMP (torch) and onnxruntime threads linger
-    after a call and would slow the other backend's next call. Two rounds spread the drift
-    of a shared machine's load over both backends.
+    after a call and would slow the other backend's next call. Several rounds spread the
+    drift of a shared machine's load over both backends.
     """
     rows = {name: [] for name in registrars}
     for registrar in registrars.values():
         registrar.network = _Replay(registrar.network, logits)
-    for _ in range(2):
+    for _ in range(rounds):
         for name, registrar in registrars.items():
             registrar.register(images[0])  # warm-up after the other backend
-            for i in range(max(1, iters // 2)):
+            for i in range(max(1, iters // rounds)):
                 rows[name].append(registrar.register(images[i % len(images)]).timings_ms)
     out = {}
     for name, timings in rows.items():
