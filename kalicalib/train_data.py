@@ -8,6 +8,7 @@ engine); ``make_datasets`` wraps them into :class:`~kalicalib.datasets.training.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -152,14 +153,22 @@ def make_sources(config: TrainConfig, data_root=None, synthetic: bool = False):
 
 
 SYNTHETIC_KEYS = {"train_frames": 480, "val_frames": 164, "size": None, "arena_pool": 16,
-                  "poses": None, "val_poses": None}
+                  "poses": None, "val_poses": None, "pool_share": 1.0, "pool_flip": False,
+                  "pool_rezoom": None}
 
 
 def _synthetic_sources(config: TrainConfig):
-    """Synthetic train/val frames (``data.synthetic``: train_frames, val_frames, size,
-    arena_pool, poses / val_poses = a challenge-format pose JSON, or null for the built-in
-    pose sampler).
-    Train frames change every epoch; the val frames stay those of epoch 0, seeded apart."""
+    """Synthetic train/val frames from ``data.synthetic``:
+
+    * ``train_frames`` / ``val_frames``: frames per epoch (train frames change every epoch;
+      the val frames stay those of epoch 0, seeded apart);
+    * ``poses`` / ``val_poses``: a challenge-format pose JSON or a list of them (their views
+      pooled), or null for the built-in pose sampler;
+    * ``pool_share``: with ``poses``, the share of train frames cut from the pose pool, the
+      rest from the sampler (1.0 = pool only); ``pool_flip`` / ``pool_rezoom`` multiply the
+      pool (:class:`~kalicalib.synthetic.PosePool`).
+    """
+    from .datasets.training import MixedFrames
     from .synthetic import PosePool, SyntheticFrames
 
     opts = dict(config.data.get("synthetic") or {})
@@ -170,17 +179,32 @@ def _synthetic_sources(config: TrainConfig):
     opts = {**SYNTHETIC_KEYS, **opts}
     size = tuple(opts["size"] or config.input_size)
     val_seed = config.seed + 1_000_003
+    share = float(opts["pool_share"])
+    if not 0.0 <= share <= 1.0:
+        raise InputError(f"config data.synthetic.pool_share: must lie in [0, 1], got {share}")
 
-    def pool(path, seed):
-        return PosePool.from_file(path, size=size, seed=seed) if path else None
+    def pool(paths, seed, multiply):
+        if not paths:
+            return None
+        cameras = []
+        for path in [paths] if isinstance(paths, (str, Path)) else paths:
+            cameras += PosePool.from_file(path).cameras
+        extra = dict(flip=bool(opts["pool_flip"]),
+                     rezoom=tuple(opts["pool_rezoom"]) if opts["pool_rezoom"] else None)
+        return PosePool(cameras, size=size, seed=seed, **(extra if multiply else {}))
 
     common = dict(size=size, arena_pool=int(opts["arena_pool"]))
-    train = SyntheticFrames(int(opts["train_frames"]), seed=config.seed,
-                            poses=pool(opts["poses"], config.seed), **common)
+    n_train = int(opts["train_frames"])
+    train_pool = pool(opts["poses"], config.seed, multiply=True)
+    train = SyntheticFrames(n_train, seed=config.seed, poses=train_pool, **common)
+    if train_pool is not None and share < 1.0:
+        sampled = SyntheticFrames(n_train, seed=config.seed + 7, poses=None, **common)
+        train = MixedFrames([train, sampled], [share, 1.0 - share], length=n_train,
+                            seed=config.seed)
     val = None
     if int(opts["val_frames"]) > 0:
         val = SyntheticFrames(int(opts["val_frames"]), seed=val_seed,
-                              poses=pool(opts["val_poses"], val_seed), **common)
+                              poses=pool(opts["val_poses"], val_seed, multiply=False), **common)
     return train, val
 
 

@@ -41,3 +41,13 @@ def real_cameras(pose_files):
     for path in pose_files:
         cameras += read_ground_truth(path)[1]
     return cameras
+
+
+def pytest_configure(config):
+    # One torch thread per test process: pytest -n 2 already fills both cores, and
+    # oversubscribed threads slowed the learning test ten-fold on the 2-core machines.
+    try:
+        import torch
+    except ImportError:
+        return
+    torch.set_num_threads(1)
