@@ -13,12 +13,6 @@ from kalicalib.model import (KaliCalibNet, NetConfig, NonLocalBlock, build_model
 TINY = NetConfig(n_channels=6, width=8)
 
 
-@pytest.fixture(autouse=True)
-def _few_threads():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def torchvision_resnet18_state_dict() -> dict:

@@ -25,12 +25,6 @@ def tiny_raw(**over) -> dict:
     return deep_merge(raw, over)
 
 
-@pytest.fixture(autouse=True)
-def _few_threads():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def sources(n_train=4, n_val=2, size=(64, 48)):

@@ -15,12 +15,6 @@ MICRO = {"seed": 7, "input_size": [64, 48], "net": {"width": 8, "pretrained": No
                  "tensorboard": False}}
 
 
-@pytest.fixture(autouse=True)
-def _few_threads():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def test_default_rows_follow_the_papers_table():

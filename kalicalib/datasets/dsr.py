@@ -14,7 +14,6 @@ here keeps that distortion. The official split is by arena (fold A test, B val, 
 
 from __future__ import annotations
 
-import json
 import os
 from collections import Counter
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera
+from ..challenge import load_json
 from ..errors import InputError, KalicalibError
 from ..images import read_image
 from .base import Frame
@@ -73,25 +73,13 @@ class ViewRecord:
         return f"{self.arena}/{self.game_id}/camcourt{self.camera_index + 1}_{self.timestamp}"
 
 
-def _load_json(path: Path):
-    if not path.is_file():
-        raise InputError(f"{path}: file not found")
-    try:
-        with open(path) as handle:
-            return json.load(handle)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot be read ({exc})") from None
-
-
 def read_instants(root: str | os.PathLike) -> list:
     """The raw list of instants of ``<root>/basketball-instants-dataset.json``."""
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: dataset folder not found")
     path = root / INSTANTS_FILE
-    data = _load_json(path)
+    data = load_json(path)
     if not isinstance(data, list):
         raise InputError(f"{path}: expected a JSON list of instants, got {type(data).__name__}")
     return data
@@ -161,7 +149,7 @@ def _flat(calib: dict, key: str, n: int, path: Path) -> np.ndarray:
 def read_calibration(path: str | os.PathLike) -> Camera:
     """The raw (distorted) camera of a ``camcourt*_<timestamp>.json`` calibration file."""
     path = Path(path)
-    data = _load_json(path)
+    data = load_json(path)
     calib = data.get("calibration") if isinstance(data, dict) else None
     if not isinstance(calib, dict):
         raise InputError(f"{path}: expected an object with a 'calibration' object")
