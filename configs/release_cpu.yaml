@@ -12,7 +12,7 @@ targets:
   radius_hm: 2.5
 optim:
   batch_size: 4
-  epochs: 12
+  epochs: 10
   lr: 5.0e-4
 run:
   val_every: 1

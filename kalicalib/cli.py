@@ -20,8 +20,13 @@ from .errors import KalicalibError, atomic_output
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
-    path = run_demo(args.out)
-    print(f"demo written to {path.parent}/ (overlay: {path})")
+    summary = run_demo(args.out, n_frames=args.frames, weights=args.weights)
+    statuses = ", ".join(summary["status"])
+    print(f"registered {summary['n']} synthetic frames with {summary['weights']} ({statuses})")
+    print(f"official metric against the known cameras: mean {summary['mse_cm']:.1f} cm, "
+          f"median {summary['median_cm']:.1f} cm")
+    print(f"overlays, predictions and summary written to {summary['out_dir']}/ "
+          f"(start with overview.png)")
     return 0
 
 
@@ -204,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="run the main job on bundled defaults")
     p.add_argument("--out", default="kalicalib-demo", help="output folder (default ./kalicalib-demo)")
+    p.add_argument("--frames", type=int, default=4, help="frames to render and register")
+    p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("evaluate", help="score predictions with the official metric")

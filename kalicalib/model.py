@@ -30,8 +30,6 @@ from torch import nn
 from .errors import InputError
 
 IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
-IMAGENET_MEAN = (0.485, 0.456, 0.406)  # RGB, the convention of the training tensors
-IMAGENET_STD = (0.229, 0.224, 0.225)
 CHECKPOINT_FORMAT = "kalicalib-checkpoint-1"
 RELEASE_FORMAT = "kalicalib-release-1"
 
@@ -365,5 +363,4 @@ def save_release(model: KaliCalibNet, meta: dict, path, fp16: bool = True) -> No
 
 
 __all__ = ["NetConfig", "KaliCalibNet", "NonLocalBlock", "ResNet18Encoder", "build_model",
-           "load_pretrained_encoder", "load_checkpoint", "save_release", "count_parameters",
-           "IMAGENET_MEAN", "IMAGENET_STD"]
+           "load_pretrained_encoder", "load_checkpoint", "save_release", "count_parameters"]

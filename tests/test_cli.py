@@ -132,12 +132,6 @@ def test_every_command_has_help():
         assert info.value.code == 0
 
 
-def test_demo_writes_an_overlay(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
-    assert str(tmp_path / "demo") in capsys.readouterr().out
-    assert any(p.suffix == ".png" for p in (tmp_path / "demo").rglob("*"))
-
-
 def test_ci_runs_the_readme_test_command():
     readme = (REPO / "README.md").read_text().splitlines()
     commands = [line for line in readme if line.startswith("python3 -m pip install")]

@@ -1,0 +1,72 @@
+"""Held-out evaluation of a release model (docs/MODEL.md): synthetic frames rendered from the
+real poses of ../shared/data/poses/dsr_val.json (never used in training) with a seed no
+training run uses, registered by `kalicalib predict`, scored by `kalicalib evaluate`, next to
+the constant mean training camera of the same checkpoint.
+
+Usage: python benchmarks/eval_release.py [--weights W] [--work DIR] [--seed S]
+Writes benchmarks/results/release_eval.json and prints the commands and the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+POSES = REPO.parent / "shared" / "data" / "poses" / "dsr_val.json"
+HELD_OUT_SEED = 990001
+
+
+def run(cmd: list[str]) -> str:
+    print("$", " ".join(cmd), flush=True)
+    start = time.perf_counter()
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    print(f"  ({time.perf_counter() - start:.0f} s)", flush=True)
+    return out
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", default=None, help="default: the bundled model")
+    parser.add_argument("--work", default="/tmp/kalicalib-release-eval")
+    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
+    args = parser.parse_args()
+    if not POSES.is_file():
+        sys.exit(f"{POSES}: the held-out poses are not available")
+    work = Path(args.work)
+    cli = [sys.executable, "-m", "kalicalib.cli"]
+    render_dir, pred_dir = work / "heldout", work / "pred"
+    if not (render_dir / "ground_truth.json").is_file():
+        run(cli + ["render", "--poses", str(POSES), "--out", str(render_dir), "--seed", str(args.seed)])
+    weights = ["--weights", args.weights] if args.weights else []
+    run(cli + ["predict", str(render_dir / "images"), "--out", str(pred_dir)] + weights)
+    gt = str(render_dir / "ground_truth.json")
+    model = json.loads(run(cli + ["evaluate", str(pred_dir / "predictions.json"), gt, "--json"]))
+
+    # The constant baseline: the checkpoint's own mean training camera for every frame.
+    from kalicalib.challenge import read_ground_truth_P, write_predictions
+    from kalicalib.registration import Registrar, _rescaled, mean_camera
+
+    registrar = Registrar.from_checkpoint(args.weights)
+    size, gt_P = read_ground_truth_P(gt)
+    fallback = _rescaled(registrar.fallback_camera, size) if registrar.fallback_camera \
+        else mean_camera(size)
+    constant_path = work / "constant_predictions.json"
+    write_predictions(constant_path, [fallback] * len(gt_P))
+    constant = json.loads(run(cli + ["evaluate", str(constant_path), gt, "--json"]))
+    statuses = [e.get("status") for e in json.loads((pred_dir / "predictions.json").read_text())]
+    result = {"weights": args.weights or "bundled", "seed": args.seed, "poses": str(POSES.name),
+              "model": model, "mean_camera": constant,
+              "status_counts": {s: statuses.count(s) for s in sorted(set(map(str, statuses)))}}
+    print(json.dumps(result, indent=2))
+    out = REPO / "benchmarks" / "results" / "release_eval.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
