@@ -49,6 +49,12 @@ class RegistrationConfig:
             back-projections of (W/4, H/2) and (3W/4, H/2).
         refine_threshold_px: threshold (at 960 px wide) of a second RANSAC pass over the
             first pass's inliers; 0 keeps the paper's single pass.
+        camera_box_cm: ((x0, x1), (y0, y1), (z0, z1)) the camera centre must lie in, or
+            None. A wrong keypoint labelling can still pass the floor-distance check while
+            implying a camera on the far side, under the floor or kilometres away; on the
+            held-out set every such fit scored worse than the mean camera. The default box
+            holds broadcast main cameras with margin (the 344 public calibrations lie in
+            x 1376–1502, y 2417–4257, z −1593…−598 cm): beyond the near sideline, 3–40 m up.
     """
 
     decoder: str = "argmax"
@@ -59,6 +65,7 @@ class RegistrationConfig:
     min_distance_cm: float = 100.0
     max_distance_cm: float = 1800.0
     refine_threshold_px: float = 8.0
+    camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
 
     def __post_init__(self):
         from .keypoints import DECODERS
@@ -74,6 +81,10 @@ class RegistrationConfig:
              f"{self.max_distance_cm}"),
             (self.refine_threshold_px >= 0,
              f"refine_threshold_px must be ≥ 0, got {self.refine_threshold_px}"),
+            (self.camera_box_cm is None or (np.shape(self.camera_box_cm) == (3, 2) and all(
+                lo < hi for lo, hi in self.camera_box_cm)),
+             f"camera_box_cm must be ((x0, x1), (y0, y1), (z0, z1)) with lo < hi or None, got "
+             f"{self.camera_box_cm}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -362,7 +373,14 @@ def _fit(points_px, used, grid, image_size, config) -> _Fit:
         camera = homography_to_camera(H, image_size, visible_px=points_px[inliers])
     except KalicalibError as exc:
         return _Fit(f"camera: {exc}", H, inliers, rmse, distance)
-    return _Fit("", H, inliers, rmse, distance, camera, 1e3 * (time.perf_counter() - t0))
+    camera_ms = 1e3 * (time.perf_counter() - t0)
+    if config.camera_box_cm is not None:
+        box = np.asarray(config.camera_box_cm, float)
+        if not np.all((box[:, 0] <= camera.C) & (camera.C <= box[:, 1])):
+            x, y, z = camera.C
+            return _Fit(f"implausible camera: centre ({x:.0f}, {y:.0f}, {z:.0f}) cm outside "
+                        f"camera_box_cm", H, inliers, rmse, distance, None, camera_ms)
+    return _Fit("", H, inliers, rmse, distance, camera, camera_ms)
 
 
 def _fallback(state: _State, fit: _Fit, image_size, fallback_camera) -> Registration:

@@ -148,6 +148,23 @@ def test_implausible_homography_falls_back():
     assert relaxed.status == "ok"
 
 
+def test_camera_on_the_far_side_falls_back():
+    """Keypoints labelled as if the court were turned 180° (a symmetric court's classic
+    confusion) fit a homography whose camera sits behind the far sideline."""
+    camera = _broadcast_camera()
+    L, W = GRID.court.length_cm, GRID.court.width_cm
+    turn = np.array([[-1, 0, 0, L], [0, -1, 0, W], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    turned = Camera.from_projection(camera.P @ turn, SIZE)
+    assert turned.C[1] < 0
+    target = frame_targets(turned, GRID, SIZE)["target"]
+    reg = register_heatmaps(target, GRID, SIZE)
+    assert reg.status == "fallback" and reg.reason.startswith("implausible camera")
+    free = register_heatmaps(target, GRID, SIZE, RegistrationConfig(camera_box_cm=None))
+    assert free.status == "ok" and free.camera.C[1] < 0
+    with pytest.raises(InputError, match="camera_box_cm"):
+        RegistrationConfig(camera_box_cm=((0, 1), (0, 1)))
+
+
 def test_custom_fallback_camera_is_used_at_the_image_size():
     fallback = _broadcast_camera()
     reg = register_heatmaps(_empty_heatmaps((480, 272)), GRID, (480, 270),
