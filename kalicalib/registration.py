@@ -48,7 +48,10 @@ class RegistrationConfig:
         min_distance_cm, max_distance_cm: plausible floor distance between the
             back-projections of (W/4, H/2) and (3W/4, H/2).
         refine_threshold_px: threshold (at 960 px wide) of a second RANSAC pass over the
-            first pass's inliers; 0 keeps the paper's single pass.
+            first pass's inliers; 0 (default) keeps the paper's single pass. With exact
+            keypoints plus 30 % outliers an 8 px pass halves the error (2.1 → 1.2 cm), but
+            with the bundled 480×272 model (one heatmap cell = 8 px at 960 wide) it raised
+            the mean error on a tuning set of 120 sampled frames from 64 to 85 cm.
         camera_box_cm: ((x0, x1), (y0, y1), (z0, z1)) the camera centre must lie in, or
             None. A wrong keypoint labelling can still pass the floor-distance check while
             implying a camera on the far side, under the floor or kilometres away; on the
@@ -64,7 +67,7 @@ class RegistrationConfig:
     min_points: int = 4
     min_distance_cm: float = 100.0
     max_distance_cm: float = 1800.0
-    refine_threshold_px: float = 8.0
+    refine_threshold_px: float = 0.0
     camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
 
     def __post_init__(self):

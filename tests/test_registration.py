@@ -74,9 +74,9 @@ def test_30_percent_random_outliers_still_register_under_5_cm(val_cameras):
     """30 % of the visible grid keypoints of each view moved to random pixels.
 
     Scored over the 162 views with ≥ 10 visible grid points, so that ≥ 7 true ones remain
-    (with fewer, the survivors can be degenerate, e.g. 4 of 5 on one row). Measured: 1.2 cm
-    mean there; over all 163 views with ≥ 4 points 5.8 cm, one of them (7 points) falling
-    back. Without the second RANSAC pass the ≥ 10 mean is 2.1 cm.
+    (with fewer, the survivors can be degenerate, e.g. 4 of 5 on one row). Measured with the
+    default single RANSAC pass: 2.1 cm mean there; with an 8 px second pass 1.2 cm (checked
+    below); over all 163 views with ≥ 4 points 5.8 cm, one of them (7 points) falling back.
     """
     rng = np.random.default_rng(0)
     regs, cams = [], []
@@ -99,6 +99,10 @@ def test_30_percent_random_outliers_still_register_under_5_cm(val_cameras):
     assert all(r.ok for r in regs)
     # the moved points are found: the inlier fraction is near the 70 % of true points
     assert 0.6 < np.mean([r.inliers.sum() / r.used.sum() for r in regs]) < 0.8
+    refined = [register_heatmaps(draw_targets(r.keypoints_px, r.used, SIZE, GRID.n_channels)[0],
+                                 GRID, SIZE, RegistrationConfig(refine_threshold_px=8.0))
+               for r in regs[:40]]
+    assert _errors(refined, cams[:40]).mean() < errors[:40].mean()
 
 
 def _empty_heatmaps(size=SIZE) -> np.ndarray:
