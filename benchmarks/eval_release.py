@@ -49,11 +49,11 @@ def main() -> dict:
 
     # The constant baseline: the checkpoint's own mean training camera for every frame.
     from kalicalib.challenge import read_ground_truth_P, write_predictions
-    from kalicalib.registration import Registrar, _rescaled, mean_camera
+    from kalicalib.registration import Registrar, mean_camera
 
     registrar = Registrar.from_checkpoint(args.weights)
     size, gt_P = read_ground_truth_P(gt)
-    fallback = _rescaled(registrar.fallback_camera, size) if registrar.fallback_camera \
+    fallback = registrar.fallback_camera.resized(size) if registrar.fallback_camera \
         else mean_camera(size)
     constant_path = work / "constant_predictions.json"
     write_predictions(constant_path, [fallback] * len(gt_P))

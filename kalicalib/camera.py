@@ -229,6 +229,17 @@ class Camera:
             image_size = (round(self.image_size[0] * scale), round(self.image_size[1] * scale))
         return self.transformed(crop_scale_matrix(0.0, 0.0, scale), image_size)
 
+    def resized(self, image_size: tuple[int, int]) -> "Camera":
+        """The camera of this image resized to ``image_size`` (W, H), per-axis scales."""
+        if self.image_size is None:
+            raise InputError("resized: the camera has no image_size")
+        (w0, h0), (w, h) = self.image_size, image_size
+        if (w0, h0) == (w, h):
+            return self
+        sx, sy = w / w0, h / h0
+        A = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
+        return self.transformed(A, (w, h))
+
     def flipped(self, court_length_cm: float, image_width: int | None = None) -> "Camera":
         """The camera that sees the mirrored image (``cv2.flip(img, 1)``) of the mirrored court.
 

@@ -96,18 +96,14 @@ class RegistrationConfig:
 
 def mean_camera(image_size=REFERENCE_SIZE) -> Camera:
     """The constant fallback camera, rescaled from 960×540 to ``image_size`` (W, H)."""
-    return _rescaled(Camera.from_projection(MEAN_P_960x540, REFERENCE_SIZE), image_size)
+    return Camera.from_projection(MEAN_P_960x540, REFERENCE_SIZE).resized(image_size)
 
 
-def _rescaled(camera: Camera, image_size) -> Camera:
-    """``camera`` for the same view resized to ``image_size`` (cv2.resize pixel centres)."""
-    w0, h0 = camera.image_size or REFERENCE_SIZE
-    w, h = image_size
-    if (w0, h0) == (w, h):
-        return camera
-    sx, sy = w / w0, h / h0
-    A = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
-    return camera.transformed(A, (w, h))
+def _at_size(camera: Camera, image_size) -> Camera:
+    """``camera`` for the same view at ``image_size`` (a camera without a size is 960×540)."""
+    if camera.image_size is None:
+        camera = Camera(camera.K, camera.R, camera.T, camera.kc, REFERENCE_SIZE)
+    return camera.resized(image_size)
 
 
 def input_to_image_px(points_px, input_size, image_size) -> np.ndarray:
@@ -387,7 +383,7 @@ def _fit(points_px, used, grid, image_size, config) -> _Fit:
 
 
 def _fallback(state: _State, fit: _Fit, image_size, fallback_camera) -> Registration:
-    camera = _rescaled(fallback_camera, image_size) if fallback_camera is not None \
+    camera = _at_size(fallback_camera, image_size) if fallback_camera is not None \
         else mean_camera(image_size)
     H = _normalized(camera.floor_homography)
     inliers = fit.inliers if fit.inliers is not None else np.zeros(len(state.points_px), bool)

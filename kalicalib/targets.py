@@ -54,16 +54,6 @@ def _inside_image(points_px: np.ndarray, image_size: tuple[int, int]) -> np.ndar
         return (u >= -0.5) & (u < w - 0.5) & (v >= -0.5) & (v < h - 0.5)
 
 
-def _distortion_is_monotonic(camera: Camera, points_cm: np.ndarray) -> np.ndarray:
-    """Points where the radial lens model does not fold back (far-outside points can wrap
-    into the image otherwise): d/dr [r (1 + k1 r² + k2 r⁴)] > 0."""
-    Xc = points_cm @ camera.R.T + camera.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r2 = np.sum((Xc[:, :2] / Xc[:, 2:3]) ** 2, axis=1)
-    k1, k2 = camera.kc[0], camera.kc[1]
-    return np.nan_to_num(1 + 3 * k1 * r2 + 5 * k2 * r2 ** 2, nan=-1.0) > 0
-
-
 def project_keypoints(camera: Camera, grid: KeypointGrid,
                       image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Project the grid's keypoints (floor grid, then rims at z = -rim height).
@@ -77,12 +67,9 @@ def project_keypoints(camera: Camera, grid: KeypointGrid,
         bool mask of keypoints in front of the camera and inside the image area
         ``[-0.5, W - 0.5) × [-0.5, H - 0.5)``.
     """
-    points_cm = grid.points_cm
-    points_px, in_front = camera.world_to_image(points_cm)
-    visible = in_front & _inside_image(points_px, image_size)
-    if camera.has_distortion:
-        visible &= _distortion_is_monotonic(camera, points_cm)
-    return points_px, visible
+    # world_to_image's mask also drops points where the lens model would fold back
+    points_px, valid = camera.world_to_image(grid.points_cm)
+    return points_px, valid & _inside_image(points_px, image_size)
 
 
 def _disk_cells(centre_hm: np.ndarray, radius_hm: float,
