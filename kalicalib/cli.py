@@ -171,7 +171,8 @@ def _cmd_train(args) -> int:
     from .train import run_from_args
 
     result = run_from_args(args.config, args.out, args.data, args.synthetic, args.resume,
-                           args.epochs, args.pretrained, args.device, not args.quiet)
+                           args.epochs, args.pretrained, args.device, not args.quiet,
+                           args.init)
     best = result.best_val_mse_cm
     if int(os.environ.get("RANK", "0")) != 0:  # torchrun: rank 0 reports
         return 0
@@ -294,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR/last.pt exactly")
     p.add_argument("--epochs", type=int, help="override optim.epochs")
     p.add_argument("--pretrained", metavar="PATH|imagenet|none", help="override net.pretrained")
+    p.add_argument("--init", metavar="WEIGHTS|bundled|none",
+                   help="start every weight from a kalicalib checkpoint (fine-tuning; "
+                        "'bundled' = the shipped model); overrides the config's init")
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import json
 import math
 import sys
@@ -35,7 +36,8 @@ from torch.utils.data import DistributedSampler, Subset
 
 from .errors import InputError, KalicalibError, atomic_output
 from .loss import KaliCalibLoss
-from .model import CHECKPOINT_FORMAT, KaliCalibNet, _read_state_dict, build_model, save_release
+from .model import (CHECKPOINT_FORMAT, KaliCalibNet, _read_state_dict, build_model,
+                    load_checkpoint, save_release)
 from .train_config import TrainConfig
 from .train_data import (make_datasets, make_loader, make_sources, mean_camera_entry,
                          sample_training_cameras)
@@ -164,11 +166,13 @@ def _build_run(config: TrainConfig, out_dir: Path, dev: torch.device, env: DistE
     if net_config.n_channels != grid.n_channels:
         raise InputError(f"config net.n_channels: {net_config.n_channels}, but the grid has "
                          f"{grid.n_channels} channels (keypoints + background)")
-    if resuming:  # the checkpoint holds the weights: no ImageNet download on resume
+    if resuming or config.init:  # the weights come from a file: no ImageNet download
         net_config = dataclasses.replace(net_config, pretrained=None)
     model, report = build_model(net_config)
     if env.is_main and net_config.pretrained:
         _report_pretrained(out_dir, str(net_config.pretrained), report)
+    if config.init and not resuming:
+        _load_init(model, config)
     dtype = amp_dtype(config, dev)
     channels_last = config.run.channels_last and dev.type == "cuda"
     model = model.to(dev, memory_format=torch.channels_last if channels_last else
@@ -186,6 +190,24 @@ def _build_run(config: TrainConfig, out_dir: Path, dev: torch.device, env: DistE
                                              gamma=config.optim.lr_drop_factor),
         torch.amp.GradScaler(dev.type, enabled=dtype == torch.float16),
         meta, dtype, channels_last)
+
+
+def _load_init(model: KaliCalibNet, config: TrainConfig) -> None:
+    """Every weight from ``config.init`` (a kalicalib checkpoint, release file or "bundled")."""
+    from .registration import default_weights_path
+
+    path = default_weights_path() if config.init == "bundled" else Path(config.init)
+    source, meta = load_checkpoint(path)
+    theirs = {**meta["net"], "pretrained": None}
+    ours = {**model.config.as_dict(), "pretrained": None}
+    if theirs != ours:
+        changed = sorted(k for k in ours if ours[k] != theirs.get(k))
+        raise InputError(f"init {path}: its network differs from the config's in {changed} "
+                         f"({[theirs.get(k) for k in changed]} vs {[ours[k] for k in changed]})")
+    if meta["grid"] != config.grid_meta():
+        raise InputError(f"init {path}: its keypoint grid {meta['grid']} is not the config's "
+                         f"{config.grid_meta()}")
+    model.load_state_dict(source.state_dict())
 
 
 def _report_pretrained(out_dir: Path, source: str, report: dict) -> None:
@@ -217,6 +239,7 @@ def train(config: TrainConfig, out_dir, train_source, val_source=None, resume: b
                       step_callback)
     finally:
         if env.initialized_here:
+            gc.collect()  # the DDP reducer goes before its process group, not at exit
             dist.destroy_process_group()
 
 
@@ -270,6 +293,8 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
             log.close()
     if env.is_main:
         _finish(run)
+    if env.distributed:  # no rank tears the group down while rank 0 still writes
+        dist.barrier()
     return TrainResult(out_dir, epochs, run.history, run.best, run.net)
 
 
@@ -367,7 +392,8 @@ def _mean_camera(meta: dict):
 
 def run_from_args(config_path, out_dir, data_root=None, synthetic: bool = False,
                   resume: bool = False, epochs: int | None = None, pretrained: str | None = None,
-                  device: str | None = None, progress: bool = True) -> TrainResult:
+                  device: str | None = None, progress: bool = True,
+                  init: str | None = None) -> TrainResult:
     """What ``kalicalib train`` does: config (+ overrides) → sources → :func:`train`."""
     from .train_config import load_config
 
@@ -376,6 +402,8 @@ def run_from_args(config_path, out_dir, data_root=None, synthetic: bool = False,
         overrides["optim"] = {"epochs": int(epochs)}
     if pretrained is not None:
         overrides["net"] = {"pretrained": None if pretrained == "none" else pretrained}
+    if init is not None:
+        overrides["init"] = None if init == "none" else init
     config = load_config(config_path, None, overrides)
     train_source, val_source = make_sources(config, data_root, synthetic)
     return train(config, out_dir, train_source, val_source, resume=resume, progress=progress,

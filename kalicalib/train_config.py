@@ -7,6 +7,7 @@ config holds only what it changes.
 
 ```yaml
 seed: 0
+init: null                      # whole-network weights to start from (fine-tuning), see below
 input_size: [960, 540]          # (width, height) px of the network input
 net: {...}                      # kalicalib.model.NetConfig
 grid: {sampling: perspective, with_rims: true}   # kalicalib.court.KeypointGrid
@@ -17,6 +18,11 @@ optim: {lr: 1.0e-4, weight_decay: 0.01, batch_size: 2, epochs: 500, lr_drop_frac
 run: {val_every: 10, num_workers: 2, amp: auto, channels_last: true, tensorboard: auto}
 data: {synthetic: {...}, real: {...}}            # passed to the frame sources
 ```
+
+``init`` (or ``kalicalib train --init``) starts every weight from a kalicalib checkpoint or
+release file — ``bundled`` is the shipped model — so that it can be fine-tuned on other
+frames; its network and grid must be this config's. The input size may differ (the
+network is fully convolutional). ``net.pretrained`` instead loads only an ImageNet encoder.
 """
 
 from __future__ import annotations
@@ -31,8 +37,8 @@ import yaml
 from .court import COURTS, KeypointGrid
 from .errors import InputError
 
-SECTIONS = ("seed", "input_size", "net", "grid", "augment", "targets", "loss", "optim", "run",
-            "data", "name", "ablation_label", "base")
+SECTIONS = ("seed", "init", "input_size", "net", "grid", "augment", "targets", "loss", "optim",
+            "run", "data", "name", "ablation_label", "base")
 
 
 @dataclass
@@ -91,6 +97,7 @@ class TrainConfig:
     """Everything a run needs; ``raw`` keeps the merged mapping (saved in checkpoints)."""
 
     seed: int = 0
+    init: str | None = None
     input_size: tuple[int, int] = (960, 540)
     net: dict = field(default_factory=dict)
     grid: dict = field(default_factory=dict)
@@ -210,7 +217,8 @@ def config_from_dict(raw: dict, where: str = "config") -> TrainConfig:
         if not isinstance(raw.get(section, {}), dict):
             raise InputError(f"{where}: section {section!r} must be a mapping")
     config = TrainConfig(
-        seed=int(raw.get("seed", 0)), input_size=(int(size[0]), int(size[1])),
+        seed=int(raw.get("seed", 0)), init=_optional_str(raw.get("init"), f"{where}: init"),
+        input_size=(int(size[0]), int(size[1])),
         net=raw.get("net", {}), grid=raw.get("grid", {}), augment=raw.get("augment", {}),
         targets=raw.get("targets", {}),
         loss=_build(LossConfig, raw.get("loss", {}), "loss"),
@@ -223,6 +231,12 @@ def config_from_dict(raw: dict, where: str = "config") -> TrainConfig:
     if config.optim.epochs < 1 or config.optim.batch_size < 1:
         raise InputError(f"{where}: optim.epochs and optim.batch_size must be ≥ 1")
     return config
+
+
+def _optional_str(value, where: str) -> str | None:
+    if value is None or isinstance(value, str):
+        return value or None
+    raise InputError(f"{where}: expected a path or null, got {value!r}")
 
 
 def load_config(path: str | Path, base_override: str | Path | None = None,

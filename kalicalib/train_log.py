@@ -65,7 +65,8 @@ def plot_curves(history: list[dict], path: Path) -> None:
     axes[1].plot([r["epoch"] for r in val], [r["val_mse_cm"] for r in val], "o-")
     axes[1].set(title="val error (official metric)", xlabel="epoch", ylabel="cm")
     axes[2].plot(epochs, [r["lr"] for r in history])
-    axes[2].set(title="learning rate", xlabel="epoch", yscale="log")
+    axes[2].set(title="learning rate", xlabel="epoch",
+                yscale="log" if all(r["lr"] > 0 for r in history) else "linear")
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=100)

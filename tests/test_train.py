@@ -165,6 +165,39 @@ def test_resume_refuses_another_network(tmp_path):
         train(other, tmp_path / "run", *sources(), progress=False, resume=True)
 
 
+def test_init_starts_every_weight_from_a_release_file(tmp_path):
+    train(config_from_dict(tiny_raw(optim={"epochs": 1})), tmp_path / "a", *sources(),
+          progress=False)
+    release, _ = load_checkpoint(tmp_path / "a" / "model.pt")
+    frozen = tiny_raw(init=str(tmp_path / "a" / "model.pt"), input_size=[80, 48],
+                      optim={"epochs": 1, "lr": 0.0, "weight_decay": 0.0})
+    result = train(config_from_dict(frozen), tmp_path / "b", *sources(size=(80, 48)),
+                   progress=False)
+    ours, theirs = result.model.state_dict(), release.state_dict()
+    params = [k for k in ours if "running" not in k and "num_batches" not in k]
+    assert all(torch.equal(ours[k], theirs[k]) for k in params)
+    fresh = train(config_from_dict(tiny_raw(optim={"epochs": 1, "lr": 0.0})), tmp_path / "c",
+                  *sources(), progress=False).model.state_dict()
+    assert not all(torch.equal(fresh[k], theirs[k]) for k in params)  # seeds alone differ
+
+
+def test_init_refuses_another_network_or_grid(tmp_path):
+    train(config_from_dict(tiny_raw(optim={"epochs": 1})), tmp_path / "a", *sources(),
+          progress=False)
+    init = str(tmp_path / "a" / "model.pt")
+    wider = config_from_dict(tiny_raw(init=init, net={"width": 16}))
+    with pytest.raises(InputError, match=r"network differs .*\['width'\]"):
+        train(wider, tmp_path / "b", *sources(), progress=False)
+    uniform = config_from_dict(tiny_raw(init=init, grid={"sampling": "uniform"}))
+    with pytest.raises(InputError, match="keypoint grid"):
+        train(uniform, tmp_path / "c", *sources(), progress=False)
+    with pytest.raises(InputError, match="not found"):
+        train(config_from_dict(tiny_raw(init=str(tmp_path / "nope.pt"))), tmp_path / "d",
+              *sources(), progress=False)
+    with pytest.raises(InputError, match="init: expected a path"):
+        config_from_dict(tiny_raw(init=3))
+
+
 def test_train_command_on_a_kaggle_layout_folder(tmp_path, capsys):
     import yaml
     from test_dataset_fixture import write_kaggle_fixture

@@ -21,6 +21,13 @@ RAW = {"seed": 5, "input_size": [64, 48], "net": {"width": 8}, "targets": {"radi
                "tensorboard": False, "threads": 1}}
 
 
+def _why(stderr: str) -> str:
+    """The lines of a failed torchrun that say why (a C++ abort prints them early)."""
+    keys = ("terminate", "what()", "Error", "error", "enforce", "Abort", "Signal")
+    lines = [line for line in stderr.splitlines() if any(k in line for k in keys)]
+    return "\n".join(lines[:40]) + "\n...\n" + stderr[-1500:]
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -66,7 +73,7 @@ def test_torchrun_drives_the_train_command(tmp_path):
            "-m", "kalicalib.cli", "train", "--config", str(cfg), "--out", str(tmp_path / "run"),
            "--synthetic", "--quiet"]
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.returncode == 0, _why(done.stderr)
     state = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
     assert state["epoch"] == 1 and state["history"][0]["step"] == 2
     assert "trained 1 epochs" in done.stdout
