@@ -28,6 +28,13 @@ class DegenerateGeometryError(KalicalibError):
     """Geometry without a unique answer: collinear points, camera on the floor plane, ..."""
 
 
+def check_config(checks: Sequence[tuple[bool, str]], where: str) -> None:
+    """Raise ``InputError("<where>: <message>")`` for the first ``(ok, message)`` not ok."""
+    for ok, message in checks:
+        if not ok:
+            raise InputError(f"{where}: {message}")
+
+
 def as_array(value, shape: Sequence[int | None], name: str, dtype=np.float64) -> np.ndarray:
     """Convert ``value`` to a finite array of ``shape`` (``None`` = any size) or raise.
 

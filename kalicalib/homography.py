@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from .camera import Camera
-from .errors import DegenerateGeometryError, InputError, as_array
+from .errors import DegenerateGeometryError, as_array
 
 
 def _check_spread(points: np.ndarray, name: str) -> None:

@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .errors import InputError
+from .errors import InputError, check_config
 
 IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
 CHECKPOINT_FORMAT = "kalicalib-checkpoint-1"
@@ -86,9 +86,7 @@ class NetConfig:
             (self.nonlocal_key_pool >= 1,
              f"nonlocal_key_pool: must be ≥ 1, got {self.nonlocal_key_pool}"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise InputError(f"net config: {message}")
+        check_config(checks, "net config")
 
     def as_dict(self) -> dict:
         out = dataclasses.asdict(self)

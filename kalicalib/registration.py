@@ -17,7 +17,7 @@ import numpy as np
 from .camera import Camera
 from .challenge import camera_to_entry
 from .court import FEET_CM, KeypointGrid, PAPER_GRID
-from .errors import InputError, KalicalibError, as_array
+from .errors import InputError, KalicalibError, as_array, check_config
 from .heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
 from .homography import apply_homography, estimate_homography, homography_to_camera
 from .keypoints import Keypoints, decode_keypoints
@@ -89,9 +89,7 @@ class RegistrationConfig:
              f"camera_box_cm must be ((x0, x1), (y0, y1), (z0, z1)) with lo < hi or None, got "
              f"{self.camera_box_cm}"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise InputError(f"registration config: {message}")
+        check_config(checks, "registration config")
 
 
 def mean_camera(image_size=REFERENCE_SIZE) -> Camera:

@@ -208,5 +208,5 @@ def _synthetic_sources(config: TrainConfig):
     return train, val
 
 
-__all__ = ["train", "evaluate", "make_sources", "mean_camera_entry", "TrainResult",
-           "plot_curves"]
+__all__ = ["SkipBadItems", "make_datasets", "val_dataset", "constant_camera_error_cm", "collate",
+           "make_loader", "mean_camera_entry", "sample_training_cameras", "make_sources"]

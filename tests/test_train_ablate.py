@@ -1,7 +1,6 @@
 """``kalicalib ablate`` on a micro config: six rows, one tiny epoch each, the paper's table."""
 
 import pytest
-import torch
 import yaml
 from train_sources import BlankCourtFrames
 

@@ -68,7 +68,7 @@ def test_torchrun_drives_the_train_command(tmp_path):
     raw = {**RAW, "optim": {**RAW["optim"], "epochs": 1},
            "data": {"synthetic": {"train_frames": 8, "val_frames": 2, "arena_pool": 1}}}
     cfg.write_text(yaml.safe_dump(raw))
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "TORCH_SHOW_CPP_STACKTRACES": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            "-m", "kalicalib.cli", "train", "--config", str(cfg), "--out", str(tmp_path / "run"),
            "--synthetic", "--quiet"]
