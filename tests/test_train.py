@@ -198,6 +198,21 @@ def test_init_refuses_another_network_or_grid(tmp_path):
         config_from_dict(tiny_raw(init=3))
 
 
+def test_the_fine_tune_config_matches_the_bundled_model():
+    import dataclasses
+
+    from kalicalib.model import KaliCalibNet
+    from kalicalib.registration import default_weights_path
+    from kalicalib.train import _load_init
+
+    config = dataclasses.replace(load_config(CONFIGS / "release_cpu_ft.yaml"), init="bundled")
+    model = KaliCalibNet(config.net_config())
+    _load_init(model, config)
+    bundled, _ = load_checkpoint(default_weights_path())
+    assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(),
+                                                 bundled.state_dict().values()))
+
+
 def test_train_command_on_a_kaggle_layout_folder(tmp_path, capsys):
     import yaml
     from test_dataset_fixture import write_kaggle_fixture
