@@ -4,13 +4,15 @@ Writes ``OUT/predictions.json`` (EvalAI format, one entry per input in input ord
 errored item has ``"status": "error"`` and no ``P``, which the metric scores as missing),
 ``OUT/<stem>.json`` with the full registration, and with ``overlay`` ``OUT/<stem>.png``:
 the court lines of the camera, inlier keypoints green, outliers red, unused ones grey. A
-failure on one item is recorded and the batch goes on; a rerun into the same folder with
-the same weights skips the items already finished (and retries the errors).
+failure on one item is recorded and the batch goes on; a rerun into the same folder skips
+the items already finished (and retries the errors) — "finished" means the same weights by
+content (SHA-256) and decoder, and the same input file (path, size, modification time).
 """
 
 from __future__ import annotations
 
 import glob
+import hashlib
 import json
 import re
 from dataclasses import dataclass, field
@@ -100,8 +102,33 @@ def _finished(record_path: Path, source: Path, overlay_path: Path | None,
     except (OSError, ValueError):
         return None
     done = (record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
-            and record.get("weights") == weights_id)
+            and record.get("input_stamp") == _stamp(source) and record.get("weights") == weights_id)
     return record if done and isinstance(record.get("camera"), dict) else None
+
+
+def _stamp(path: Path) -> list[int] | None:
+    """(size, mtime_ns) of an input: an edited file is registered again."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return None
+    return [stat.st_size, stat.st_mtime_ns]
+
+
+def weights_identity(weights, decoder: str) -> str:
+    """``"sha256:<first 16 hex> (<decoder>)"``: what a rerun must match to reuse work (the
+    weights' content, not their file name)."""
+    from .registration import default_weights_path
+
+    path = Path(weights) if weights is not None else default_weights_path()
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise InputError(f"{path}: weights not found or unreadable ({exc.strerror})") from None
+    return f"sha256:{digest.hexdigest()[:16]} ({decoder})"
 
 
 def _entry(record: dict) -> dict:
@@ -139,7 +166,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
-    weights_id = None if registrar is not None else f"{weights or 'bundled'} ({decoder})"
+    weights_id = None if registrar is not None else weights_identity(weights, decoder)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
         png = out_dir / f"{stem}.png" if overlay else None
@@ -212,7 +239,8 @@ def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
             except KalicalibError as exc:
                 records[j] = _error_record(paths[j], str(exc))
     for j, reg in results.items():
-        record = {"input": str(paths[j]), "weights": weights_id, **reg.to_dict()}
+        record = {"input": str(paths[j]), "input_stamp": _stamp(paths[j]), "weights": weights_id,
+                  **reg.to_dict()}
         try:
             if overlay:
                 write_image(_beside(stems[j], ".png"), overlay_image(images[j], reg))

@@ -13,8 +13,8 @@ from kalicalib.challenge import write_ground_truth
 from kalicalib.cli import main
 from kalicalib.court import PAPER_GRID
 from kalicalib.demo import broadcast_camera, render_blank_court
-from kalicalib.images import write_image
-from kalicalib.predict import collect_inputs, predict, unique_stems
+from kalicalib.images import read_image, write_image
+from kalicalib.predict import collect_inputs, predict, unique_stems, weights_identity
 from kalicalib.registration import Registrar, mean_camera
 from kalicalib.targets import frame_targets
 
@@ -96,11 +96,28 @@ def test_predict_folder_with_corrupt_frames_then_evaluate_then_rerun(
     assert (out / "0.json").stat().st_mtime_ns == before
     assert json.loads((out / "predictions.json").read_text()) == entries
 
-    other = tmp_path / "other.pt"  # other weights: nothing is reused
-    other.write_bytes(tiny_checkpoint.read_bytes())
-    rc, stdout, _ = _run(capsys, "predict", frames, "--weights", other, "--out", out, "--quiet")
+    same = tmp_path / "copy.pt"  # the same weights under another name: reused
+    same.write_bytes(tiny_checkpoint.read_bytes())
+    rc, stdout, _ = _run(capsys, "predict", frames, "--weights", same, "--out", out, "--quiet")
+    assert rc == 0 and "10 already done" in stdout
+
+    import torch
+
+    from kalicalib.model import load_checkpoint, save_release
+
+    model, meta = load_checkpoint(tiny_checkpoint)  # other weights at that path: all redone
+    with torch.no_grad():
+        next(model.parameters()).add_(0.01)
+    save_release(model, meta, same)
+    rc, stdout, _ = _run(capsys, "predict", frames, "--weights", same, "--out", out, "--quiet")
     assert rc == 0 and "0 already done" in stdout
-    assert json.loads((out / "0.json").read_text())["weights"] == f"{other} (argmax)"
+    assert json.loads((out / "0.json").read_text())["weights"] == weights_identity(same, "argmax")
+    assert weights_identity(same, "argmax") != weights_identity(tiny_checkpoint, "argmax")
+
+    image = read_image(frames / "4.png")  # an edited input is registered again
+    write_image(frames / "4.png", np.ascontiguousarray(image[:, ::-1]))
+    rc, stdout, _ = _run(capsys, "predict", frames, "--weights", same, "--out", out, "--quiet")
+    assert rc == 0 and "9 already done" in stdout
 
 
 class _OracleNetwork:
