@@ -13,6 +13,7 @@ import torch.multiprocessing as mp
 
 from kalicalib.train_config import config_from_dict
 
+pytestmark = pytest.mark.xdist_group("ddp")  # one after the other (pyproject: --dist loadgroup)
 REPO = Path(__file__).resolve().parents[1]
 RAW = {"seed": 5, "input_size": [64, 48], "net": {"width": 8}, "targets": {"radius_hm": 1.0},
        "augment": {"color_jitter": False},
