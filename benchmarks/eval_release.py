@@ -4,7 +4,9 @@ training run uses, registered by `kalicalib predict`, scored by `kalicalib evalu
 the constant mean training camera of the same checkpoint.
 
 Usage: python benchmarks/eval_release.py [--weights W] [--work DIR] [--seed S]
-Writes benchmarks/results/release_eval.json and prints the commands and the figures.
+Writes benchmarks/results/release_eval.json and docs/release_confidence.png (error against
+the registration's confidence, and the mean error of the frames kept above a confidence
+threshold), and prints the commands and the figures.
 """
 
 from __future__ import annotations
@@ -62,10 +64,49 @@ def main() -> dict:
     result = {"weights": args.weights or "bundled", "seed": args.seed, "poses": str(POSES.name),
               "model": model, "mean_camera": constant,
               "status_counts": {s: statuses.count(s) for s in sorted(set(map(str, statuses)))}}
+    result["confidence"] = confidence_study(pred_dir, gt, REPO / "docs" / "release_confidence.png")
     print(json.dumps(result, indent=2))
     out = REPO / "benchmarks" / "results" / "release_eval.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def confidence_study(pred_dir: Path, gt: str, png: Path) -> dict:
+    """How well ``confidence`` ranks the frames: Spearman ρ against the error, and the mean
+    error of the most confident 100 / 90 / 80 / 70 / 50 % of the frames."""
+    import numpy as np
+
+    from kalicalib.challenge import read_ground_truth_P, read_predictions_P
+    from kalicalib.metric import per_image_errors_cm
+
+    size, gt_P = read_ground_truth_P(gt)
+    errors = per_image_errors_cm(read_predictions_P(pred_dir / "predictions.json"), gt_P, *size)
+    records = sorted(pred_dir.glob("*.json"), key=lambda p: (len(p.stem), p.stem))
+    conf = np.array([json.loads(p.read_text()).get("confidence", 0.0)
+                     for p in records if p.name != "predictions.json"])
+    order = np.argsort(-conf, kind="stable")
+    kept = {f"{int(f * 100)}%": float(errors[order[:max(1, int(round(f * len(conf))))]].mean())
+            for f in (1.0, 0.9, 0.8, 0.7, 0.5)}
+    ranks = [np.argsort(np.argsort(v, kind="stable")) for v in (conf, errors)]
+    rho = float(np.corrcoef(*ranks)[0, 1])  # Spearman (ties broken by order)
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    axes[0].scatter(conf, np.minimum(errors, 1000), s=10)
+    axes[0].set(xlabel="registration confidence", ylabel="error (cm, clipped at 1000)",
+                yscale="log", title=f"held-out frames (Spearman ρ = {rho:.2f})")
+    fractions = np.arange(1, len(conf) + 1) / len(conf)
+    axes[1].plot(fractions * 100, np.cumsum(errors[order]) / np.arange(1, len(conf) + 1))
+    axes[1].set(xlabel="% of frames kept (most confident first)", ylabel="mean error (cm)",
+                title="keeping the confident frames")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    return {"spearman_rho": rho, "mean_cm_of_most_confident": kept}
 
 
 if __name__ == "__main__":
