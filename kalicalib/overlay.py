@@ -64,3 +64,15 @@ def draw_points(image_bgr: np.ndarray, points_px: np.ndarray, colors_bgr, radius
             cv2.putText(out, labels[i], (centre[0] + 5, centre[1] - 5),
                         cv2.FONT_HERSHEY_SIMPLEX, 0.35, tuple(int(x) for x in c), 1, cv2.LINE_AA)
     return out
+
+
+def draw_caption(image_bgr: np.ndarray, text: str, color_bgr=(255, 255, 255)) -> np.ndarray:
+    """A copy with one line of ``text`` on a dark band across the top (cut to the width)."""
+    out = image_bgr.copy()
+    scale = max(0.4, out.shape[1] / 1600)
+    (_, text_h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    band = text_h + base + 8
+    out[:band] = (out[:band] * 0.35).astype(out.dtype)
+    cv2.putText(out, text, (6, band - base - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, color_bgr, 1,
+                cv2.LINE_AA)
+    return out

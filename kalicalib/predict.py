@@ -3,7 +3,8 @@
 Writes ``OUT/predictions.json`` (EvalAI format, one entry per input in input order; an
 errored item has ``"status": "error"`` and no ``P``, which the metric scores as missing),
 ``OUT/<stem>.json`` with the full registration, and with ``overlay`` ``OUT/<stem>.png``:
-the court lines of the camera, inlier keypoints green, outliers red, unused ones grey. A
+the court lines of the camera, inlier keypoints green, outliers red, unused ones grey (a
+fallback is captioned with its reason and its rejected fit's inliers are orange). A
 failure on one item is recorded and the batch goes on; a rerun into the same folder skips
 the items already finished (and retries the errors) — "finished" means the same weights by
 content (SHA-256) and decoder, and the same input file (path, size, modification time).
@@ -28,6 +29,7 @@ from .images import IMAGE_SUFFIXES, read_image, write_image
 INLIER_BGR = (0, 200, 0)
 OUTLIER_BGR = (0, 0, 255)
 UNUSED_BGR = (160, 160, 160)
+REJECTED_BGR = (0, 165, 255)  # inliers of a fit the plausibility checks rejected
 
 
 def natural_key(path: Path) -> list:
@@ -140,13 +142,21 @@ def _entry(record: dict) -> dict:
 
 
 def overlay_image(image_bgr: np.ndarray, registration) -> np.ndarray:
-    """Court lines of the registration's camera and its keypoints coloured by role."""
-    from .overlay import draw_court, draw_points
+    """Court lines of the registration's camera and its keypoints coloured by role.
+
+    A fallback says so in a caption with its reason, and the inliers of its rejected fit
+    are orange: the lines are then the fallback camera's, not a fit to these points.
+    """
+    from .overlay import draw_caption, draw_court, draw_points
 
     out = draw_court(image_bgr, registration.camera)
-    colors = np.where(registration.inliers[:, None], INLIER_BGR,
+    inlier = INLIER_BGR if registration.ok else REJECTED_BGR
+    colors = np.where(registration.inliers[:, None], inlier,
                       np.where(registration.used[:, None], OUTLIER_BGR, UNUSED_BGR))
-    return draw_points(out, registration.keypoints_px, colors, radius=4)
+    out = draw_points(out, registration.keypoints_px, colors, radius=4)
+    if not registration.ok:
+        out = draw_caption(out, f"fallback camera: {registration.reason}", REJECTED_BGR)
+    return out
 
 
 def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,

@@ -150,6 +150,29 @@ def test_predict_output_scores_under_3_cm_with_exact_heatmaps(tmp_path, capsys):
     assert rc == 0 and json.loads(stdout)["mse_cm"] < 3.0
 
 
+def test_overlay_marks_a_fallback_with_its_reason():
+    from kalicalib.predict import REJECTED_BGR, overlay_image
+    from kalicalib.registration import register_heatmaps
+
+    size = (480, 272)
+    camera = broadcast_camera(size)
+    image = render_blank_court(camera, size)
+    target = frame_targets(camera, PAPER_GRID, size)["target"]
+    ok = register_heatmaps(target, PAPER_GRID, size)
+    empty = np.zeros_like(target)
+    empty[-1] = 1.0  # background everywhere: no keypoint
+    failed = register_heatmaps(empty, PAPER_GRID, size)
+    assert ok.status == "ok" and failed.status == "fallback"
+    band = slice(0, 12)
+    drawn = overlay_image(image, failed).astype(int)
+    near_orange = np.abs(drawn - REJECTED_BGR).sum(axis=2) < 60
+    assert near_orange[band].sum() > 40  # the caption, in the fallback colour
+    assert drawn[band].mean() < 0.6 * image[band].mean()  # on a dark band
+    plain = overlay_image(image, ok).astype(int)
+    assert plain[band].mean() > 0.9 * image[band].mean()  # no caption
+    assert (np.abs(plain - REJECTED_BGR).sum(axis=2) < 60).sum() == 0  # nothing orange
+
+
 def test_export_onnx_matches_eager_and_predicts_the_same(tiny_checkpoint, frames, tmp_path,
                                                          capsys):
     onnx_path = tmp_path / "tiny.onnx"
