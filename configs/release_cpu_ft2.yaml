@@ -1,0 +1,8 @@
+# Stage 3 of the bundled release model: stage 2 (configs/release_cpu_ft.yaml) fine-tuned again
+# on new frames (another seed) at a lower learning rate. Run from the repo root:
+#   kalicalib train --config configs/release_cpu_ft2.yaml --init STAGE2/model.pt --out RUN --synthetic
+base: release_cpu_ft.yaml
+name: release_cpu_ft2
+seed: 11
+optim:
+  lr: 1.0e-4
