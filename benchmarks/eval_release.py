@@ -78,12 +78,13 @@ def confidence_study(pred_dir: Path, gt: str, png: Path) -> dict:
 
     from kalicalib.challenge import read_ground_truth_P, read_predictions_P
     from kalicalib.metric import per_image_errors_cm
+    from kalicalib.predict import natural_key
 
     size, gt_P = read_ground_truth_P(gt)
     errors = per_image_errors_cm(read_predictions_P(pred_dir / "predictions.json"), gt_P, *size)
-    records = sorted(pred_dir.glob("*.json"), key=lambda p: (len(p.stem), p.stem))
-    conf = np.array([json.loads(p.read_text()).get("confidence", 0.0)
-                     for p in records if p.name != "predictions.json"])
+    records = sorted((p for p in pred_dir.glob("*.json") if p.name != "predictions.json"),
+                     key=natural_key)  # predict's input order
+    conf = np.array([json.loads(p.read_text()).get("confidence", 0.0) for p in records])
     order = np.argsort(-conf, kind="stable")
     kept = {f"{int(f * 100)}%": float(errors[order[:max(1, int(round(f * len(conf))))]].mean())
             for f in (1.0, 0.9, 0.8, 0.7, 0.5)}

@@ -132,6 +132,19 @@ def draw_polylines(target: Target, polylines: list[np.ndarray], colour, width_cm
     cv2.polylines(target.mask, pieces, False, 255, thick, cv2.LINE_8, _SHIFT)
 
 
+def _texture_to_roi(camera: Camera, texture_hw, origin, u, v, roi_origin) -> np.ndarray:
+    """(3, 3) texture pixel → pixel of the ROI starting at ``roi_origin`` (x0, y0), for the
+    texture spanning the 3-D parallelogram ``origin + s u + t v`` (pixel centres at +0.5)."""
+    h, w = texture_hw
+    world_from_tex = np.zeros((4, 3))
+    world_from_tex[:3, 0] = u / w
+    world_from_tex[:3, 1] = v / h
+    world_from_tex[:3, 2] = origin + 0.5 * (u / w + v / h)
+    world_from_tex[3, 2] = 1.0
+    x0, y0 = roi_origin
+    return np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ (camera.P @ world_from_tex)
+
+
 def warp_plane(target: Target, texture: np.ndarray, origin_cm, u_cm, v_cm,
                polygon_cm: np.ndarray | None = None, occludes: bool = True,
                border=cv2.BORDER_CONSTANT) -> None:
@@ -152,13 +165,7 @@ def warp_plane(target: Target, texture: np.ndarray, origin_cm, u_cm, v_cm,
     if roi is None:
         return
     x0, y0, x1, y1 = roi
-    world_from_tex = np.zeros((4, 3))
-    world_from_tex[:3, 0] = u / w
-    world_from_tex[:3, 1] = v / h
-    world_from_tex[:3, 2] = origin + 0.5 * (u / w + v / h)
-    world_from_tex[3, 2] = 1.0
-    H = target.camera.P @ world_from_tex
-    H = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ H
+    H = _texture_to_roi(target.camera, (h, w), origin, u, v, (x0, y0))
     patch = cv2.warpPerspective(texture, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
                                 borderMode=border)
     sel = np.zeros((y1 - y0, x1 - x0), np.uint8)
@@ -183,12 +190,7 @@ def blend_plane(target: Target, texture: np.ndarray, origin_cm, u_cm, v_cm, alph
     if roi is None:
         return
     x0, y0, x1, y1 = roi
-    h, w = texture.shape[:2]
-    world_from_tex = np.zeros((4, 3))
-    world_from_tex[:3, 0], world_from_tex[:3, 1] = u / w, v / h
-    world_from_tex[:3, 2] = origin + 0.5 * (u / w + v / h)
-    world_from_tex[3, 2] = 1.0
-    H = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ target.camera.P @ world_from_tex
+    H = _texture_to_roi(target.camera, texture.shape[:2], origin, u, v, (x0, y0))
     patch = cv2.blur(cv2.warpPerspective(texture, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR),
                      (3, 3))
     sel = np.zeros((y1 - y0, x1 - x0), np.uint8)
