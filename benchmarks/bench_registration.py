@@ -26,10 +26,10 @@ import numpy as np
 
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
-from kalicalib.keypoints import softmax
+from kalicalib.registration.keypoints import softmax
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import Registrar, RegistrationConfig, register_heatmaps
-from kalicalib.targets import frame_targets
+from kalicalib.datasets.targets import frame_targets
 
 POST = ("softmax", "keypoints", "homography", "camera")
 
@@ -124,8 +124,9 @@ def main() -> dict:
 
     import torch
 
-    from kalicalib.export import export_onnx
-    from kalicalib.model import KaliCalibNet, NetConfig, count_parameters, save_release
+    from kalicalib.network.export import export_onnx
+    from kalicalib.network.model import KaliCalibNet, NetConfig, count_parameters
+    from kalicalib.network.weights import save_release
 
     torch.manual_seed(0)
     model = KaliCalibNet(NetConfig()).eval()

@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from kalicalib.errors import atomic_output
+from kalicalib.files import atomic_output
 from kalicalib.synthetic.render import SyntheticRenderer
 
 

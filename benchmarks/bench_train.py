@@ -31,8 +31,8 @@ def run_case(device: str, width: int, height: int, batch: int, stride: int, step
              threads: int) -> dict:
     import torch
 
-    from kalicalib.loss import KaliCalibLoss
-    from kalicalib.model import KaliCalibNet, NetConfig
+    from kalicalib.network.loss import KaliCalibLoss
+    from kalicalib.network.model import KaliCalibNet, NetConfig
 
     torch.manual_seed(0)
     torch.set_num_threads(threads)

@@ -22,9 +22,9 @@ from kalicalib.camera import Camera
 from kalicalib.datasets.base import Frame
 from kalicalib.datasets.challenge_views import ChallengeViews
 from kalicalib.datasets.training import TrainingDataset
-from kalicalib.demo import render_blank_court
-from kalicalib.errors import atomic_output
-from kalicalib.overlay import draw_court
+from kalicalib.synthetic.blank import render_blank_court
+from kalicalib.files import atomic_output
+from kalicalib.viz.overlay import draw_court
 
 RAW_SIZE = (2456, 2054)
 N_VIEWS = 200

@@ -78,7 +78,7 @@ def confidence_study(pred_dir: Path, gt: str, png: Path) -> dict:
 
     from kalicalib.challenge import read_ground_truth_P, read_predictions_P
     from kalicalib.metric import per_image_errors_cm
-    from kalicalib.predict import natural_key
+    from kalicalib.files import natural_key
 
     size, gt_P = read_ground_truth_P(gt)
     errors = per_image_errors_cm(read_predictions_P(pred_dir / "predictions.json"), gt_P, *size)

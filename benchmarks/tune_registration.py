@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from kalicalib.keypoints import softmax
+from kalicalib.registration.keypoints import softmax
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import Registrar, RegistrationConfig, register_heatmaps
 from kalicalib.synthetic import SyntheticFrames

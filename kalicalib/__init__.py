@@ -1,8 +1,10 @@
 """kalicalib: basketball court registration from broadcast frames (KaliCalib, MMSports 2022).
 
-Data flow: image → heatmaps → keypoints → homography → camera. The court model
-(:mod:`kalicalib.court`), camera geometry (:mod:`kalicalib.camera`), homographies
-(:mod:`kalicalib.homography`) and the official metric (:mod:`kalicalib.metric`) sit underneath.
+Data flow: image → heatmaps → keypoints → homography → camera. The geometry underneath —
+the court model (:mod:`.court`), cameras (:mod:`.camera`), homographies (:mod:`.homography`),
+the official metric (:mod:`.metric`) — needs neither torch nor onnxruntime; the network
+(:mod:`.network`) and training (:mod:`.training`) need torch, and :class:`Registrar` needs
+the runtime of the weights it loads.
 """
 
 __version__ = "0.1.0"
@@ -11,7 +13,9 @@ from .camera import Camera  # noqa: E402
 from .court import FIBA, NBA, NCAA, PAPER_GRID, UNIFORM_GRID, CourtSpec, KeypointGrid  # noqa: E402
 from .errors import DegenerateGeometryError, InputError, KalicalibError  # noqa: E402
 from .homography import estimate_homography, homography_to_camera  # noqa: E402
+from .registration import Registrar, Registration, RegistrationConfig  # noqa: E402
 
 __all__ = ["Camera", "CourtSpec", "KeypointGrid", "FIBA", "NBA", "NCAA", "PAPER_GRID",
            "UNIFORM_GRID", "KalicalibError", "InputError", "DegenerateGeometryError",
-           "estimate_homography", "homography_to_camera"]
+           "estimate_homography", "homography_to_camera", "Registrar", "Registration",
+           "RegistrationConfig"]

@@ -233,12 +233,9 @@ class Camera:
         """The camera of this image resized to ``image_size`` (W, H), per-axis scales."""
         if self.image_size is None:
             raise InputError("resized: the camera has no image_size")
-        (w0, h0), (w, h) = self.image_size, image_size
-        if (w0, h0) == (w, h):
+        if tuple(self.image_size) == tuple(image_size):
             return self
-        sx, sy = w / w0, h / h0
-        A = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
-        return self.transformed(A, (w, h))
+        return self.transformed(resize_matrix(self.image_size, image_size), tuple(image_size))
 
     def flipped(self, court_length_cm: float, image_width: int | None = None) -> "Camera":
         """The camera that sees the mirrored image (``cv2.flip(img, 1)``) of the mirrored court.
@@ -281,6 +278,22 @@ def crop_scale_matrix(x0_px: float, y0_px: float, scale: float) -> np.ndarray:
         [0.0, scale, offset - scale * y0_px],
         [0.0, 0.0, 1.0],
     ])
+
+
+def resize_matrix(from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
+    """(3, 3) pixel map of resizing a (W, H) image to ``to_size``, per-axis scales.
+
+    ``cv2.resize``'s pixel-centre model: ``u' = s_x (u + 0.5) − 0.5``, ``s_x = W' / W``.
+    """
+    sx, sy = to_size[0] / from_size[0], to_size[1] / from_size[1]
+    return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+
+
+def resize_points(points_px, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
+    """(N, 2) pixels of a (W, H) image → pixels of that image resized to ``to_size``
+    (:func:`resize_matrix`); NaN rows stay NaN."""
+    A = resize_matrix(from_size, to_size)
+    return np.asarray(points_px, float) @ A[:2, :2].T + A[:2, 2]
 
 
 def _rq(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

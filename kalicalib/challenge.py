@@ -9,32 +9,17 @@ prediction.
 
 from __future__ import annotations
 
-import json
-import os
-from pathlib import Path
-
 import numpy as np
 
 from .camera import Camera
-from .errors import InputError, KalicalibError, atomic_output
+from .errors import InputError, KalicalibError
+from .files import load_json, write_json
 
-DEFAULT_SIZE = (960, 540)
-
-
-def load_json(path: str | os.PathLike, what: str = "file"):
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: {what} not found")
-    try:
-        with open(path) as handle:
-            return json.load(handle)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot be read ({exc})") from None
+CHALLENGE_SIZE = (960, 540)  # (width, height) px of the challenge's images
 
 
-def _flat(entry: dict, key: str, n: int, where: str) -> np.ndarray:
+def flat_numbers(entry: dict, key: str, n: int, where: str) -> np.ndarray:
+    """``entry[key]`` as ``n`` finite floats (any nesting, row-major), else InputError."""
     try:
         values = np.asarray(entry[key], dtype=float).ravel()
     except KeyError:
@@ -53,18 +38,18 @@ def _size(entry: dict, default) -> tuple[int, int]:
     return int(round(w)), int(round(h))
 
 
-def camera_from_entry(entry, where: str, default_size=DEFAULT_SIZE) -> Camera:
+def camera_from_entry(entry, where: str, default_size=CHALLENGE_SIZE) -> Camera:
     """A :class:`Camera` from one challenge element: K, R, T when present, else ``P``."""
     if not isinstance(entry, dict):
         raise InputError(f"{where}: expected an object, got {type(entry).__name__}")
     size = _size(entry, default_size)
     try:
         if all(k in entry for k in ("K", "R", "T")):
-            kc = _flat(entry, "kc", 5, where) if "kc" in entry else np.zeros(5)
-            return Camera(K=_flat(entry, "K", 9, where).reshape(3, 3),
-                          R=_flat(entry, "R", 9, where).reshape(3, 3),
-                          T=_flat(entry, "T", 3, where), kc=kc, image_size=size)
-        return Camera.from_projection(_flat(entry, "P", 12, where).reshape(3, 4), size)
+            kc = flat_numbers(entry, "kc", 5, where) if "kc" in entry else np.zeros(5)
+            return Camera(K=flat_numbers(entry, "K", 9, where).reshape(3, 3),
+                          R=flat_numbers(entry, "R", 9, where).reshape(3, 3),
+                          T=flat_numbers(entry, "T", 3, where), kc=kc, image_size=size)
+        return Camera.from_projection(flat_numbers(entry, "P", 12, where).reshape(3, 4), size)
     except KalicalibError as exc:
         if str(exc).startswith(where):
             raise
@@ -75,8 +60,8 @@ def _split_header(data, path) -> tuple[tuple[int, int], list]:
     if not isinstance(data, list):
         raise InputError(f"{path}: expected a JSON list, got {type(data).__name__}")
     if data and isinstance(data[0], dict) and "P" not in data[0] and "width" in data[0]:
-        return _size(data[0], DEFAULT_SIZE), data[1:]
-    return DEFAULT_SIZE, data
+        return _size(data[0], CHALLENGE_SIZE), data[1:]
+    return CHALLENGE_SIZE, data
 
 
 def read_ground_truth(path) -> tuple[tuple[int, int], list[Camera]]:
@@ -92,7 +77,7 @@ def read_ground_truth_P(path) -> tuple[tuple[int, int], np.ndarray]:
     size, views = _split_header(load_json(path, "ground truth"), path)
     if not views:
         raise InputError(f"{path}: holds no views")
-    return size, np.stack([_flat(v, "P", 12, f"{path}[{i}]").reshape(3, 4)
+    return size, np.stack([flat_numbers(v, "P", 12, f"{path}[{i}]").reshape(3, 4)
                            if isinstance(v, dict) else _not_object(path, i, v)
                            for i, v in enumerate(views)])
 
@@ -112,7 +97,7 @@ def read_predictions_P(path) -> np.ndarray:
             _not_object(path, i, entry)
         if entry.get("P") in (None, []):
             continue
-        out[i] = _flat(entry, "P", 12, f"{path}[{i}]").reshape(3, 4)
+        out[i] = flat_numbers(entry, "P", 12, f"{path}[{i}]").reshape(3, 4)
     return out
 
 
@@ -129,17 +114,11 @@ def camera_to_entry(camera: Camera) -> dict:
     return out
 
 
-def write_json(path, data) -> None:
-    """Write JSON atomically (temporary file + rename)."""
-    with atomic_output(path) as handle:
-        json.dump(data, handle)
-
-
 def write_predictions(path, cameras: list[Camera | None]) -> None:
     """Write ``predictions.json``: one entry per image, ``{}`` where a camera is missing."""
     write_json(path, [{} if cam is None else camera_to_entry(cam) for cam in cameras])
 
 
-def write_ground_truth(path, cameras: list[Camera], size=DEFAULT_SIZE) -> None:
+def write_ground_truth(path, cameras: list[Camera], size=CHALLENGE_SIZE) -> None:
     """Write a ground-truth file in the challenge layout (size header, then one view each)."""
     write_json(path, [{"width": size[0], "height": size[1]}] + [camera_to_entry(c) for c in cameras])

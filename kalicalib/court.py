@@ -20,6 +20,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .errors import InputError
+
 FEET_CM = 30.48
 
 
@@ -98,11 +100,11 @@ def perspective_aware_rows(width_cm: float, n_rows: int, first_gap_cm: float) ->
     For FIBA with w0 = 175 cm: y = 0, 325, 620, 885, 1120, 1325, 1500.
     """
     if n_rows < 3:
-        raise ValueError(f"perspective-aware grid needs at least 3 rows, got {n_rows}")
+        raise InputError(f"perspective-aware grid needs at least 3 rows, got {n_rows}")
     step = 2.0 / (n_rows - 2) * (width_cm / (n_rows - 1) - first_gap_cm)
     gaps = first_gap_cm + step * np.arange(n_rows - 1)
     if np.any(gaps <= 0):
-        raise ValueError(f"first_gap_cm={first_gap_cm} gives non-positive row gaps {gaps}")
+        raise InputError(f"first_gap_cm={first_gap_cm} gives non-positive row gaps {gaps}")
     from_camera_side = width_cm - np.concatenate([[0.0], np.cumsum(gaps)])
     return np.sort(np.clip(from_camera_side, 0.0, width_cm))
 
@@ -124,7 +126,37 @@ class KeypointGrid:
 
     def __post_init__(self):
         if self.sampling not in ("perspective", "uniform"):
-            raise ValueError(f"sampling must be 'perspective' or 'uniform', got {self.sampling!r}")
+            raise InputError(f"sampling must be 'perspective' or 'uniform', got {self.sampling!r}")
+
+    def as_dict(self) -> dict:
+        """The grid's fields with the court by name: what configs and checkpoints hold."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out["court"] = self.court.name
+        return out
+
+    @classmethod
+    def from_dict(cls, values: dict | None, where: str = "grid") -> "KeypointGrid":
+        """The inverse of :meth:`as_dict`; ``court`` may be a name (default ``"fiba"``) or a
+        mapping of :class:`CourtSpec` fields. Unknown keys or values raise InputError."""
+        values = dict(values or {})
+        court = values.get("court", "fiba")
+        if isinstance(court, str):
+            if court not in COURTS:
+                raise InputError(f"{where}.court: unknown court {court!r} (known: {sorted(COURTS)})")
+            values["court"] = COURTS[court]
+        elif isinstance(court, dict):
+            try:
+                values["court"] = CourtSpec(**court)
+            except TypeError as exc:
+                raise InputError(f"{where}.court: {exc}") from None
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise InputError(f"{where}: unknown keys {unknown} (known: {sorted(known)})")
+        try:
+            return cls(**values)
+        except (TypeError, ValueError, InputError) as exc:
+            raise InputError(f"{where}: {exc}") from None
 
     @property
     def n_grid(self) -> int:

@@ -1,17 +1,17 @@
-"""Errors, input checks and atomic file output shared by the whole package.
+"""Errors and input validation shared by the whole package.
 
 Every failure a user can cause is a :class:`KalicalibError`; the CLI prints its message as
-one line and exits non-zero. Shape checks live in :func:`as_array` so that each public
-function validates its inputs in one call instead of repeating blocks of checks.
+one line and exits non-zero. Shape checks live in :func:`as_array` and config checks in
+:func:`check_config`, so that each public function validates its inputs in one call
+instead of repeating blocks of checks. :func:`optional_import` names the extra to install
+when an optional dependency is missing.
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
-from pathlib import Path
-from typing import Iterator, Sequence
+import importlib
+from types import ModuleType
+from typing import Sequence
 
 import numpy as np
 
@@ -54,26 +54,12 @@ def as_array(value, shape: Sequence[int | None], name: str, dtype=np.float64) ->
     return array
 
 
-@contextlib.contextmanager
-def atomic_output(path: str | os.PathLike, mode: str = "w") -> Iterator:
-    """Open a temporary file beside ``path``; rename it onto ``path`` only on success.
+def optional_import(module: str, extra: str) -> ModuleType:
+    """Import an optional dependency, or raise an InputError naming the extra that has it.
 
-    A crash or exception leaves no half-written output behind.
+    Example: ``ort = optional_import("onnxruntime", "onnx")``.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, mode) as handle:
-            yield handle
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically."""
-    with atomic_output(path, "wb") as handle:
-        handle.write(data)
+        return importlib.import_module(module)
+    except ImportError:
+        raise InputError(f"{module} is not installed: pip install 'kalicalib[{extra}]'") from None

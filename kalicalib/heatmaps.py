@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
+
 HEATMAP_STRIDE = 4
 
 
@@ -27,5 +29,5 @@ def heatmap_size(image_size: tuple[int, int], stride: int = HEATMAP_STRIDE) -> t
     """(width, height) of the heatmaps for an input of ``image_size`` (must divide by stride)."""
     w, h = image_size
     if w % stride or h % stride:
-        raise ValueError(f"input size {w}x{h} is not a multiple of the heatmap stride {stride}")
+        raise InputError(f"input size {w}x{h} is not a multiple of the heatmap stride {stride}")
     return w // stride, h // stride

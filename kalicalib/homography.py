@@ -62,6 +62,11 @@ def apply_homography(H, points) -> np.ndarray:
         return homogeneous[:, :2] / homogeneous[:, 2:3]
 
 
+def normalized_homography(H: np.ndarray) -> np.ndarray:
+    """``H`` scaled to ``H[2, 2] = 1`` (to its largest entry when that is ~0)."""
+    return H / (H[2, 2] if abs(H[2, 2]) > 1e-12 else np.abs(H).max())
+
+
 def _image_normalizer(image_size, principal_point) -> np.ndarray:
     w, h = image_size
     cx, cy = ((w - 1) / 2, (h - 1) / 2) if principal_point is None else principal_point

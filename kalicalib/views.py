@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .camera import Camera, crop_scale_matrix
+from .camera import Camera, crop_scale_matrix, resize_matrix
 from .court import FIBA, CourtSpec
 from .errors import DegenerateGeometryError, as_array
 
@@ -54,6 +54,29 @@ def cut_view(image: np.ndarray, camera: Camera, A: np.ndarray, out_size: tuple[i
     view = cv2.warpAffine(src, A_src[:2], out_size, flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=border_bgr)
     return view, camera.transformed(A, out_size)
+
+
+def resize_image(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` resized to ``size`` (W, H): area averaging when both axes shrink, else bilinear.
+
+    Training inputs and the registrar's inputs both come through here, so the network sees
+    the same resampling at inference as in training.
+    """
+    h, w = image.shape[:2]
+    if (w, h) == tuple(size):
+        return image
+    shrink = size[0] < w and size[1] < h
+    return cv2.resize(image, tuple(size), interpolation=cv2.INTER_AREA if shrink
+                      else cv2.INTER_LINEAR)
+
+
+def resize_frame(image: np.ndarray, camera: Camera,
+                 size: tuple[int, int]) -> tuple[np.ndarray, Camera]:
+    """Resize an image to ``size`` (W, H) and update its camera (:func:`resize_matrix`)."""
+    h, w = image.shape[:2]
+    if (w, h) == tuple(size):
+        return image, camera
+    return resize_image(image, size), camera.transformed(resize_matrix((w, h), size), tuple(size))
 
 
 def visible_sideline_x_range(camera: Camera, court: CourtSpec = FIBA,

@@ -7,10 +7,16 @@ import pytest
 from test_dataset_fixture import fixture_camera
 
 from kalicalib.court import FIBA, PAPER_GRID
-from kalicalib.datasets.augment import (NO_AUGMENT, AugmentConfig, Augmenter, ColorJitter,
-                                        denormalize_rgb, flip_frame, normalize_rgb)
-from kalicalib.demo import render_blank_court
-from kalicalib.targets import project_keypoints
+from kalicalib.datasets.augment import (
+    NO_AUGMENT,
+    AugmentConfig,
+    Augmenter,
+    ColorJitter,
+    flip_frame,
+)
+from kalicalib.datasets.targets import project_keypoints
+from kalicalib.network.inputs import denormalize_rgb, normalize_rgb
+from kalicalib.synthetic.blank import render_blank_court
 
 
 def _mirrored_projections(camera, width):

@@ -4,8 +4,14 @@ import numpy as np
 import pytest
 
 from kalicalib.camera import Camera
-from kalicalib.challenge import (camera_to_entry, read_ground_truth, read_ground_truth_P,
-                                 read_predictions_P, write_ground_truth, write_predictions)
+from kalicalib.challenge import (
+    camera_to_entry,
+    read_ground_truth,
+    read_ground_truth_P,
+    read_predictions_P,
+    write_ground_truth,
+    write_predictions,
+)
 from kalicalib.errors import InputError
 
 SIZE = (960, 540)
@@ -72,7 +78,7 @@ def test_missing_file(tmp_path):
 
 
 def test_failed_write_leaves_nothing(tmp_path):
-    from kalicalib.challenge import write_json
+    from kalicalib.files import write_json
 
     path = tmp_path / "predictions.json"
     with pytest.raises(TypeError):

@@ -1,9 +1,22 @@
 import numpy as np
 import pytest
 
-from kalicalib.court import (FIBA, NBA, NCAA, PAPER_GRID, UNIFORM_GRID, CourtSpec, KeypointGrid,
-                             backboards_cm, court_markings_cm, densify, perspective_aware_rows,
-                             rim_centres_cm, rims_cm)
+from kalicalib.court import (
+    FIBA,
+    NBA,
+    NCAA,
+    PAPER_GRID,
+    UNIFORM_GRID,
+    CourtSpec,
+    KeypointGrid,
+    backboards_cm,
+    court_markings_cm,
+    densify,
+    perspective_aware_rows,
+    rim_centres_cm,
+    rims_cm,
+)
+from kalicalib.errors import InputError
 
 
 def test_paper_rows_follow_the_arithmetic_progression():
@@ -41,9 +54,9 @@ def test_mirror_permutation_mirrors_the_court(grid):
 
 
 def test_bad_grid_parameters_raise():
-    with pytest.raises(ValueError, match="sampling"):
+    with pytest.raises(InputError, match="sampling"):
         KeypointGrid(sampling="random")
-    with pytest.raises(ValueError, match="non-positive"):
+    with pytest.raises(InputError, match="non-positive"):
         perspective_aware_rows(1500, 7, 600)
 
 

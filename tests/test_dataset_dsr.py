@@ -11,10 +11,15 @@ from test_dataset_fixture import FIXTURE_SIZE, write_kaggle_fixture
 
 from kalicalib.cli import main
 from kalicalib.datasets.base import FrameSource
-from kalicalib.datasets.dsr import (DeepSportDataset, arena_fold, list_views, read_calibration,
-                                    scan)
+from kalicalib.datasets.dsr import (
+    DeepSportDataset,
+    arena_fold,
+    list_views,
+    read_calibration,
+    scan,
+)
 from kalicalib.errors import InputError
-from kalicalib.images import read_image
+from kalicalib.files import read_image
 
 
 @pytest.fixture(scope="module")

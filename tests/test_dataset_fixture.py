@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from kalicalib.camera import Camera
-from kalicalib.demo import render_blank_court
-from kalicalib.images import write_image
-from kalicalib.overlay import draw_court
+from kalicalib.files import write_image
+from kalicalib.synthetic.blank import render_blank_court
+from kalicalib.viz.overlay import draw_court
 
 FIXTURE_SIZE = (490, 410)
 FIXTURE_ARENAS = {"KS-FR-CAEN": 24330, "KS-FR-NANTES": 24101, "KS-FR-LEMANS": 23958}

@@ -10,14 +10,16 @@ from torch.utils.data import DataLoader
 
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
-from kalicalib.datasets.augment import NO_AUGMENT, AugmentConfig, denormalize_rgb
+from kalicalib.datasets.augment import NO_AUGMENT, AugmentConfig
 from kalicalib.datasets.base import Frame
 from kalicalib.datasets.challenge_views import ChallengeViews
 from kalicalib.datasets.dsr import DeepSportDataset
-from kalicalib.datasets.training import ConcatFrames, MixedFrames, TrainingDataset, resize_frame
-from kalicalib.demo import render_blank_court
+from kalicalib.datasets.targets import project_keypoints
+from kalicalib.datasets.training import ConcatFrames, MixedFrames, TrainingDataset
 from kalicalib.errors import InputError
-from kalicalib.targets import project_keypoints
+from kalicalib.network.inputs import denormalize_rgb
+from kalicalib.synthetic.blank import render_blank_court
+from kalicalib.views import resize_frame
 
 INPUT = (320, 180)
 

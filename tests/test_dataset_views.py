@@ -10,8 +10,12 @@ from test_dataset_fixture import fixture_camera, write_kaggle_fixture
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.base import Frame
-from kalicalib.datasets.challenge_views import (ChallengeViews, cut_challenge_view,
-                                                cut_undistorted_view, sample_view_matrix)
+from kalicalib.datasets.challenge_views import (
+    ChallengeViews,
+    cut_challenge_view,
+    cut_undistorted_view,
+    sample_view_matrix,
+)
 from kalicalib.datasets.dsr import DeepSportDataset
 from kalicalib.errors import InputError
 from kalicalib.views import px_per_m_at

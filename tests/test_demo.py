@@ -28,7 +28,8 @@ def _check_outputs(out: Path, n: int) -> dict:
 
 def test_demo_with_given_weights(tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    from kalicalib.model import KaliCalibNet, NetConfig, save_release
+    from kalicalib.network.model import KaliCalibNet, NetConfig
+    from kalicalib.network.weights import save_release
 
     torch.manual_seed(0)
     model = KaliCalibNet(NetConfig(width=8, nonlocal_stages=(4,)))
@@ -44,7 +45,7 @@ def test_demo_with_given_weights(tmp_path, capsys):
 def test_bundled_model_is_shipped_and_runs_the_demo(tmp_path, monkeypatch, capsys):
     assert ASSET.is_file(), f"the release model {ASSET} is missing"
     assert ASSET.stat().st_size <= 30e6
-    from kalicalib.model import load_checkpoint
+    from kalicalib.network.weights import load_checkpoint
 
     model, meta = load_checkpoint(ASSET)
     assert {"net", "grid", "input_size", "mean_camera"} <= set(meta)

@@ -7,8 +7,12 @@ from strategies import SIZE, broadcast_cameras
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
 from kalicalib.errors import DegenerateGeometryError, InputError
-from kalicalib.homography import (apply_homography, camera_from_correspondences,
-                                  estimate_homography, homography_to_camera)
+from kalicalib.homography import (
+    apply_homography,
+    camera_from_correspondences,
+    estimate_homography,
+    homography_to_camera,
+)
 from kalicalib.metric import per_image_errors_cm
 
 

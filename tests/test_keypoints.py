@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from kalicalib.datasets.targets import draw_targets
 from kalicalib.errors import InputError
 from kalicalib.heatmaps import heatmap_to_image_px
-from kalicalib.keypoints import decode_keypoints, softmax
-from kalicalib.targets import draw_targets
+from kalicalib.registration.keypoints import decode_keypoints, softmax
 
 H_HM, W_HM = 34, 60
 

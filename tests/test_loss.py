@@ -6,7 +6,11 @@ import pytest
 import torch
 
 from kalicalib.errors import InputError
-from kalicalib.loss import KaliCalibLoss, class_weights, weighted_soft_cross_entropy
+from kalicalib.network.loss import (
+    KaliCalibLoss,
+    class_weights,
+    weighted_soft_cross_entropy,
+)
 
 
 def test_class_weights_are_1000_for_keypoints_and_1_for_background():

@@ -6,9 +6,18 @@ import pytest
 import torch
 
 from kalicalib.errors import InputError
-from kalicalib.model import (KaliCalibNet, NetConfig, NonLocalBlock, build_model,
-                             count_parameters, load_checkpoint, load_pretrained_encoder,
-                             save_release)
+from kalicalib.network.model import (
+    KaliCalibNet,
+    NetConfig,
+    NonLocalBlock,
+    count_parameters,
+)
+from kalicalib.network.weights import (
+    build_model,
+    load_checkpoint,
+    load_pretrained_encoder,
+    save_release,
+)
 
 TINY = NetConfig(n_channels=6, width=8)
 

@@ -12,11 +12,16 @@ import pytest
 from kalicalib.challenge import write_ground_truth
 from kalicalib.cli import main
 from kalicalib.court import PAPER_GRID
-from kalicalib.demo import broadcast_camera, render_blank_court
-from kalicalib.images import read_image, write_image
-from kalicalib.predict import collect_inputs, predict, unique_stems, weights_identity
+from kalicalib.datasets.targets import frame_targets
+from kalicalib.files import read_image, write_image
+from kalicalib.jobs.predict import (
+    collect_inputs,
+    predict,
+    unique_stems,
+    weights_identity,
+)
 from kalicalib.registration import Registrar, mean_camera
-from kalicalib.targets import frame_targets
+from kalicalib.synthetic.blank import broadcast_camera, render_blank_court
 
 FRAME_SIZE = (192, 108)
 INPUT_SIZE = [128, 64]
@@ -27,7 +32,8 @@ CORRUPT = (3, 10)
 def tiny_checkpoint(tmp_path_factory) -> Path:
     """A real KaliCalibNet, tiny and untrained, saved as a release file."""
     torch = pytest.importorskip("torch")
-    from kalicalib.model import KaliCalibNet, NetConfig, save_release
+    from kalicalib.network.model import KaliCalibNet, NetConfig
+    from kalicalib.network.weights import save_release
 
     torch.manual_seed(0)
     model = KaliCalibNet(NetConfig(width=8, nonlocal_stages=(4,)))
@@ -103,7 +109,7 @@ def test_predict_folder_with_corrupt_frames_then_evaluate_then_rerun(
 
     import torch
 
-    from kalicalib.model import load_checkpoint, save_release
+    from kalicalib.network.weights import load_checkpoint, save_release
 
     model, meta = load_checkpoint(tiny_checkpoint)  # other weights at that path: all redone
     with torch.no_grad():
@@ -151,8 +157,8 @@ def test_predict_output_scores_under_3_cm_with_exact_heatmaps(tmp_path, capsys):
 
 
 def test_overlay_marks_a_fallback_with_its_reason():
-    from kalicalib.predict import REJECTED_BGR, overlay_image
     from kalicalib.registration import register_heatmaps
+    from kalicalib.viz.overlay import REJECTED_BGR, overlay_image
 
     size = (480, 272)
     camera = broadcast_camera(size)

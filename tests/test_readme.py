@@ -13,7 +13,7 @@ BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 def test_readme_example_runs(code, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     if "frame.png" in code:  # the examples read a user's frame: give them a synthetic one
-        from kalicalib.images import write_image
+        from kalicalib.files import write_image
         from kalicalib.synthetic import SyntheticFrames
 
         write_image(tmp_path / "frame.png", SyntheticFrames(1, seed=5)[0].image)

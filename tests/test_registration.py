@@ -10,12 +10,23 @@ import pytest
 from kalicalib.camera import Camera
 from kalicalib.challenge import read_ground_truth
 from kalicalib.court import FEET_CM, PAPER_GRID
+from kalicalib.datasets.targets import (
+    OFFICIAL_CODE_RADIUS_HM,
+    TargetConfig,
+    draw_targets,
+    frame_targets,
+    project_keypoints,
+)
 from kalicalib.errors import InputError
 from kalicalib.metric import per_image_errors_cm
-from kalicalib.registration import (MEAN_P_960x540, Registrar, RegistrationConfig,
-                                    default_weights_path, mean_camera, register_heatmaps)
-from kalicalib.targets import (OFFICIAL_CODE_RADIUS_HM, TargetConfig, draw_targets,
-                               frame_targets, project_keypoints)
+from kalicalib.network.meta import bundled_weights_path
+from kalicalib.registration import (
+    MEAN_P_960x540,
+    Registrar,
+    RegistrationConfig,
+    mean_camera,
+    register_heatmaps,
+)
 
 SIZE = (960, 540)
 GRID = PAPER_GRID
@@ -257,12 +268,12 @@ def test_registrar_maps_keypoints_back_to_the_original_image_size():
         registrar.register(np.zeros((540, 960), np.uint8))
 
 
-def test_default_weights_path_names_the_missing_file(monkeypatch, tmp_path):
-    import kalicalib.registration as registration
+def test_bundled_weights_path_names_the_missing_file(monkeypatch, tmp_path):
+    import kalicalib.network.meta as meta
 
-    monkeypatch.setattr(registration, "__file__", str(tmp_path / "registration.py"))
+    monkeypatch.setattr(meta, "BUNDLED_WEIGHTS", tmp_path / "assets" / "model.pt")
     with pytest.raises(InputError, match="no bundled model"):
-        default_weights_path()
+        bundled_weights_path()
     with pytest.raises(InputError, match="weights not found"):
         Registrar.from_checkpoint(tmp_path / "missing.pt")
 

@@ -10,7 +10,7 @@ import pytest
 from kalicalib.challenge import read_ground_truth, write_ground_truth
 from kalicalib.cli import main
 from kalicalib.datasets.dsr import list_views, read_calibration
-from kalicalib.images import read_image
+from kalicalib.files import read_image
 from kalicalib.synthetic import PoseSampler, SyntheticRenderer
 from kalicalib.synthetic.instants import INSTANTS_FILE
 
@@ -124,7 +124,7 @@ class _FailingPoses:
 
 
 def test_a_failing_frame_is_recorded_and_the_rest_written(tmp_path):
-    from kalicalib.synthetic.job import render_dataset
+    from kalicalib.jobs.render import render_dataset
 
     renderer = SyntheticRenderer(seed=4, size=(160, 96), poses=_FailingPoses())
     summary = render_dataset(tmp_path, renderer, 3, instants=True, progress=False)

@@ -9,7 +9,12 @@ from kalicalib.camera import Camera
 from kalicalib.challenge import write_ground_truth
 from kalicalib.errors import InputError
 from kalicalib.synthetic import PoseConfig, PosePool, PoseSampler
-from kalicalib.synthetic.posestats import STAT_NAMES, court_share, pose_statistics, tilt_deg
+from kalicalib.synthetic.posestats import (
+    STAT_NAMES,
+    court_share,
+    pose_statistics,
+    tilt_deg,
+)
 from kalicalib.views import px_per_m_at
 
 

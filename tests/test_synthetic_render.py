@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from kalicalib.court import court_markings_cm
-from kalicalib.overlay import project_polyline
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 from kalicalib.synthetic.render import render_frame
+from kalicalib.viz.overlay import project_polyline
 
 SIZE = (640, 360)
 

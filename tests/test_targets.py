@@ -8,11 +8,18 @@ import pytest
 
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
+from kalicalib.datasets.targets import (
+    OFFICIAL_CODE_RADIUS_HM,
+    TargetConfig,
+    disk_centre_of_mass_px,
+    draw_targets,
+    frame_targets,
+    heatmap_targets,
+    project_keypoints,
+)
 from kalicalib.errors import InputError
 from kalicalib.heatmaps import image_to_heatmap_px
 from kalicalib.metric import per_image_errors_cm
-from kalicalib.targets import (OFFICIAL_CODE_RADIUS_HM, TargetConfig, disk_centre_of_mass_px,
-                               draw_targets, frame_targets, heatmap_targets, project_keypoints)
 
 SIZE = (960, 540)
 
@@ -68,7 +75,7 @@ def test_checks_its_inputs():
         draw_targets(np.zeros((3, 2)), np.ones(3, bool), (64, 64), 3)
     with pytest.raises(InputError, match="finite"):
         draw_targets(np.full((1, 2), np.nan), [True], (64, 64), 2)
-    with pytest.raises(ValueError, match="multiple of the heatmap stride"):
+    with pytest.raises(InputError, match="multiple of the heatmap stride"):
         heatmap_targets(np.zeros((1, 2)), [False], (65, 64), 2)
     with pytest.raises(InputError, match="radius_hm"):
         TargetConfig(radius_hm=0)

@@ -8,12 +8,13 @@ import torch
 from train_sources import BlankCourtFrames
 
 from kalicalib.errors import InputError
-from kalicalib.model import load_checkpoint
-from kalicalib.train import mean_camera_entry, train
-from kalicalib.train_config import config_from_dict, deep_merge, load_config
+from kalicalib.network.weights import load_checkpoint
+from kalicalib.registration import average_camera
+from kalicalib.training import train
+from kalicalib.training.config import config_from_dict, deep_merge, load_config
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "configs"
+CONFIGS = REPO / "kalicalib" / "configs"
 
 
 def tiny_raw(**over) -> dict:
@@ -37,25 +38,25 @@ def test_paper_config_is_the_papers_recipe():
     assert (cfg.optim.lr, cfg.optim.batch_size, cfg.optim.epochs) == (1e-4, 2, 500)
     assert cfg.optim.lr_drop_epoch == 333
     assert cfg.loss.keypoint_weight == 1000 and cfg.loss.background_weight == 1
-    assert cfg.net_config().n_channels == 94 and cfg.net_config().pretrained == "imagenet"
-    aug = cfg.augment_config()
+    assert cfg.net.n_channels == 94 and cfg.net.pretrained == "imagenet"
+    aug = cfg.augment
     assert aug.flip and aug.color_jitter and (aug.brightness, aug.hue) == (0.7, 0.5)
 
 
 def test_ablation_configs_change_one_thing_each():
     paper = load_config(CONFIGS / "paper.yaml")
     by_name = {p.stem: load_config(p) for p in sorted((CONFIGS / "ablation").glob("*.yaml"))}
-    assert not by_name["no_color_jitter"].augment_config().color_jitter
-    assert not by_name["no_flip"].augment_config().flip
-    assert by_name["uniform_grid"].keypoint_grid().sampling == "uniform"
-    assert by_name["no_rims"].net_config().n_channels == 92
+    assert not by_name["no_color_jitter"].augment.color_jitter
+    assert not by_name["no_flip"].augment.flip
+    assert by_name["uniform_grid"].grid.sampling == "uniform"
+    assert by_name["no_rims"].net.n_channels == 92
     nie = by_name["nie_et_al"]
-    assert nie.keypoint_grid().sampling == "uniform" and not nie.keypoint_grid().with_rims
+    assert nie.grid.sampling == "uniform" and not nie.grid.with_rims
     assert nie.ablation_label
     for cfg in by_name.values():  # everything else stays the paper's
         assert cfg.optim == paper.optim and cfg.input_size == paper.input_size
     small = load_config(CONFIGS / "cpu_small.yaml")
-    assert small.input_size == (192, 108) and small.net_config().width == 16
+    assert small.input_size == (192, 108) and small.net.width == 16
 
 
 def test_config_errors_name_the_file_and_key(tmp_path):
@@ -74,11 +75,8 @@ def test_config_errors_name_the_file_and_key(tmp_path):
 
 
 def test_mean_camera_of_identical_cameras_is_that_camera():
-    from kalicalib.challenge import camera_from_entry
-
     cam = BlankCourtFrames(1, (64, 48)).camera(0)
-    entry = mean_camera_entry([cam, cam, cam], (64, 48))
-    mean = camera_from_entry(entry, "mean")
+    mean = average_camera([cam, cam, cam], (64, 48))
     H0, H1 = cam.floor_homography, mean.floor_homography
     assert np.allclose(H1 / H1[2, 2], H0 / H0[2, 2], rtol=1e-6, atol=1e-9)
 
@@ -145,16 +143,16 @@ def test_resume_after_a_kill_matches_an_uninterrupted_run(tmp_path):
 
 
 def test_amp_dtype_is_cuda_only(monkeypatch):
-    from kalicalib.train import amp_dtype
+    from kalicalib.training.env import amp_dtype
 
     cfg = config_from_dict(tiny_raw())
-    assert amp_dtype(cfg, torch.device("cpu")) is None
+    assert amp_dtype(cfg.run.amp, torch.device("cpu")) is None
     monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: False)
-    assert amp_dtype(cfg, torch.device("cuda")) == torch.float16
+    assert amp_dtype(cfg.run.amp, torch.device("cuda")) == torch.float16
     monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: True)
-    assert amp_dtype(cfg, torch.device("cuda")) == torch.bfloat16
+    assert amp_dtype(cfg.run.amp, torch.device("cuda")) == torch.bfloat16
     off = config_from_dict(tiny_raw(run={"amp": "off"}))
-    assert amp_dtype(off, torch.device("cuda")) is None
+    assert amp_dtype(off.run.amp, torch.device("cuda")) is None
 
 
 def test_resume_refuses_another_network(tmp_path):
@@ -201,14 +199,14 @@ def test_init_refuses_another_network_or_grid(tmp_path):
 def test_the_fine_tune_config_matches_the_bundled_model():
     import dataclasses
 
-    from kalicalib.model import KaliCalibNet
-    from kalicalib.registration import default_weights_path
-    from kalicalib.train import _load_init
+    from kalicalib.network.meta import bundled_weights_path
+    from kalicalib.network.model import KaliCalibNet
+    from kalicalib.network.weights import load_init
 
     config = dataclasses.replace(load_config(CONFIGS / "release_cpu_ft.yaml"), init="bundled")
-    model = KaliCalibNet(config.net_config())
-    _load_init(model, config)
-    bundled, _ = load_checkpoint(default_weights_path())
+    model = KaliCalibNet(config.net)
+    load_init(model, config.init, config.grid)
+    bundled, _ = load_checkpoint(bundled_weights_path())
     assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(),
                                                  bundled.state_dict().values()))
 
@@ -216,9 +214,9 @@ def test_the_fine_tune_config_matches_the_bundled_model():
 def test_train_command_on_a_kaggle_layout_folder(tmp_path, capsys):
     import yaml
     from test_dataset_fixture import write_kaggle_fixture
+    from test_model import torchvision_resnet18_state_dict
 
     from kalicalib.cli import main
-    from test_model import torchvision_resnet18_state_dict
 
     write_kaggle_fixture(tmp_path / "kaggle")
     weights = tmp_path / "resnet18.pth"
@@ -271,14 +269,14 @@ def test_run_without_validation_and_tensorboard_events(tmp_path, monkeypatch):
 
 
 def test_mean_camera_of_real_poses_is_a_plausible_fallback(pose_files, dsr_val_path):
-    from kalicalib.challenge import camera_from_entry, read_ground_truth
+    from kalicalib.challenge import read_ground_truth
     from kalicalib.metric import per_image_errors_cm
 
     earlier = [p for p in pose_files if p.name != dsr_val_path.name]
     if not earlier:
         pytest.skip("needs a second pose file besides dsr_val.json")
     cameras = [c for p in earlier for c in read_ground_truth(p)[1]]
-    mean = camera_from_entry(mean_camera_entry(cameras, (960, 540)), "mean")
+    mean = average_camera(cameras, (960, 540))
     gt = np.stack([c.P for c in read_ground_truth(dsr_val_path)[1]])
     error = per_image_errors_cm(np.repeat(mean.P[None], len(gt), axis=0), gt).mean()
     # measured 505.9 cm; the challenge's constant camera scores 489.13, no camera 828.11

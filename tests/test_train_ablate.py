@@ -4,8 +4,13 @@ import pytest
 import yaml
 from train_sources import BlankCourtFrames
 
-from kalicalib.ablate import default_configs, load_rows, markdown_table, run_ablation
 from kalicalib.errors import InputError
+from kalicalib.training.ablate import (
+    default_configs,
+    load_rows,
+    markdown_table,
+    run_ablation,
+)
 
 MICRO = {"seed": 7, "input_size": [64, 48], "net": {"width": 8, "pretrained": None},
          "targets": {"radius_hm": 1.0}, "augment": {"color_jitter": True},
@@ -32,7 +37,7 @@ def test_micro_ablation_writes_the_table(tmp_path):
     base.write_text(yaml.safe_dump(MICRO))
     rows = load_rows(default_configs(), base)
     assert all(r.config.input_size == (64, 48) and r.config.seed == 7 for r in rows)
-    assert rows[3].config.keypoint_grid().sampling == "uniform"  # the delta survives the base
+    assert rows[3].config.grid.sampling == "uniform"  # the delta survives the base
 
     seen_seeds = []
 
@@ -87,8 +92,8 @@ def test_baseline_row_reproduces_the_challenge_figure_on_real_val_poses(dsr_val_
     from kalicalib.challenge import read_ground_truth
     from kalicalib.datasets.base import Frame
     from kalicalib.registration import mean_camera
-    from kalicalib.train_config import config_from_dict
-    from kalicalib.train_data import constant_camera_error_cm
+    from kalicalib.training.config import config_from_dict
+    from kalicalib.training.data import constant_camera_error_cm
 
     _, cameras = read_ground_truth(dsr_val_path)
 

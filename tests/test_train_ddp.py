@@ -11,7 +11,7 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from kalicalib.train_config import config_from_dict
+from kalicalib.training.config import config_from_dict
 
 pytestmark = pytest.mark.xdist_group("ddp")  # one after the other (pyproject: --dist loadgroup)
 REPO = Path(__file__).resolve().parents[1]
@@ -38,7 +38,7 @@ def _free_port() -> int:
 def _worker(rank: int, world: int, port: int, out: str) -> None:
     from train_sources import BlankCourtFrames
 
-    from kalicalib.train import train
+    from kalicalib.training import train
 
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
                       WORLD_SIZE=str(world), LOCAL_RANK=str(rank))

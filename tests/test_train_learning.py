@@ -9,12 +9,12 @@ from train_sources import BlankCourtFrames
 
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.augment import NO_AUGMENT
+from kalicalib.datasets.targets import TargetConfig
 from kalicalib.datasets.training import TrainingDataset
 from kalicalib.heatmaps import heatmap_to_image_px
-from kalicalib.keypoints import decode_keypoints
-from kalicalib.targets import TargetConfig
-from kalicalib.train import train
-from kalicalib.train_config import config_from_dict
+from kalicalib.registration.keypoints import decode_keypoints
+from kalicalib.training import train
+from kalicalib.training.config import config_from_dict
 
 SIZE = (128, 96)
 

@@ -7,8 +7,8 @@ import numpy as np
 
 from kalicalib.camera import Camera
 from kalicalib.datasets.base import Frame
-from kalicalib.demo import render_blank_court
-from kalicalib.overlay import draw_court
+from kalicalib.synthetic.blank import render_blank_court
+from kalicalib.viz.overlay import draw_court
 
 
 def court_camera(rng: np.random.Generator, size: tuple[int, int]) -> Camera:

@@ -10,7 +10,7 @@ of its seed.
   ``grid.mirror_permutation`` (rows reversed, rims swapped).
 - Colour jitter: albumentations' ``ColorJitter`` (brightness 0.7, contrast 0.5, saturation
   0.5, hue 0.5 — the paper's torchvision parameters).
-- ImageNet normalisation of RGB in [0, 1].
+- ImageNet normalisation of RGB in [0, 1] (:mod:`kalicalib.network.inputs`).
 """
 
 from __future__ import annotations
@@ -22,10 +22,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..court import FIBA, CourtSpec
-
-IMAGENET_MEAN_RGB = (0.485, 0.456, 0.406)
-IMAGENET_STD_RGB = (0.229, 0.224, 0.225)
-
+from ..errors import optional_import
 
 @dataclass(frozen=True)
 class AugmentConfig:
@@ -55,8 +52,7 @@ class ColorJitter:
     """Seeded colour jitter of an RGB uint8 image (albumentations ``ColorJitter``)."""
 
     def __init__(self, config: AugmentConfig = AugmentConfig()):
-        import albumentations as A
-
+        A = optional_import("albumentations", "torch")
         self._transform = A.ColorJitter(brightness=config.brightness, contrast=config.contrast,
                                         saturation=config.saturation, hue=config.hue, p=1.0)
 
@@ -66,29 +62,11 @@ class ColorJitter:
         return self._transform(image=image_rgb)["image"]
 
 
-def normalize_rgb(image_rgb: np.ndarray, imagenet: bool = True) -> np.ndarray:
-    """(H, W, 3) RGB uint8 → (3, H, W) float32 in [0, 1], ImageNet-standardised if asked."""
-    x = image_rgb.astype(np.float32) / 255.0
-    if imagenet:
-        x = (x - np.asarray(IMAGENET_MEAN_RGB, np.float32)) / np.asarray(IMAGENET_STD_RGB,
-                                                                         np.float32)
-    return np.ascontiguousarray(x.transpose(2, 0, 1))
-
-
-def denormalize_rgb(tensor_chw: np.ndarray, imagenet: bool = True) -> np.ndarray:
-    """Inverse of :func:`normalize_rgb`: (3, H, W) float → (H, W, 3) RGB uint8 (for figures)."""
-    x = np.asarray(tensor_chw, np.float32).transpose(1, 2, 0)
-    if imagenet:
-        x = x * np.asarray(IMAGENET_STD_RGB, np.float32) + np.asarray(IMAGENET_MEAN_RGB,
-                                                                      np.float32)
-    return np.clip(np.round(x * 255.0), 0, 255).astype(np.uint8)
-
-
 class Augmenter:
     """Applies an :class:`AugmentConfig` to a BGR frame: flip, then colour jitter.
 
     Returns the RGB uint8 image and the (possibly flipped) camera; normalisation is left to
-    :func:`normalize_rgb` so that figures can show the jittered image.
+    :func:`~kalicalib.network.inputs.normalize_rgb` so that figures can show the jittered image.
     """
 
     def __init__(self, config: AugmentConfig = AugmentConfig(), court: CourtSpec = FIBA):

@@ -22,12 +22,12 @@ import cv2
 import numpy as np
 
 from ..camera import Camera
+from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec
 from ..errors import DegenerateGeometryError, InputError
 from ..views import crop_matrix, cut_view, visible_sideline_x_range
 from .base import Frame, FrameSource
 
-CHALLENGE_SIZE = (960, 540)
 PX_PER_M_RANGE = (40.0, 120.0)
 Y_RANGE_CM = (375.0, 1125.0)
 DISTORTION_MODES = ("challenge", "undistort")

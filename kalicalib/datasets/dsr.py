@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera
-from ..challenge import load_json
+from ..challenge import flat_numbers
 from ..errors import InputError, KalicalibError
-from ..images import read_image
+from ..files import load_json, read_image
 from .base import Frame
 
 INSTANTS_FILE = "basketball-instants-dataset.json"
@@ -133,19 +133,6 @@ def list_views(root: str | os.PathLike, split: str = "all", offset: int | None =
     return views
 
 
-def _flat(calib: dict, key: str, n: int, path: Path) -> np.ndarray:
-    if key not in calib:
-        raise InputError(f"{path}: calibration has no {key!r}")
-    try:
-        values = np.asarray(calib[key], dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise InputError(f"{path}: calibration {key!r} is not a list of numbers") from None
-    if values.size != n or not np.all(np.isfinite(values)):
-        raise InputError(f"{path}: calibration {key!r} must hold {n} finite numbers, "
-                         f"got {values.size}")
-    return values
-
-
 def read_calibration(path: str | os.PathLike) -> Camera:
     """The raw (distorted) camera of a ``camcourt*_<timestamp>.json`` calibration file."""
     path = Path(path)
@@ -153,13 +140,14 @@ def read_calibration(path: str | os.PathLike) -> Camera:
     calib = data.get("calibration") if isinstance(data, dict) else None
     if not isinstance(calib, dict):
         raise InputError(f"{path}: expected an object with a 'calibration' object")
-    K = _flat(calib, "KK", 9, path).reshape(3, 3)
-    R = _flat(calib, "R", 9, path).reshape(3, 3)
-    T = _flat(calib, "T", 3, path)
-    kc = _flat(calib, "kc", 5, path) if "kc" in calib else np.zeros(5)
+    where = f"{path}: calibration"
+    K = flat_numbers(calib, "KK", 9, where).reshape(3, 3)
+    R = flat_numbers(calib, "R", 9, where).reshape(3, 3)
+    T = flat_numbers(calib, "T", 3, where)
+    kc = flat_numbers(calib, "kc", 5, where) if "kc" in calib else np.zeros(5)
     size = None
     if "img_width" in calib and "img_height" in calib:
-        size = tuple(int(_flat(calib, k, 1, path)[0]) for k in ("img_width", "img_height"))
+        size = tuple(int(flat_numbers(calib, k, 1, where)[0]) for k in ("img_width", "img_height"))
     try:
         return Camera(K=K, R=R, T=T, kc=kc, image_size=size)
     except KalicalibError as exc:

@@ -2,7 +2,7 @@
 
 :class:`TrainingDataset` resizes a frame to the input size (camera updated), applies the
 augmentations of :mod:`kalicalib.datasets.augment` and draws the heatmap targets of
-:mod:`kalicalib.targets`. Every item is a pure function of (seed, epoch, index), so
+:mod:`kalicalib.datasets.targets`. Every item is a pure function of (seed, epoch, index), so
 DataLoader workers and resumed runs are deterministic; call ``set_epoch`` before each epoch
 (with ``persistent_workers=False`` the workers pick the new epoch up).
 """
@@ -11,32 +11,18 @@ from __future__ import annotations
 
 from typing import Sequence
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from ..camera import Camera
+from ..challenge import CHALLENGE_SIZE
 from ..court import PAPER_GRID, KeypointGrid
 from ..errors import InputError
-from ..targets import TargetConfig, frame_targets
-from .augment import AugmentConfig, Augmenter, normalize_rgb
+from ..network.inputs import normalize_rgb
+from ..views import resize_frame
+from .augment import AugmentConfig, Augmenter
+from .targets import TargetConfig, frame_targets
 from .base import Frame, FrameSource
-
-
-def resize_frame(image: np.ndarray, camera: Camera,
-                 size: tuple[int, int]) -> tuple[np.ndarray, Camera]:
-    """Resize an image to ``size`` (width, height) and update its camera (per-axis scale,
-    ``cv2.resize``'s pixel-centre model ``u' = s (u + 0.5) − 0.5``)."""
-    h, w = image.shape[:2]
-    if (w, h) == tuple(size):
-        return image, camera
-    sx, sy = size[0] / w, size[1] / h
-    A = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
-    shrink = sx < 1 and sy < 1
-    resized = cv2.resize(image, tuple(size), interpolation=cv2.INTER_AREA if shrink
-                         else cv2.INTER_LINEAR)
-    return resized, camera.transformed(A, tuple(size))
 
 
 class TrainingDataset(Dataset):
@@ -47,7 +33,7 @@ class TrainingDataset(Dataset):
         ``target``: (K + 1, H/4, W/4) float32 disk heatmaps, background last,
         ``keypoints_px``: (K, 2) float32 keypoint pixels of the input (NaN behind the camera),
         ``visible``: (K,) bool, ``disk_complete``: (K,) bool (disk not cut; see
-        :func:`kalicalib.targets.draw_targets`), ``flipped``: bool,
+        :func:`kalicalib.datasets.targets.draw_targets`), ``flipped``: bool,
         ``P``: (3, 4) float64 camera of the augmented input, ``key``: str.
 
     Args:
@@ -60,7 +46,7 @@ class TrainingDataset(Dataset):
     """
 
     def __init__(self, source: FrameSource, grid: KeypointGrid = PAPER_GRID,
-                 input_size: tuple[int, int] = (960, 540),
+                 input_size: tuple[int, int] = CHALLENGE_SIZE,
                  augment: AugmentConfig = AugmentConfig(),
                  targets: TargetConfig = TargetConfig(), seed: int = 0):
         w, h = (int(s) for s in input_size)
@@ -175,46 +161,3 @@ class MixedFrames:
     def __getitem__(self, index: int) -> Frame:
         which, inner = self.locate(index)
         return self.sources[which][inner]
-
-
-def _channel_colours_bgr(n: int) -> np.ndarray:
-    """(n, 3) uint8 distinct colours, one per keypoint channel."""
-    hues = (np.arange(n) * 37 % 180).astype(np.uint8)  # 37 is coprime to 180: spread hues
-    hsv = np.stack([hues, np.full(n, 220, np.uint8), np.full(n, 255, np.uint8)], axis=1)
-    return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2BGR)[0]
-
-
-def sample_figure(sample: dict, grid: KeypointGrid = PAPER_GRID,
-                  stride: int = 4) -> np.ndarray:
-    """A BGR figure of one :meth:`TrainingDataset.sample`: left, the augmented input with its
-    target disks blended in and the keypoint labels; right, the target label map (each cell's
-    channel, background black) at heatmap resolution, enlarged ``stride`` times.
-
-    ``docs/augmented_sample.png`` is ``kalicalib render --random 8 --seed 11 --write-instants
-    --out R`` then ``kalicalib dataset sample R/instants --split all --index 1 --out ...``.
-    """
-    from ..overlay import draw_points
-
-    image = cv2.cvtColor(sample["image_rgb"], cv2.COLOR_RGB2BGR)
-    h, w = image.shape[:2]
-    target = sample["target"]
-    colours = _channel_colours_bgr(target.shape[0] - 1)
-    labels_hm = np.where(target[-1] > 0.5, -1, target[:-1].argmax(axis=0))
-    label_map = np.where(labels_hm[..., None] >= 0, colours[np.maximum(labels_hm, 0)], 0)
-    label_map = cv2.resize(label_map.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
-    disks = labels_hm >= 0
-    disks = cv2.resize(disks.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-    left = image.copy()
-    left[disks] = (0.35 * left[disks] + 0.65 * label_map[disks]).astype(np.uint8)
-    visible = sample["visible"]
-    names = [f"{k}" if k < grid.n_grid else ("rimL" if k == grid.n_grid else "rimR")
-             for k in range(len(visible))]
-    points = np.where(visible[:, None], sample["keypoints_px"], np.nan)
-    left = draw_points(left, points, (255, 255, 255), radius=1, labels=names)
-    canvas = np.concatenate([left, label_map], axis=1)
-    caption = (f"{sample['key']}   flipped: {'yes' if sample['flipped'] else 'no'}   "
-               f"visible keypoints: {int(visible.sum())}   disk radius and label map at 1/{stride}")
-    bar = np.full((28, canvas.shape[1], 3), 30, np.uint8)
-    cv2.putText(bar, caption, (8, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (230, 230, 230), 1,
-                cv2.LINE_AA)
-    return np.concatenate([canvas, bar], axis=0)

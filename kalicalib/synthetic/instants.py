@@ -18,9 +18,8 @@ import numpy as np
 from tqdm import tqdm
 
 from ..camera import Camera
-from ..challenge import write_json
 from ..errors import KalicalibError
-from ..images import write_image
+from ..files import write_image, write_json
 from .render import SyntheticRenderer
 from .scene import Ball
 

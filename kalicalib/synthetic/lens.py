@@ -39,11 +39,6 @@ def _full_map(coarse: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return full[_STEP:_STEP + h, _STEP:_STEP + w]
 
 
-def distortion_map(camera: Camera) -> np.ndarray:
-    """(H, W, 2) float32 map: the pinhole pixel (x, y) of every distorted output pixel."""
-    return _full_map(_coarse_map(camera), camera.image_size)
-
-
 def pinhole_canvas(camera: Camera) -> tuple[Camera, np.ndarray]:
     """The pinhole camera of a canvas covering the source region of every distorted pixel,
     and the (H, W, 2) map from distorted pixels into that canvas."""

@@ -1,9 +1,10 @@
 """Camera poses for synthetic frames: a sampler of physical broadcast cameras and real pools.
 
-The sampler reproduces the real DeepSportRadar rigs (shared/README.md, "Real pose
-statistics"): two cameras per arena above the near sideline, each looking at one half (pan
-clusters near -113° and -67°, -90° facing the far sideline), tilt below horizontal, roll
-that leans with the pan side. Challenge views are then cut from the full raw frame with
+The sampler reproduces the real DeepSportRadar rigs. The 344 public calibrations have
+camera centres at x 1376–1502, y 2417–4257, z −1593…−598 cm; tilt 10.5–27° below
+horizontal; pan in two clusters near −113° and −65° (the two cameras of a pair, each looking
+at one half; −90° faces the far sideline); roll ±7° leaning with the pan side; crop fx
+828–4730 px at 960×540 with principal points often far outside the image. Challenge views are then cut from the full raw frame with
 :mod:`kalicalib.views` at 40–120 px/m around a random court point, so the view cameras have
 the same off-centre principal points as the real ones (``K' = A K``, R and T unchanged).
 
@@ -17,13 +18,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..camera import Camera, crop_scale_matrix
-from ..challenge import read_ground_truth
+from ..challenge import CHALLENGE_SIZE, read_ground_truth
 from ..court import FIBA, CourtSpec
 from ..errors import DegenerateGeometryError, InputError
 from ..views import crop_matrix, px_per_m_at, visible_sideline_x_range
 from .seeding import stream_rng
 
-CHALLENGE_SIZE = (960, 540)
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ def sample_rig(rng: np.random.Generator, config: PoseConfig) -> tuple[Camera, Ca
     raise DegenerateGeometryError("sample_rig: no camera centre of the configured ranges works")
 
 
-def resize_matrix(from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
+def fit_width_matrix(from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
     """(3, 3) map of a uniform resize by the width ratio, centred vertically."""
     scale = to_size[0] / from_size[0]
     A = crop_scale_matrix(0.0, 0.0, scale)
@@ -183,7 +183,7 @@ class PoseSampler:
         instant, cam = divmod(int(index), 2)
         raw = self.rig(instant, epoch)[cam]
         rng = stream_rng(self.seed, "crop", epoch, index)
-        A = resize_matrix(CHALLENGE_SIZE, self.size) @ sample_crop(rng, raw, self.config)
+        A = fit_width_matrix(CHALLENGE_SIZE, self.size) @ sample_crop(rng, raw, self.config)
         return View(raw.transformed(A, self.size), raw, A, instant, cam)
 
 
@@ -224,7 +224,7 @@ class PosePool:
         kc = sample_lens_kc(rng, self.config.lens_probability, self.config.k1_range)
         if np.any(kc != 0) and not camera.has_distortion:
             camera = Camera(K=camera.K, R=camera.R, T=camera.T, kc=kc, image_size=camera.image_size)
-        A = resize_matrix(base_size, self.size)
+        A = fit_width_matrix(base_size, self.size)
         return View(camera.transformed(A, self.size), None, None, int(index) // 2, int(index) % 2)
 
     def _rezoomed(self, camera: Camera, size, rng) -> Camera:

@@ -50,35 +50,3 @@ def pose_statistics(cameras: list[Camera]) -> dict[str, np.ndarray]:
         "visible_grid_points": np.array([visible_grid_points(c) for c in cameras], float),
         "court_share": np.array([court_share(c) for c in cameras]),
     }
-
-
-def plot_pose_check(sampled: dict[str, np.ndarray], real: dict[str, np.ndarray], path) -> None:
-    """Histograms of sampled vs real statistics side by side, written as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..errors import atomic_output
-
-    units = {"focal_px": "fx at 960×540 (px)", "tilt_deg": "tilt below horizontal (°)",
-             "visible_grid_points": "visible grid points (of 91)",
-             "court_share": "court share of the image"}
-    fig, axes = plt.subplots(1, len(STAT_NAMES), figsize=(16, 3.6))
-    for ax, name in zip(axes, STAT_NAMES):
-        lo = min(sampled[name].min(), real[name].min())
-        hi = max(sampled[name].max(), real[name].max())
-        bins = np.linspace(lo, hi, 25)
-        ax.hist(real[name], bins, density=True, alpha=0.55, label=f"real (n={len(real[name])})")
-        ax.hist(sampled[name], bins, density=True, alpha=0.55,
-                label=f"sampler (n={len(sampled[name])})")
-        ax.axvline(np.median(real[name]), color="C0", ls="--")
-        ax.axvline(np.median(sampled[name]), color="C1", ls="--")
-        ax.set_xlabel(units[name])
-        ax.set_title(f"median real {np.median(real[name]):.3g} / sampler "
-                     f"{np.median(sampled[name]):.3g}", fontsize=9)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_output(path, "wb") as handle:
-        fig.savefig(handle, format="png", dpi=90)
-    plt.close(fig)

@@ -1,6 +1,6 @@
 """The figures of docs/SYNTHETIC.md: contact sheets and the pose check.
 
-    python -m kalicalib.synthetic.figures --out docs [--poses REAL.json ...] [--seed 0]
+    python docs/scripts/synthetic_figures.py --out docs [--poses REAL.json ...] [--seed 0]
 
 writes ``synthetic_contact_sheet.png`` (16 frames, 4 × 4), ``synthetic_contact_sheet_overlay
 .png`` (the same with the ground-truth court drawn over) and, given real pose files,
@@ -12,16 +12,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
-from ..challenge import read_ground_truth
-from ..images import write_image
-from ..overlay import draw_court
-from .posestats import plot_pose_check, pose_statistics
-from .poses import PoseSampler
-from .render import SyntheticRenderer
+from kalicalib.challenge import read_ground_truth
+from kalicalib.files import write_image
+from kalicalib.synthetic import PoseSampler, SyntheticRenderer
+from kalicalib.synthetic.posestats import pose_statistics
+from kalicalib.viz import draw_court, tile
+from kalicalib.viz.plots import plot_pose_check
 
 TILE = (480, 270)
 
@@ -32,15 +31,10 @@ def contact_sheets(renderer: SyntheticRenderer, indices: list[int], cols: int = 
     plain, overlaid = [], []
     for i in tqdm(indices, desc="frames", unit="frame"):
         result = renderer.frame(i)
-        plain.append(cv2.resize(result.image, TILE, interpolation=cv2.INTER_AREA))
-        overlaid.append(cv2.resize(draw_court(result.image, result.camera), TILE,
-                                   interpolation=cv2.INTER_AREA))
-
-    def grid(tiles):
-        rows = [np.hstack(tiles[r:r + cols]) for r in range(0, len(tiles), cols)]
-        return np.vstack(rows)
-
-    return grid(plain), grid(overlaid)
+        plain.append(result.image)
+        overlaid.append(draw_court(result.image, result.camera))
+    width = cols * TILE[0]
+    return tile(plain, cols, width), tile(overlaid, cols, width)
 
 
 def main(argv=None) -> None:

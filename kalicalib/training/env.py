@@ -15,8 +15,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from .errors import InputError
-from .train_config import TrainConfig
+from ..errors import InputError
 
 
 @dataclass
@@ -70,13 +69,14 @@ def pick_device(requested: str | None = None) -> torch.device:
     return torch.device("cpu")
 
 
-def amp_dtype(config: TrainConfig, device: torch.device) -> torch.dtype | None:
-    """The autocast dtype, or None for float32 (always on CPU)."""
-    if device.type != "cuda" or config.run.amp == "off":
+def amp_dtype(amp: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of ``run.amp`` ("auto", "bf16", "fp16", "off") on ``device``, or
+    None for float32 (always on CPU)."""
+    if device.type != "cuda" or amp == "off":
         return None
-    if config.run.amp == "fp16":
+    if amp == "fp16":
         return torch.float16
-    if config.run.amp == "bf16" or torch.cuda.is_bf16_supported():
+    if amp == "bf16" or torch.cuda.is_bf16_supported():
         return torch.bfloat16
     return torch.float16
 

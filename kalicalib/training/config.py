@@ -9,15 +9,20 @@ config holds only what it changes.
 seed: 0
 init: null                      # whole-network weights to start from (fine-tuning), see below
 input_size: [960, 540]          # (width, height) px of the network input
-net: {...}                      # kalicalib.model.NetConfig
+net: {...}                      # kalicalib.network.config.NetConfig
 grid: {sampling: perspective, with_rims: true}   # kalicalib.court.KeypointGrid
 augment: {flip: true, color_jitter: true}        # kalicalib.datasets.augment.AugmentConfig
-targets: {radius_hm: 2.5}                        # kalicalib.targets.TargetConfig
+targets: {radius_hm: 2.5}                        # kalicalib.datasets.targets.TargetConfig
 loss: {keypoint_weight: 1000, background_weight: 1}
 optim: {lr: 1.0e-4, weight_decay: 0.01, batch_size: 2, epochs: 500, lr_drop_fraction: 0.6667}
 run: {val_every: 10, num_workers: 2, amp: auto, channels_last: true, tensorboard: auto}
-data: {synthetic: {...}, real: {...}}            # passed to the frame sources
+data: {synthetic: {...}, real: {...}}            # SyntheticData, RealData below
 ```
+
+Each section is parsed once, into the typed fields of :class:`TrainConfig`; an unknown key
+is an error naming the section and the known keys. Configs ship with the package
+(:data:`CONFIG_DIR`, e.g. ``kalicalib/configs/paper.yaml``); :func:`resolve_config_path`
+finds one by name (``paper``, ``ablation/no_flip``).
 
 ``init`` (or ``kalicalib train --init``) starts every weight from a kalicalib checkpoint or
 release file — ``bundled`` is the shipped model — so that it can be fine-tuned on other
@@ -34,9 +39,14 @@ from pathlib import Path
 
 import yaml
 
-from .court import COURTS, KeypointGrid
-from .errors import InputError
+from ..challenge import CHALLENGE_SIZE
+from ..court import KeypointGrid
+from ..datasets.augment import AugmentConfig
+from ..datasets.targets import TargetConfig
+from ..errors import InputError
+from ..network.config import NetConfig
 
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 SECTIONS = ("seed", "init", "input_size", "net", "grid", "augment", "targets", "loss", "optim",
             "run", "data", "name", "ablation_label", "base")
 
@@ -59,6 +69,10 @@ class OptimConfig:
     lr_drop_fraction: float = 2 / 3
     lr_drop_factor: float = 0.1
     grad_clip_norm: float | None = None
+
+    def __post_init__(self):
+        if self.epochs < 1 or self.batch_size < 1:
+            raise InputError("optim.epochs and optim.batch_size must be ≥ 1")
 
     @property
     def lr_drop_epoch(self) -> int:
@@ -93,72 +107,91 @@ class RunConfig:
 
 
 @dataclass
+class SyntheticData:
+    """Synthetic train/val frames (``data.synthetic``).
+
+    * ``train_frames`` / ``val_frames``: frames per epoch (train frames change every epoch;
+      the val frames stay those of epoch 0, seeded apart);
+    * ``size``: render size (W, H), default the input size;
+    * ``poses`` / ``val_poses``: a challenge-format pose JSON or a list of them (their views
+      pooled), or null for the built-in pose sampler;
+    * ``pool_share``: with ``poses``, the share of train frames cut from the pose pool, the
+      rest from the sampler (1.0 = pool only); ``pool_flip`` / ``pool_rezoom`` multiply the
+      pool (:class:`~kalicalib.synthetic.PosePool`).
+    """
+
+    train_frames: int = 480
+    val_frames: int = 164
+    size: tuple[int, int] | None = None
+    arena_pool: int = 16
+    poses: str | list[str] | None = None
+    val_poses: str | list[str] | None = None
+    pool_share: float = 1.0
+    pool_flip: bool = False
+    pool_rezoom: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        if not 0.0 <= float(self.pool_share) <= 1.0:
+            raise InputError(f"pool_share: must lie in [0, 1], got {self.pool_share}")
+        self.size = tuple(self.size) if self.size else None
+        self.pool_rezoom = tuple(self.pool_rezoom) if self.pool_rezoom else None
+
+
+@dataclass
+class RealData:
+    """The real dataset's challenge views (``data.real``): ``distortion`` is ``"challenge"``
+    (the benchmark's raw lens, kc = 0) or ``"undistort"``."""
+
+    distortion: str = "challenge"
+
+
+@dataclass
+class DataConfig:
+    synthetic: SyntheticData = field(default_factory=SyntheticData)
+    real: RealData = field(default_factory=RealData)
+
+
+@dataclass
 class TrainConfig:
-    """Everything a run needs; ``raw`` keeps the merged mapping (saved in checkpoints)."""
+    """Everything a run needs, typed; ``raw`` keeps the merged mapping (saved in checkpoints)."""
 
     seed: int = 0
     init: str | None = None
-    input_size: tuple[int, int] = (960, 540)
-    net: dict = field(default_factory=dict)
-    grid: dict = field(default_factory=dict)
-    augment: dict = field(default_factory=dict)
-    targets: dict = field(default_factory=dict)
+    input_size: tuple[int, int] = CHALLENGE_SIZE
+    net: NetConfig = field(default_factory=NetConfig)
+    grid: KeypointGrid = field(default_factory=KeypointGrid)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    targets: TargetConfig = field(default_factory=TargetConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     run: RunConfig = field(default_factory=RunConfig)
-    data: dict = field(default_factory=dict)
+    data: DataConfig = field(default_factory=DataConfig)
     name: str = ""
     ablation_label: str = ""
     raw: dict = field(default_factory=dict)
 
-    # Typed views of the sections owned by other modules (imported lazily: torch-free file).
-    def net_config(self):
-        from .model import NetConfig
-
-        values = dict(self.net)
-        values.setdefault("n_channels", self.keypoint_grid().n_channels)
-        return NetConfig.from_dict(values, "config net")
-
-    def keypoint_grid(self) -> KeypointGrid:
-        return grid_from_dict(self.grid)
-
-    def augment_config(self):
-        from .datasets.augment import AugmentConfig
-
-        return _build(AugmentConfig, self.augment, "augment")
-
-    def targets_config(self):
-        from .targets import TargetConfig
-
-        return _build(TargetConfig, self.targets, "targets")
-
-    def grid_meta(self) -> dict:
-        """``KeypointGrid`` kwargs with the court by name (what checkpoints store)."""
-        grid = self.keypoint_grid()
-        out = {f.name: getattr(grid, f.name) for f in dataclasses.fields(grid)}
-        out["court"] = grid.court.name
-        return out
+    def meta(self) -> dict:
+        """The weights-file meta of this config's network (:mod:`kalicalib.network.meta`)."""
+        return {"net": {**self.net.as_dict(), "pretrained": None}, "grid": self.grid.as_dict(),
+                "input_size": list(self.input_size), "normalize": "imagenet"}
 
 
-def _build(cls, values: dict, where: str):
+def _build(cls, values, where: str):
+    """``cls(**values)`` with unknown keys and bad values reported as ``config <where>``."""
+    if values is None:
+        values = {}
+    if not isinstance(values, dict):
+        raise InputError(f"config {where}: must be a mapping, got {type(values).__name__}")
     known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values or {}) - known)
+    unknown = sorted(set(values) - known)
     if unknown:
         raise InputError(f"config {where}: unknown keys {unknown} (known: {sorted(known)})")
     try:
-        return cls(**(values or {}))
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"config {where}: {exc}") from None
-
-
-def grid_from_dict(values: dict | None) -> KeypointGrid:
-    values = dict(values or {})
-    court = values.get("court", "fiba")
-    if isinstance(court, str):
-        if court not in COURTS:
-            raise InputError(f"config grid.court: unknown court {court!r} (known: {sorted(COURTS)})")
-        values["court"] = COURTS[court]
-    return _build(KeypointGrid, values, "grid")
+        return cls(**values)
+    except (TypeError, ValueError, InputError) as exc:
+        message = str(exc)
+        raise InputError(message if message.startswith("config") else
+                         f"config {where}: {message}") from None
 
 
 def deep_merge(base: dict, over: dict) -> dict:
@@ -172,10 +205,22 @@ def deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
-def read_yaml(path: str | Path) -> dict:
+def resolve_config_path(path: str | Path) -> Path:
+    """``path`` itself when it exists, else the bundled config of that name: ``paper``,
+    ``paper.yaml`` or ``ablation/no_flip`` (from :data:`CONFIG_DIR`)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: config not found")
+    if path.is_file():
+        return path
+    bundled = CONFIG_DIR / (path if path.suffix else path.with_suffix(".yaml"))
+    if bundled.is_file() and ".." not in path.parts:
+        return bundled
+    known = sorted(p.relative_to(CONFIG_DIR).with_suffix("").as_posix()
+                   for p in CONFIG_DIR.rglob("*.yaml"))
+    raise InputError(f"{path}: config not found (bundled configs: {', '.join(known)})")
+
+
+def read_yaml(path: str | Path) -> dict:
+    path = resolve_config_path(path)
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
@@ -193,7 +238,7 @@ def load_raw(path: str | Path, base_override: str | Path | None = None, _seen=()
 
     ``base_override`` replaces the file's own ``base:`` (``kalicalib ablate --base``).
     """
-    path = Path(path).resolve()
+    path = resolve_config_path(path).resolve()
     if path in _seen:
         raise InputError(f"{path}: circular base: chain")
     data = read_yaml(path)
@@ -206,31 +251,35 @@ def load_raw(path: str | Path, base_override: str | Path | None = None, _seen=()
 
 
 def config_from_dict(raw: dict, where: str = "config") -> TrainConfig:
-    """Validate a merged mapping into a :class:`TrainConfig`."""
+    """Validate a merged mapping into a :class:`TrainConfig` (every section parsed here)."""
     raw = copy.deepcopy(raw)
     raw.pop("base", None)
-    size = raw.get("input_size", [960, 540])
+    size = raw.get("input_size", list(CHALLENGE_SIZE))
     if (not isinstance(size, (list, tuple)) or len(size) != 2
             or not all(isinstance(s, int) and s > 0 and s % 4 == 0 for s in size)):
         raise InputError(f"{where}: input_size must be [width, height], multiples of 4, got {size}")
     for section in ("net", "grid", "augment", "targets", "data"):
         if not isinstance(raw.get(section, {}), dict):
             raise InputError(f"{where}: section {section!r} must be a mapping")
-    config = TrainConfig(
+    grid = KeypointGrid.from_dict(raw.get("grid"), "config grid")
+    data = raw.get("data", {})
+    unknown = sorted(set(data) - {"synthetic", "real"})
+    if unknown:
+        raise InputError(f"config data: unknown keys {unknown} (known: ['real', 'synthetic'])")
+    return TrainConfig(
         seed=int(raw.get("seed", 0)), init=_optional_str(raw.get("init"), f"{where}: init"),
         input_size=(int(size[0]), int(size[1])),
-        net=raw.get("net", {}), grid=raw.get("grid", {}), augment=raw.get("augment", {}),
-        targets=raw.get("targets", {}),
-        loss=_build(LossConfig, raw.get("loss", {}), "loss"),
-        optim=_build(OptimConfig, raw.get("optim", {}), "optim"),
-        run=_build(RunConfig, raw.get("run", {}), "run"),
-        data=raw.get("data", {}), name=str(raw.get("name", "")),
-        ablation_label=str(raw.get("ablation_label", "")), raw=raw)
-    # fail now, not after the first epoch
-    config.keypoint_grid(), config.augment_config(), config.targets_config()
-    if config.optim.epochs < 1 or config.optim.batch_size < 1:
-        raise InputError(f"{where}: optim.epochs and optim.batch_size must be ≥ 1")
-    return config
+        net=_build(NetConfig, {"n_channels": grid.n_channels, **raw.get("net", {})}, "net"),
+        grid=grid,
+        augment=_build(AugmentConfig, raw.get("augment"), "augment"),
+        targets=_build(TargetConfig, raw.get("targets"), "targets"),
+        loss=_build(LossConfig, raw.get("loss"), "loss"),
+        optim=_build(OptimConfig, raw.get("optim"), "optim"),
+        run=_build(RunConfig, raw.get("run"), "run"),
+        data=DataConfig(_build(SyntheticData, data.get("synthetic"), "data.synthetic"),
+                        _build(RealData, data.get("real"), "data.real")),
+        name=str(raw.get("name", "")), ablation_label=str(raw.get("ablation_label", "")),
+        raw=raw)
 
 
 def _optional_str(value, where: str) -> str | None:

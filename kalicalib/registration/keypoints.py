@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError, as_array
+from ..errors import InputError, as_array
 
 DECODERS = ("argmax", "channel")
 

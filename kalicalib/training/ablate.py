@@ -18,10 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .errors import InputError, KalicalibError, atomic_output
-from .train_config import TrainConfig, load_config, read_yaml
-
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+from ..errors import InputError, KalicalibError
+from ..files import write_text
+from ..registration import mean_camera
+from .config import CONFIG_DIR, TrainConfig, load_config, read_yaml
+from .data import constant_camera_error_cm
+from .loop import train
 HEADER = ("| Color jittering | Random flip | P.A. sampling | Basket local. | MSE (cm) |\n"
           "|:---:|:---:|:---:|:---:|---:|")
 
@@ -36,8 +38,7 @@ class AblationRow:
     fallback: float = math.nan  # share of val images registered by the fallback camera
 
     def flags(self) -> tuple[bool, bool, bool, bool]:
-        aug = self.config.augment_config()
-        grid = self.config.keypoint_grid()
+        aug, grid = self.config.augment, self.config.grid
         return (aug.color_jitter, aug.flip, grid.sampling == "perspective", grid.with_rims)
 
     def markdown(self) -> str:
@@ -53,13 +54,12 @@ PAPER_ORDER = ("no_color_jitter", "no_flip", "uniform_grid", "no_rims", "nie_et_
 
 
 def default_configs() -> list[Path]:
-    """The paper's rows in Table 1's order: ``configs/paper.yaml``, then
-    ``configs/ablation/*.yaml`` (the paper's five first, any others after) from a source
-    checkout."""
+    """The paper's rows in Table 1's order: the bundled ``configs/paper.yaml``, then
+    ``configs/ablation/*.yaml`` (the paper's five first, any others after)."""
     paper = CONFIG_DIR / "paper.yaml"
     if not paper.is_file():
-        raise InputError(f"{CONFIG_DIR}: no bundled configs (not a source checkout); pass "
-                         "--configs FILE ...")
+        raise InputError(f"{CONFIG_DIR}: the bundled configs are missing from this install; "
+                         "pass --configs FILE ...")
     order = {name: i for i, name in enumerate(PAPER_ORDER)}
     rows = sorted((CONFIG_DIR / "ablation").glob("*.yaml"),
                   key=lambda p: (order.get(p.stem, len(order)), p.stem))
@@ -113,8 +113,6 @@ def run_ablation(rows: Sequence[AblationRow], out_dir, make_sources: Callable,
 
     ``make_sources(config) -> (train_source, val_source)`` gives each run its frames.
     """
-    from .train import train
-
     out_dir = Path(out_dir)
     table = out_dir / "ablation.md"
     for i, row in enumerate(rows):
@@ -133,17 +131,14 @@ def run_ablation(rows: Sequence[AblationRow], out_dir, make_sources: Callable,
                 row.best_epoch, row.fallback = best["epoch"], best["val_fallback"]
         except KalicalibError as exc:
             row.error = str(exc)
-        _write(table, markdown_table(rows, split))
+        write_text(table, markdown_table(rows, split))
     baseline = _baseline_cm(rows[0].config, make_sources) if rows else None
-    _write(table, markdown_table(rows, split, baseline))
+    write_text(table, markdown_table(rows, split, baseline))
     return table
 
 
 def _baseline_cm(config: TrainConfig, make_sources: Callable) -> float | None:
     """The challenge baseline's constant camera scored on the same val frames."""
-    from .registration import mean_camera
-    from .train_data import constant_camera_error_cm
-
     try:
         _, val_source = make_sources(config)
         if val_source is None:
@@ -151,8 +146,3 @@ def _baseline_cm(config: TrainConfig, make_sources: Callable) -> float | None:
         return constant_camera_error_cm(config, val_source, mean_camera(config.input_size))
     except KalicalibError:
         return None
-
-
-def _write(path: Path, text: str) -> None:
-    with atomic_output(path) as handle:
-        handle.write(text)

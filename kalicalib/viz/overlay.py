@@ -1,15 +1,22 @@
-"""Drawing a camera's view of the court over an image (BGR, OpenCV's order)."""
+"""Drawing over images (BGR, OpenCV's order): a camera's court lines, keypoints, captions,
+and :func:`overlay_image`, the picture of a registration.
+
+Every drawing function returns a new image and leaves its input untouched."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
-from .camera import Camera
-from .court import FIBA, CourtSpec, all_polylines_cm, densify
+from ..camera import Camera
+from ..court import FIBA, CourtSpec, all_polylines_cm, densify
 
 LINE_BGR = (0, 255, 255)
 RIM_BGR = (0, 64, 255)
+INLIER_BGR = (0, 200, 0)
+OUTLIER_BGR = (0, 0, 255)
+UNUSED_BGR = (160, 160, 160)
+REJECTED_BGR = (0, 165, 255)  # inliers of a fit the plausibility checks rejected
 
 
 def project_polyline(camera: Camera, polyline_cm: np.ndarray, image_size: tuple[int, int],
@@ -75,4 +82,21 @@ def draw_caption(image_bgr: np.ndarray, text: str, color_bgr=(255, 255, 255)) ->
     out[:band] = (out[:band] * 0.35).astype(out.dtype)
     cv2.putText(out, text, (6, band - base - 4), cv2.FONT_HERSHEY_SIMPLEX, scale, color_bgr, 1,
                 cv2.LINE_AA)
+    return out
+
+
+def overlay_image(image_bgr: np.ndarray, registration) -> np.ndarray:
+    """Court lines of a :class:`~kalicalib.registration.Registration`'s camera and its
+    keypoints coloured by role: RANSAC inliers green, outliers red, unused grey.
+
+    A fallback says so in a caption with its reason, and the inliers of its rejected fit
+    are orange: the lines are then the fallback camera's, not a fit to these points.
+    """
+    out = draw_court(image_bgr, registration.camera)
+    inlier = INLIER_BGR if registration.ok else REJECTED_BGR
+    colors = np.where(registration.inliers[:, None], inlier,
+                      np.where(registration.used[:, None], OUTLIER_BGR, UNUSED_BGR))
+    out = draw_points(out, registration.keypoints_px, colors, radius=4)
+    if not registration.ok:
+        out = draw_caption(out, f"fallback camera: {registration.reason}", REJECTED_BGR)
     return out

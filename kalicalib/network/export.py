@@ -3,21 +3,26 @@
 The ONNX graph maps (B, 3, H, W) normalised images to (B, C, H/4, W/4) logits, exactly like
 ``KaliCalibNet.forward``; the batch dimension is dynamic, the image size fixed to the
 checkpoint's ``input_size``. The checkpoint meta (grid, input size, mean camera) is stored as
-JSON in the model's metadata (key :data:`~kalicalib.registration.ONNX_META_KEY`), so
+JSON in the model's metadata (key :data:`~kalicalib.network.meta.ONNX_META_KEY`), so
 ``Registrar.from_checkpoint("model.onnx")`` needs nothing else.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+from torch import nn
 
-from .errors import InputError, atomic_write_bytes
-from .registration import ONNX_META_KEY
+from ..errors import InputError, optional_import
+from ..files import atomic_write_bytes
+from .meta import ONNX_META_KEY
+from .weights import load_checkpoint
 
 
 @dataclass(frozen=True)
@@ -34,17 +39,13 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
     """Export a checkpoint to ONNX, then run both on random inputs and compare.
 
     Args:
-        weights: a checkpoint or release file readable by ``model.load_checkpoint``.
+        weights: a checkpoint or release file readable by :func:`~kalicalib.network.weights.load_checkpoint`.
         onnx_path: output file, written atomically.
         tolerance: largest acceptable max-abs difference of the logits.
     Raises:
         InputError: unreadable weights, or the exported model disagrees with eager.
     """
-    import onnx
-    import torch
-
-    from .model import load_checkpoint
-
+    onnx = optional_import("onnx", "onnx")
     model, meta = load_checkpoint(weights, map_location="cpu")
     w, h = (int(s) for s in meta["input_size"])
     generator = torch.Generator().manual_seed(seed)
@@ -78,10 +79,6 @@ def _for_export(model):
     CPU. (The stride-2 layers as Conv + DepthToSpace were slower: not done.) The export is
     still verified against the original eager model.
     """
-    import copy
-
-    from torch import nn
-
     model = copy.deepcopy(model).eval()
     for parent in list(model.modules()):
         for name, child in list(parent.named_children()):
@@ -92,9 +89,6 @@ def _for_export(model):
 
 
 def _as_conv(deconv):
-    import torch
-    from torch import nn
-
     k, d, p = deconv.kernel_size, deconv.dilation, deconv.padding
     padding = tuple(d[i] * (k[i] - 1) - p[i] for i in range(2))
     if min(padding) < 0:
@@ -110,9 +104,7 @@ def _as_conv(deconv):
 
 def _max_abs_diff(model, onnx_bytes: bytes, batch) -> float:
     """Largest |eager − onnxruntime| over the logits of ``batch`` (B, 3, H, W)."""
-    import onnxruntime as ort
-    import torch
-
+    ort = optional_import("onnxruntime", "onnx")
     session = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
     with torch.no_grad():
         eager = model(batch).numpy()

@@ -13,13 +13,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..challenge import write_ground_truth, write_json
+from ..challenge import CHALLENGE_SIZE, write_ground_truth
 from ..errors import InputError, KalicalibError
-from ..images import write_image
-from .appearance import AppearanceConfig
-from .instants import crop_entry, write_instants
-from .poses import PoseConfig, PosePool
-from .render import SyntheticRenderer
+from ..files import write_image, write_json
+from ..synthetic import AppearanceConfig, PoseConfig, PosePool, SyntheticRenderer
+from ..synthetic.instants import crop_entry, write_instants
 
 
 def _zoom_range(text: str | None) -> tuple[float, float] | None:
@@ -35,7 +33,7 @@ def _zoom_range(text: str | None) -> tuple[float, float] | None:
 
 
 def renderer_for(poses_path=None, random_frames: int | None = None, seed: int = 0,
-                 size: tuple[int, int] = (960, 540), distortion: bool = True, repeat: int = 1,
+                 size: tuple[int, int] = CHALLENGE_SIZE, distortion: bool = True, repeat: int = 1,
                  flip: bool = False, rezoom: str | None = None
                  ) -> tuple[SyntheticRenderer, int]:
     """The renderer and frame count of ``kalicalib render``'s options.
@@ -89,3 +87,27 @@ def render_dataset(out_dir: str | Path, renderer: SyntheticRenderer, n_frames: i
     if failures:
         write_json(out_dir / "failures.json", failures)
     return {"frames": len(cameras), "failures": len(failures), "out": str(out_dir)}
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"960x540"`` → (960, 540); at least 16 px each way."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size: expected WIDTHxHEIGHT such as 960x540, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise InputError(f"--size: width and height must be at least 16 px, got {text!r}")
+    return w, h
+
+
+def run(args) -> int:
+    """``kalicalib render``."""
+    renderer, n = renderer_for(poses_path=args.poses, random_frames=args.random,
+                               seed=args.seed, size=parse_size(args.size),
+                               distortion=not args.no_distortion, repeat=args.repeat,
+                               flip=args.flip, rezoom=args.rezoom)
+    summary = render_dataset(args.out, renderer, n, instants=args.write_instants,
+                             progress=not args.quiet)
+    print(f"{summary['frames']} frames written to {args.out}/ "
+          f"({summary['failures']} failed)")
+    return 0

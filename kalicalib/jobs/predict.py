@@ -15,28 +15,19 @@ from __future__ import annotations
 import glob
 import hashlib
 import json
-import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from .challenge import camera_from_entry, camera_to_entry, write_json
-from .errors import InputError, KalicalibError
-from .images import IMAGE_SUFFIXES, read_image, write_image
-
-INLIER_BGR = (0, 200, 0)
-OUTLIER_BGR = (0, 0, 255)
-UNUSED_BGR = (160, 160, 160)
-REJECTED_BGR = (0, 165, 255)  # inliers of a fit the plausibility checks rejected
-
-
-def natural_key(path: Path) -> list:
-    """Sort key that orders 2.png before 10.png."""
-    return [int(part) if part.isdigit() else part.lower()
-            for part in re.split(r"(\d+)", str(path))]
-
+from ..challenge import camera_from_entry, camera_to_entry
+from ..errors import InputError, KalicalibError
+from ..files import IMAGE_SUFFIXES, natural_key, read_image, write_image, write_json
+from ..network.meta import weights_path
+from ..registration import Registrar, RegistrationConfig
+from ..viz.overlay import overlay_image
 
 def collect_inputs(inputs: list[str]) -> list[Path]:
     """Expand image files, folders (their images, natural order) and globs, in order.
@@ -120,9 +111,7 @@ def _stamp(path: Path) -> list[int] | None:
 def weights_identity(weights, decoder: str) -> str:
     """``"sha256:<first 16 hex> (<decoder>)"``: what a rerun must match to reuse work (the
     weights' content, not their file name)."""
-    from .registration import default_weights_path
-
-    path = Path(weights) if weights is not None else default_weights_path()
+    path = weights_path(weights)
     digest = hashlib.sha256()
     try:
         with open(path, "rb") as handle:
@@ -139,24 +128,6 @@ def _entry(record: dict) -> dict:
         return {"status": "error", "error": record.get("error", "")}
     camera = camera_from_entry(record["camera"], record.get("input", "record"))
     return {**camera_to_entry(camera), "status": record["status"]}
-
-
-def overlay_image(image_bgr: np.ndarray, registration) -> np.ndarray:
-    """Court lines of the registration's camera and its keypoints coloured by role.
-
-    A fallback says so in a caption with its reason, and the inliers of its rejected fit
-    are orange: the lines are then the fallback camera's, not a fit to these points.
-    """
-    from .overlay import draw_caption, draw_court, draw_points
-
-    out = draw_court(image_bgr, registration.camera)
-    inlier = INLIER_BGR if registration.ok else REJECTED_BGR
-    colors = np.where(registration.inliers[:, None], inlier,
-                      np.where(registration.used[:, None], OUTLIER_BGR, UNUSED_BGR))
-    out = draw_points(out, registration.keypoints_px, colors, radius=4)
-    if not registration.ok:
-        out = draw_caption(out, f"fallback camera: {registration.reason}", REJECTED_BGR)
-    return out
 
 
 def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
@@ -185,8 +156,6 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             todo.append(i)
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
-        from .registration import Registrar, RegistrationConfig
-
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
                                               config=RegistrationConfig(decoder=decoder))
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
@@ -262,3 +231,14 @@ def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
         if records[j].get("status") == "error":
             write_json(_beside(stems[j], ".json"), records[j])
     return [records[j] for j in range(len(paths))]
+
+
+def run(args) -> int:
+    """``kalicalib predict``."""
+    summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
+                      backend=args.backend, device=args.device, batch_size=args.batch_size,
+                      progress=not args.quiet, decoder=args.decoder)
+    for line in summary.errors:
+        print(f"error: {line}", file=sys.stderr)
+    print(summary.text())
+    return 0

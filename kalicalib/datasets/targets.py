@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import Camera
-from .court import KeypointGrid
-from .errors import InputError, as_array
-from .heatmaps import HEATMAP_STRIDE, heatmap_size, heatmap_to_image_px, image_to_heatmap_px
+from ..camera import Camera
+from ..court import KeypointGrid
+from ..errors import InputError, as_array
+from ..heatmaps import HEATMAP_STRIDE, heatmap_size, heatmap_to_image_px, image_to_heatmap_px
 
 # The paper (§3.3) uses "a disk with a radius of 10 pixels" on 960×540 inputs; at the 1/4
 # heatmap scale that is 2.5 cells. The official release draws 5 cells (20 input px) instead.

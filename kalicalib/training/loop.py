@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import gc
-import json
 import math
 import sys
 import time
@@ -32,33 +31,37 @@ from typing import Callable
 import numpy as np
 import torch
 import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DistributedSampler, Subset
 
-from .errors import InputError, KalicalibError, atomic_output
-from .loss import KaliCalibLoss
-from .model import (CHECKPOINT_FORMAT, KaliCalibNet, _read_state_dict, build_model,
-                    load_checkpoint, save_release)
-from .train_config import TrainConfig
-from .train_data import (make_datasets, make_loader, make_sources, mean_camera_entry,
-                         sample_training_cameras)
-from .train_env import (DistEnv, amp_dtype, broadcast_object, mean_across_ranks, pick_device,
-                        rng_state, seed_everything, set_rng_state, setup_distributed)
-from .train_log import MetricsLog, plot_curves, progress_bar
+from ..challenge import camera_from_entry, camera_to_entry
+from ..court import KeypointGrid
+from ..errors import InputError, KalicalibError
+from ..files import write_json
+from ..metric import per_image_errors_cm
+from ..network.loss import KaliCalibLoss
+from ..network.model import KaliCalibNet
+from ..network.weights import (build_model, load_init, read_state_dict, save_checkpoint,
+                               save_release)
+from ..registration import average_camera, register_heatmaps
+from ..viz.plots import plot_curves
+from .config import TrainConfig
+from .data import make_datasets, make_loader, sample_training_cameras
+from .env import (DistEnv, amp_dtype, broadcast_object, mean_across_ranks, pick_device,
+                  rng_state, seed_everything, set_rng_state, setup_distributed)
+from .log import MetricsLog, progress_bar
 
 
 # ------------------------------------------------------------------------------ validation
 @torch.no_grad()
-def evaluate(model: torch.nn.Module, loader, criterion, config: TrainConfig, device,
-             mean_camera=None, dtype=None) -> dict:
+def evaluate(model: torch.nn.Module, loader, criterion, grid: KeypointGrid,
+             input_size: tuple[int, int], device, mean_camera=None, dtype=None) -> dict:
     """Validation loss and the official metric (cm) over a loader of clean val items.
 
-    Every image is registered from its softmax heatmaps (:func:`register_heatmaps`; a failed
-    registration falls back to ``mean_camera``) and scored against its true ``P``.
+    Every image (``input_size`` (W, H), the network input) is registered from its softmax
+    heatmaps (:func:`register_heatmaps`; a failed registration falls back to
+    ``mean_camera``) and scored against its true ``P``.
     """
-    from .metric import per_image_errors_cm
-    from .registration import register_heatmaps
-
-    grid = config.keypoint_grid()
     model.eval()
     losses, preds, gts, fallbacks = [], [], [], 0
     for batch in loader:
@@ -69,7 +72,7 @@ def evaluate(model: torch.nn.Module, loader, criterion, config: TrainConfig, dev
         probs = torch.softmax(logits.float(), dim=1).cpu().numpy()
         for p, P, key in zip(probs, batch["P"].numpy(), batch["key"]):
             try:
-                reg = register_heatmaps(p, grid, config.input_size, fallback_camera=mean_camera)
+                reg = register_heatmaps(p, grid, input_size, fallback_camera=mean_camera)
                 preds.append(reg.camera.P)
                 fallbacks += reg.status != "ok"
             except KalicalibError as exc:  # scored as the official missing camera
@@ -79,7 +82,7 @@ def evaluate(model: torch.nn.Module, loader, criterion, config: TrainConfig, dev
             gts.append(P)
     if not preds:
         return {}
-    errors = per_image_errors_cm(np.stack(preds), np.stack(gts), *config.input_size)
+    errors = per_image_errors_cm(np.stack(preds), np.stack(gts), *input_size)
     return {"val_loss": sum(losses) / len(preds), "val_mse_cm": float(np.mean(errors)),
             "val_median_cm": float(np.median(errors)), "val_fallback": fallbacks / len(preds),
             "val_n": len(preds)}
@@ -131,18 +134,13 @@ class _Run:
         return self.out_dir / "last.pt"
 
     def save(self, path: Path) -> None:
-        state = {
-            "format": CHECKPOINT_FORMAT, "model": self.net.state_dict(), "meta": self.meta,
-            "optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(),
-            "scaler": self.scaler.state_dict(), "epoch": self.epoch, "step": self.step,
-            "history": self.history, "best": self.best, "rng": rng_state(),
-            "config": self.config.raw,
-        }
-        with atomic_output(path, "wb") as handle:
-            torch.save(state, handle)
+        save_checkpoint(path, self.net, self.meta, optimizer=self.optimizer.state_dict(),
+                        scheduler=self.scheduler.state_dict(), scaler=self.scaler.state_dict(),
+                        epoch=self.epoch, step=self.step, history=self.history, best=self.best,
+                        rng=rng_state(), config=self.config.raw)
 
     def restore(self, path: Path) -> None:
-        state = _read_state_dict(path, "checkpoint")
+        state = read_state_dict(path, "checkpoint")
         saved = state.get("config") or {}
         for key in ("net", "grid", "input_size", "seed"):
             if saved.get(key) != self.config.raw.get(key):
@@ -161,8 +159,7 @@ class _Run:
 def _build_run(config: TrainConfig, out_dir: Path, dev: torch.device, env: DistEnv,
                resuming: bool) -> _Run:
     seed_everything(config.seed, config.run.deterministic)
-    net_config = config.net_config()
-    grid = config.keypoint_grid()
+    net_config, grid = config.net, config.grid
     if net_config.n_channels != grid.n_channels:
         raise InputError(f"config net.n_channels: {net_config.n_channels}, but the grid has "
                          f"{grid.n_channels} channels (keypoints + background)")
@@ -172,49 +169,28 @@ def _build_run(config: TrainConfig, out_dir: Path, dev: torch.device, env: DistE
     if env.is_main and net_config.pretrained:
         _report_pretrained(out_dir, str(net_config.pretrained), report)
     if config.init and not resuming:
-        _load_init(model, config)
-    dtype = amp_dtype(config, dev)
+        load_init(model, config.init, grid)
+    dtype = amp_dtype(config.run.amp, dev)
     channels_last = config.run.channels_last and dev.type == "cuda"
     model = model.to(dev, memory_format=torch.channels_last if channels_last else
                      torch.contiguous_format)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.optim.lr,
                                   weight_decay=config.optim.weight_decay)
-    meta = {"net": {**net_config.as_dict(), "pretrained": None}, "grid": config.grid_meta(),
-            "input_size": list(config.input_size), "normalize": "imagenet"}
     return _Run(
-        config, out_dir, dev, env, model,
-        KaliCalibLoss(grid.n_channels, config.loss.keypoint_weight,
-                      config.loss.background_weight).to(dev),
-        optimizer,
-        torch.optim.lr_scheduler.MultiStepLR(optimizer, milestones=[config.optim.lr_drop_epoch],
-                                             gamma=config.optim.lr_drop_factor),
-        torch.amp.GradScaler(dev.type, enabled=dtype == torch.float16),
-        meta, dtype, channels_last)
-
-
-def _load_init(model: KaliCalibNet, config: TrainConfig) -> None:
-    """Every weight from ``config.init`` (a kalicalib checkpoint, release file or "bundled")."""
-    from .registration import default_weights_path
-
-    path = default_weights_path() if config.init == "bundled" else Path(config.init)
-    source, meta = load_checkpoint(path)
-    theirs = {**meta["net"], "pretrained": None}
-    ours = {**model.config.as_dict(), "pretrained": None}
-    if theirs != ours:
-        changed = sorted(k for k in ours if ours[k] != theirs.get(k))
-        raise InputError(f"init {path}: its network differs from the config's in {changed} "
-                         f"({[theirs.get(k) for k in changed]} vs {[ours[k] for k in changed]})")
-    if meta["grid"] != config.grid_meta():
-        raise InputError(f"init {path}: its keypoint grid {meta['grid']} is not the config's "
-                         f"{config.grid_meta()}")
-    model.load_state_dict(source.state_dict())
+        config=config, out_dir=out_dir, device=dev, env=env, model=model,
+        criterion=KaliCalibLoss(grid.n_channels, config.loss.keypoint_weight,
+                                config.loss.background_weight).to(dev),
+        optimizer=optimizer,
+        scheduler=torch.optim.lr_scheduler.MultiStepLR(
+            optimizer, milestones=[config.optim.lr_drop_epoch], gamma=config.optim.lr_drop_factor),
+        scaler=torch.amp.GradScaler(dev.type, enabled=dtype == torch.float16),
+        meta=config.meta(), dtype=dtype, channels_last=channels_last)
 
 
 def _report_pretrained(out_dir: Path, source: str, report: dict) -> None:
     print(f"pretrained encoder {source}: {len(report['loaded'])} keys loaded, "
           f"{len(report['missing'])} missing {report['missing'][:6]}", file=sys.stderr)
-    with atomic_output(out_dir / "pretrained_keys.json") as handle:
-        json.dump({"source": source, **report}, handle, indent=1)
+    write_json(out_dir / "pretrained_keys.json", {"source": source, **report})
 
 
 # ------------------------------------------------------------------------------ the loop
@@ -261,10 +237,8 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
     elif env.is_main and config.run.mean_camera_samples > 0:
         cameras = sample_training_cameras(train_source, config.input_size,
                                           config.run.mean_camera_samples)
-        run.meta["mean_camera"] = mean_camera_entry(cameras, config.input_size)
+        run.meta["mean_camera"] = camera_to_entry(average_camera(cameras, config.input_size))
     if env.distributed:
-        from torch.nn.parallel import DistributedDataParallel
-
         run.meta = broadcast_object(run.meta)
         run.model = DistributedDataParallel(run.model, device_ids=[dev.index]
                                             if dev.type == "cuda" else None)
@@ -355,8 +329,8 @@ def _end_epoch(run: _Run, row: dict, val_loader, log: MetricsLog, bar) -> None:
     cfg = run.config
     if val_loader is not None and (run.epoch % cfg.run.val_every == 0
                                    or run.epoch == cfg.optim.epochs):
-        row.update(evaluate(run.net, val_loader, run.criterion, cfg, run.device,
-                            _mean_camera(run.meta), run.dtype))
+        row.update(evaluate(run.net, val_loader, run.criterion, cfg.grid, cfg.input_size,
+                            run.device, _mean_camera(run.meta), run.dtype))
     run.history.append(row)
     improved = row.get("val_mse_cm", math.inf) < run.best
     run.best = min(run.best, row.get("val_mse_cm", math.inf))
@@ -376,7 +350,7 @@ def _finish(run: _Run) -> None:
     release = run.net
     if best_path.exists():
         release = KaliCalibNet(run.net.config)
-        release.load_state_dict(_read_state_dict(best_path, "checkpoint")["model"])
+        release.load_state_dict(read_state_dict(best_path, "checkpoint")["model"])
     save_release(release, run.meta, run.out_dir / "model.pt")
     if run.history:
         plot_curves(run.history, run.out_dir / "curves.png")
@@ -385,30 +359,7 @@ def _finish(run: _Run) -> None:
 def _mean_camera(meta: dict):
     if not meta.get("mean_camera"):
         return None
-    from .challenge import camera_from_entry
-
     return camera_from_entry(meta["mean_camera"], "checkpoint mean_camera")
 
 
-def run_from_args(config_path, out_dir, data_root=None, synthetic: bool = False,
-                  resume: bool = False, epochs: int | None = None, pretrained: str | None = None,
-                  device: str | None = None, progress: bool = True,
-                  init: str | None = None) -> TrainResult:
-    """What ``kalicalib train`` does: config (+ overrides) → sources → :func:`train`."""
-    from .train_config import load_config
-
-    overrides: dict = {}
-    if epochs is not None:
-        overrides["optim"] = {"epochs": int(epochs)}
-    if pretrained is not None:
-        overrides["net"] = {"pretrained": None if pretrained == "none" else pretrained}
-    if init is not None:
-        overrides["init"] = None if init == "none" else init
-    config = load_config(config_path, None, overrides)
-    train_source, val_source = make_sources(config, data_root, synthetic)
-    return train(config, out_dir, train_source, val_source, resume=resume, progress=progress,
-                 device=device)
-
-
-__all__ = ["train", "evaluate", "make_sources", "mean_camera_entry", "amp_dtype",
-           "TrainResult", "plot_curves", "run_from_args"]
+__all__ = ["train", "evaluate", "TrainResult"]

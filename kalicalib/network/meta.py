@@ -1,0 +1,84 @@
+"""What a weights file says about itself, and where the bundled model lives (no torch).
+
+A checkpoint, a release file and an exported ONNX model all carry the same meta mapping:
+``net`` (:class:`NetConfig` fields), ``grid`` (:meth:`KeypointGrid.as_dict`), ``input_size``
+[W, H], ``normalize`` (``"imagenet"`` or ``"none"``) and optionally ``mean_camera`` (a
+challenge-format camera: the fallback). :class:`ModelMeta` is its one parser.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..camera import Camera
+from ..challenge import camera_from_entry
+from ..court import KeypointGrid
+from ..errors import InputError
+from .config import NetConfig
+
+CHECKPOINT_FORMAT = "kalicalib-checkpoint-1"
+RELEASE_FORMAT = "kalicalib-release-1"
+ONNX_META_KEY = "kalicalib_meta"  # metadata_props key of an exported ONNX model
+NORMALIZATIONS = ("imagenet", "none")
+BUNDLED_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "model.pt"
+
+
+def bundled_weights_path() -> Path:
+    """The release model shipped in the package, ``kalicalib/assets/model.pt``."""
+    if not BUNDLED_WEIGHTS.is_file():
+        raise InputError(f"no weights given and no bundled model at {BUNDLED_WEIGHTS}: pass "
+                         "--weights (a checkpoint .pt or an exported .onnx)")
+    return BUNDLED_WEIGHTS
+
+
+def weights_path(weights) -> Path:
+    """``weights`` as a path; None or ``"bundled"`` is the bundled model."""
+    return bundled_weights_path() if weights in (None, "bundled") else Path(weights)
+
+
+@dataclass(frozen=True)
+class ModelMeta:
+    """The typed meta of a weights file; ``raw`` is the mapping as stored."""
+
+    net: NetConfig
+    grid: KeypointGrid
+    input_size: tuple[int, int]
+    normalize: str = "imagenet"
+    mean_camera: Camera | None = None
+    raw: dict | None = None
+
+    @classmethod
+    def from_dict(cls, meta: dict, where: str = "checkpoint") -> "ModelMeta":
+        if not isinstance(meta, dict):
+            raise InputError(f"{where}: meta must be a mapping, got {type(meta).__name__}")
+        for key in ("net", "grid", "input_size"):
+            if key not in meta:
+                raise InputError(f"{where}: checkpoint meta lacks {key!r}")
+        net = NetConfig.from_dict({**meta["net"], "pretrained": None}, f"{where}: meta.net")
+        grid = KeypointGrid.from_dict(meta["grid"], f"{where}: meta.grid")
+        try:
+            w, h = (int(s) for s in meta["input_size"])
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: meta.input_size must be [W, H], got "
+                             f"{meta['input_size']!r}") from None
+        normalize = meta.get("normalize", "imagenet")
+        if normalize not in NORMALIZATIONS:
+            raise InputError(f"{where}: normalize must be 'imagenet' or 'none', got {normalize!r}")
+        mean_camera = None
+        if meta.get("mean_camera"):
+            mean_camera = camera_from_entry(meta["mean_camera"], f"{where}: mean_camera")
+        return cls(net, grid, (w, h), normalize, mean_camera, dict(meta))
+
+    def check_compatible(self, net: NetConfig, grid: KeypointGrid, where: str) -> None:
+        """Raise unless these weights are of ``net`` and ``grid`` (fine-tuning needs both)."""
+        theirs = {**self.net.as_dict(), "pretrained": None}
+        ours = {**net.as_dict(), "pretrained": None}
+        if theirs != ours:
+            changed = sorted(k for k in ours if ours[k] != theirs.get(k))
+            raise InputError(f"{where}: its network differs from the config's in {changed} "
+                             f"({[theirs.get(k) for k in changed]} vs "
+                             f"{[ours[k] for k in changed]})")
+        if self.grid.as_dict() != grid.as_dict():
+            raise InputError(f"{where}: its keypoint grid {self.grid.as_dict()} is not the "
+                             f"config's {grid.as_dict()}")

@@ -1,0 +1,23 @@
+"""Registration: softmax heatmaps → keypoints → homography → camera, with a trained network.
+
+The stages, in the order the data flows:
+
+- :mod:`.keypoints` — heatmaps → one sub-pixel keypoint and score per channel;
+- :mod:`.fit` — keypoints → RANSAC homography → plausibility → camera (``RegistrationConfig``);
+- :mod:`.fallback` — the mean camera returned when no fit is plausible;
+- :mod:`.postprocess` — the chain above for one image (:func:`register_heatmaps`);
+- :mod:`.result` — :class:`Registration`, what a user gets, and its JSON;
+- :mod:`.backends`, :mod:`.registrar` — the network runtimes and :class:`Registrar`
+  (preprocess → network → postprocess).
+"""
+
+from .fallback import MEAN_P_960x540, average_camera, mean_camera
+from .fit import RegistrationConfig, plausibility_distance_cm
+from .keypoints import Keypoints, decode_keypoints, softmax
+from .postprocess import register_heatmaps
+from .registrar import Registrar
+from .result import Registration
+
+__all__ = ["Registrar", "Registration", "RegistrationConfig", "register_heatmaps",
+           "mean_camera", "average_camera", "MEAN_P_960x540", "plausibility_distance_cm",
+           "Keypoints", "decode_keypoints", "softmax"]

@@ -1,0 +1,203 @@
+"""Keypoints → homography → camera: RANSAC, plausibility checks, the metric-exact camera.
+
+:func:`fit_keypoints` tries the candidate keypoint sets in turn (first without the keypoints
+the heatmap border cuts) and returns the first fit that passes every check: enough RANSAC
+inliers, a plausible floor scale, a camera that :func:`~kalicalib.homography.homography_to_camera`
+can build and whose centre lies in ``camera_box_cm``. Pixel thresholds are given at a
+960 px wide image and scale with the image width.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera
+from ..challenge import CHALLENGE_SIZE
+from ..court import KeypointGrid
+from ..errors import KalicalibError, check_config
+from ..homography import (apply_homography, estimate_homography, homography_to_camera,
+                          normalized_homography)
+from .keypoints import DECODERS, Keypoints
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Post-processing settings.
+
+    Attributes:
+        decoder: ``"argmax"`` (official code) or ``"channel"`` (paper), see :mod:`.keypoints`.
+        min_score: peak probability below which a keypoint channel counts as not detected.
+        drop_border_keypoints: ignore keypoints whose blob the heatmap border cuts (their
+            centre of mass is biased inward) unless fewer than ``min_points`` would remain.
+        ransac_threshold_px: RANSAC reprojection threshold at a 960 px wide image; scaled
+            with the image width.
+        min_points: fewest grid keypoints for a homography.
+        min_distance_cm, max_distance_cm: plausible floor distance between the
+            back-projections of (W/4, H/2) and (3W/4, H/2).
+        refine_threshold_px: threshold (at 960 px wide) of a second RANSAC pass over the
+            first pass's inliers; 0 (default) keeps the paper's single pass. With exact
+            keypoints plus 30 % outliers an 8 px pass halves the error (2.1 → 1.2 cm), but
+            with the bundled 480×272 model (one heatmap cell = 8 px at 960 wide) it raised
+            the mean error on a tuning set of 120 sampled frames from 64 to 85 cm.
+        camera_box_cm: ((x0, x1), (y0, y1), (z0, z1)) the camera centre must lie in, or
+            None. A wrong keypoint labelling can still pass the floor-distance check while
+            implying a camera on the far side, under the floor or kilometres away; on the
+            held-out set every such fit scored worse than the mean camera. The default box
+            holds broadcast main cameras with margin (the 344 public calibrations lie in
+            x 1376–1502, y 2417–4257, z −1593…−598 cm): beyond the near sideline, 3–40 m up.
+    """
+
+    decoder: str = "argmax"
+    min_score: float = 0.1
+    drop_border_keypoints: bool = True
+    ransac_threshold_px: float = 35.0
+    min_points: int = 4
+    min_distance_cm: float = 100.0
+    max_distance_cm: float = 1800.0
+    refine_threshold_px: float = 0.0
+    camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
+
+    def __post_init__(self):
+        checks = [
+            (self.decoder in DECODERS, f"decoder must be one of {DECODERS}, got {self.decoder!r}"),
+            (0 <= self.min_score <= 1, f"min_score must be in [0, 1], got {self.min_score}"),
+            (self.ransac_threshold_px > 0,
+             f"ransac_threshold_px must be positive, got {self.ransac_threshold_px}"),
+            (self.min_points >= 4, f"min_points must be ≥ 4, got {self.min_points}"),
+            (0 <= self.min_distance_cm < self.max_distance_cm,
+             f"need 0 ≤ min_distance_cm < max_distance_cm, got {self.min_distance_cm}, "
+             f"{self.max_distance_cm}"),
+            (self.refine_threshold_px >= 0,
+             f"refine_threshold_px must be ≥ 0, got {self.refine_threshold_px}"),
+            (self.camera_box_cm is None or (np.shape(self.camera_box_cm) == (3, 2) and all(
+                lo < hi for lo, hi in self.camera_box_cm)),
+             f"camera_box_cm must be ((x0, x1), (y0, y1), (z0, z1)) with lo < hi or None, got "
+             f"{self.camera_box_cm}"),
+        ]
+        check_config(checks, "registration config")
+
+
+def plausibility_distance_cm(H_image_to_court: np.ndarray, image_size) -> float:
+    """Floor distance between the back-projections of (W/4, H/2) and (3W/4, H/2)."""
+    w, h = image_size
+    a, b = apply_homography(H_image_to_court, np.array([[w / 4, h / 2], [3 * w / 4, h / 2]]))
+    d = float(np.linalg.norm(a - b))
+    return d if np.isfinite(d) else float("inf")
+
+
+@dataclass
+class Fit:
+    """Outcome of one fitting attempt; ``reason`` is empty when it succeeded.
+
+    ``camera_ms`` is the part of the fit spent building the camera.
+    """
+
+    reason: str
+    H: np.ndarray | None = None
+    inliers: np.ndarray | None = None
+    rmse: float = float("nan")
+    distance: float = float("nan")
+    camera: Camera | None = None
+    camera_ms: float = 0.0
+
+
+def _candidate_sets(kp: Keypoints, grid: KeypointGrid,
+                    config: RegistrationConfig) -> list[np.ndarray]:
+    """(K,) masks of grid keypoints to try in turn (rims never: they are off the floor).
+
+    First without the border-cut keypoints (biased), then, if that fit fails or too few
+    remain, with every detected keypoint.
+    """
+    detected = kp.detected.copy()
+    detected[grid.n_grid:] = False
+    complete = detected & ~kp.touches_border
+    if (config.drop_border_keypoints and complete.sum() >= config.min_points
+            and complete.sum() < detected.sum()):
+        return [complete, detected]
+    return [detected]
+
+
+def fit_keypoints(points_px: np.ndarray, kp: Keypoints, grid: KeypointGrid, image_size,
+                  config: RegistrationConfig) -> tuple[np.ndarray, Fit]:
+    """Try the candidate keypoint sets in turn → (the set used, its fit).
+
+    Args:
+        points_px: (K, 2) keypoints in pixels of the original image (NaN if not detected).
+        kp: the decoded keypoints (scores, detection and border flags).
+        image_size: (W, H) of the original image.
+    """
+    for used in _candidate_sets(kp, grid, config):
+        fit = _fit(points_px, used, grid, image_size, config)
+        if not fit.reason:
+            break
+    return used, fit
+
+
+def _residuals_px(H, grid, points_px, mask) -> np.ndarray:
+    return np.linalg.norm(apply_homography(H, grid.grid_points_cm[mask[: grid.n_grid]])
+                          - points_px[mask], axis=1)
+
+
+def _refine(H, inliers, grid, points_px, config, image_width):
+    """Second, tighter RANSAC pass over the first pass's inliers.
+
+    The 35 px threshold lets wrong keypoints that land near their true place into the
+    consensus, and OpenCV's final fit bends toward them. A pass at ``refine_threshold_px``
+    drops them; its result is kept when at least ``min_points + 1`` inliers remain (any 4
+    points fit a homography exactly, so 4 prove nothing).
+    """
+    idx = np.flatnonzero(inliers)
+    if config.refine_threshold_px <= 0 or len(idx) <= config.min_points:
+        return H, inliers
+    threshold = config.refine_threshold_px * image_width / CHALLENGE_SIZE[0]
+    try:
+        H2, mask = estimate_homography(grid.grid_points_cm[idx], points_px[idx], threshold)
+    except KalicalibError:
+        return H, inliers
+    if mask.sum() < config.min_points + 1:
+        return H, inliers
+    refined = np.zeros_like(inliers)
+    refined[idx[mask]] = True
+    return H2, refined
+
+
+def _fit(points_px, used, grid, image_size, config) -> Fit:
+    """RANSAC homography, plausibility check, camera."""
+    n = int(used.sum())
+    if n < config.min_points:
+        return Fit(f"{n} grid keypoints detected, at least {config.min_points} needed")
+    idx = np.flatnonzero(used)
+    threshold = config.ransac_threshold_px * image_size[0] / CHALLENGE_SIZE[0]
+    try:
+        H, mask = estimate_homography(grid.grid_points_cm[idx], points_px[idx], threshold)
+    except KalicalibError as exc:
+        return Fit(f"homography: {exc}")
+    inliers = np.zeros(len(points_px), bool)
+    inliers[idx[mask]] = True
+    if inliers.sum() < config.min_points:
+        return Fit(f"homography: only {int(inliers.sum())} RANSAC inliers", H, inliers)
+    H, inliers = _refine(H, inliers, grid, points_px, config, image_size[0])
+    rmse = float(np.sqrt(np.mean(_residuals_px(H, grid, points_px, inliers) ** 2)))
+    distance = plausibility_distance_cm(normalized_homography(np.linalg.inv(H)), image_size)
+    if not config.min_distance_cm <= distance <= config.max_distance_cm:
+        return Fit(f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} "
+                    f"cm apart on the floor, outside [{config.min_distance_cm:.0f}, "
+                    f"{config.max_distance_cm:.0f}] cm", H, inliers, rmse, distance)
+    t0 = time.perf_counter()
+    try:
+        camera = homography_to_camera(H, image_size, visible_px=points_px[inliers])
+    except KalicalibError as exc:
+        return Fit(f"camera: {exc}", H, inliers, rmse, distance)
+    camera_ms = 1e3 * (time.perf_counter() - t0)
+    if config.camera_box_cm is not None:
+        box = np.asarray(config.camera_box_cm, float)
+        if not np.all((box[:, 0] <= camera.C) & (camera.C <= box[:, 1])):
+            x, y, z = camera.C
+            return Fit(f"implausible camera: centre ({x:.0f}, {y:.0f}, {z:.0f}) cm outside "
+                        f"camera_box_cm", H, inliers, rmse, distance, None, camera_ms)
+    return Fit("", H, inliers, rmse, distance, camera, camera_ms)
+
+

@@ -1,0 +1,79 @@
+"""Softmax heatmaps → :class:`Registration`: keypoints, fit, confidence or fallback (§3.1, §4.2).
+
+:func:`register_heatmaps` is the whole post-processing of one image: it decodes the
+keypoints (:mod:`.keypoints`), maps them to pixels of the original image, fits the
+homography and camera (:mod:`.fit`) and, when no fit is plausible, returns the fallback
+camera (:mod:`.fallback`) with status ``"fallback"`` and the reason, so that
+``Registration.camera`` is never None.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..camera import Camera, resize_points
+from ..challenge import CHALLENGE_SIZE
+from ..court import PAPER_GRID, KeypointGrid
+from ..errors import InputError, as_array
+from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
+from ..homography import normalized_homography
+from .fallback import camera_at_size, mean_camera
+from .fit import Fit, RegistrationConfig, fit_keypoints
+from .keypoints import decode_keypoints
+from .result import Registration
+
+
+def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLENGE_SIZE,
+                      config: RegistrationConfig = RegistrationConfig(),
+                      fallback_camera: Camera | None = None,
+                      stride: int = HEATMAP_STRIDE) -> Registration:
+    """Register one image from its softmax heatmaps.
+
+    Args:
+        probs: (C, h, w) softmax probabilities, C = ``grid.n_channels`` (background last),
+            at 1/``stride`` of the network input (input size = (w·stride, h·stride)).
+        grid: the keypoint grid the channels follow.
+        image_size: (W, H) of the original image; keypoints are rescaled to it.
+        fallback_camera: returned when registration fails; default the mean camera.
+    """
+    t0 = time.perf_counter()
+    p = as_array(probs, (None, None, None), "heatmaps", dtype=np.float32)
+    if p.shape[0] != grid.n_channels:
+        raise InputError(f"heatmaps: {p.shape[0]} channels, the grid needs {grid.n_channels}")
+    w, h = (int(round(s)) for s in as_array(image_size, (2,), "image_size"))
+    if w <= 0 or h <= 0:
+        raise InputError(f"image_size: must be positive, got {w}x{h}")
+    input_size = (p.shape[2] * stride, p.shape[1] * stride)
+    kp = decode_keypoints(p, grid.n_keypoints, config.decoder, config.min_score)
+    points_px = resize_points(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))
+    t1 = time.perf_counter()
+    used, fit = fit_keypoints(points_px, kp, grid, (w, h), config)
+    t2 = time.perf_counter()
+    timings = {"keypoints": 1e3 * (t1 - t0), "homography": 1e3 * (t2 - t1) - fit.camera_ms,
+               "camera": fit.camera_ms}
+    common = dict(image_size=(w, h), keypoints_px=points_px, scores=kp.scores, used=used,
+                  reprojection_error_px=fit.rmse, distance_cm=fit.distance, timings_ms=timings)
+    if fit.reason:
+        return _fallback(fit, common, fallback_camera)
+    threshold = config.ransac_threshold_px * w / CHALLENGE_SIZE[0]
+    n_in, n_used = int(fit.inliers.sum()), int(used.sum())
+    confidence = (float(kp.scores[fit.inliers].mean()) * n_in / n_used * min(1.0, n_in / 8)
+                  * max(0.0, 1.0 - fit.rmse / threshold))
+    return Registration(
+        status="ok", reason="", camera=fit.camera, homography_court_to_image=fit.H,
+        homography_image_to_court=normalized_homography(np.linalg.inv(fit.H)),
+        inliers=fit.inliers, confidence=float(np.clip(confidence, 0, 1)), **common)
+
+
+def _fallback(fit: Fit, common: dict, fallback_camera: Camera | None) -> Registration:
+    image_size = common["image_size"]
+    camera = camera_at_size(fallback_camera, image_size) if fallback_camera is not None \
+        else mean_camera(image_size)
+    H = normalized_homography(camera.floor_homography)
+    inliers = fit.inliers if fit.inliers is not None else np.zeros(len(common["scores"]), bool)
+    return Registration(
+        status="fallback", reason=fit.reason, camera=camera, homography_court_to_image=H,
+        homography_image_to_court=normalized_homography(np.linalg.inv(H)), inliers=inliers,
+        confidence=0.0, **common)

@@ -1,0 +1,113 @@
+"""Image → :class:`Registration` with a trained network: preprocess → network → postprocess.
+
+``Registrar.from_checkpoint()`` loads the bundled model (or a ``.pt`` / ``.onnx`` file);
+``register`` / ``register_batch`` take BGR images of any size and record the time of each
+stage in ``Registration.timings_ms``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..camera import Camera
+from ..court import KeypointGrid
+from ..errors import InputError
+from ..heatmaps import HEATMAP_STRIDE
+from ..network.inputs import normalize_rgb
+from ..network.meta import ModelMeta, weights_path
+from ..views import resize_image
+from .backends import load_backend
+from .fit import RegistrationConfig
+from .keypoints import softmax
+from .postprocess import register_heatmaps
+from .result import Registration
+
+
+class Registrar:
+    """Image → :class:`Registration` with a trained network.
+
+    Preprocessing: resize to the network's ``input_size`` (as in training,
+    :func:`kalicalib.views.resize_image`), BGR → RGB, ImageNet normalisation; keypoints are
+    mapped back to the original image size.
+    """
+
+    def __init__(self, network, grid: KeypointGrid, input_size,
+                 config: RegistrationConfig = RegistrationConfig(),
+                 fallback_camera: Camera | None = None, imagenet_normalize: bool = True):
+        """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits."""
+        self.network = network
+        self.imagenet_normalize = imagenet_normalize
+        self.grid = grid
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.config = config
+        self.fallback_camera = fallback_camera
+
+    @classmethod
+    def from_meta(cls, network, meta: dict, config: RegistrationConfig = RegistrationConfig(),
+                  where: str = "checkpoint") -> "Registrar":
+        """Build from a network and a weights file's ``meta`` mapping (grid, input_size,
+        optional mean_camera and normalize: ``"imagenet"`` (default) or ``"none"``)."""
+        parsed = ModelMeta.from_dict({"net": {}, **meta}, where)
+        return cls(network, parsed.grid, parsed.input_size, config, parsed.mean_camera,
+                   parsed.normalize == "imagenet")
+
+    @classmethod
+    def from_checkpoint(cls, path=None, device: str = "cpu", backend: str | None = None,
+                        config: RegistrationConfig = RegistrationConfig()) -> "Registrar":
+        """Load a checkpoint (``.pt``) or an exported ``.onnx`` file (default: bundled model).
+
+        ``backend`` is ``"torch"`` or ``"onnx"``; by default it follows the file suffix.
+        """
+        path = weights_path(path)
+        if not path.is_file():
+            raise InputError(f"{path}: weights not found")
+        network = load_backend(Path(path), backend, device)
+        return cls.from_meta(network, network.meta, config, str(path))
+
+    def preprocess(self, images) -> np.ndarray:
+        """List of (H, W, 3) BGR uint8 images → (B, 3, h, w) float32 network input."""
+        batch = []
+        for i, image in enumerate(images):
+            image = np.asarray(image)
+            if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+                raise InputError(f"image {i}: expected (H, W, 3) uint8 BGR, got "
+                                 f"{image.shape} {image.dtype}")
+            resized = resize_image(image, self.input_size)
+            batch.append(normalize_rgb(cv2.cvtColor(resized, cv2.COLOR_BGR2RGB),
+                                       self.imagenet_normalize))
+        return np.stack(batch).astype(np.float32, copy=False)
+
+    def register(self, image_bgr) -> Registration:
+        """Register one (H, W, 3) BGR uint8 image."""
+        return self.register_batch([image_bgr])[0]
+
+    def register_batch(self, images) -> list[Registration]:
+        """Register a list of BGR images (sizes may differ) in one network call."""
+        if len(images) == 0:
+            return []
+        t0 = time.perf_counter()
+        x = self.preprocess(images)
+        t1 = time.perf_counter()
+        logits = np.asarray(self.network(x))
+        t2 = time.perf_counter()
+        w, h = self.input_size
+        expected = (len(images), self.grid.n_channels, h // HEATMAP_STRIDE, w // HEATMAP_STRIDE)
+        if logits.shape != expected:
+            raise InputError(f"network: output shape {logits.shape}, expected {expected} for "
+                             f"{w}x{h} inputs")
+        out = []
+        for image, lg in zip(images, logits):
+            t3 = time.perf_counter()
+            probs = softmax(lg, axis=0)
+            t4 = time.perf_counter()
+            reg = register_heatmaps(probs, self.grid, (image.shape[1], image.shape[0]),
+                                    self.config, self.fallback_camera)
+            reg.timings_ms = {"preprocess": 1e3 * (t1 - t0) / len(images),
+                              "network": 1e3 * (t2 - t1) / len(images),
+                              "softmax": 1e3 * (t4 - t3), **reg.timings_ms}
+            out.append(reg)
+        return out

@@ -1,0 +1,68 @@
+"""Plots written as PNG: training curves and the pose check of the synthetic sampler.
+
+matplotlib's object-oriented API (``Figure``, no pyplot), so plotting never changes the
+backend or the figures of the process that imports kalicalib.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..files import atomic_write_bytes
+
+def save_figure(fig: Figure, path, dpi: int = 100) -> None:
+    """Lay out ``fig`` and write it to ``path`` as a PNG, atomically."""
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def plot_curves(history: list[dict], path: Path) -> None:
+    """PNG of train/val loss, the val metric and the learning rate against the epoch."""
+    epochs = [r["epoch"] for r in history]
+    val = [r for r in history if r.get("val_mse_cm") not in (None, "")]
+    fig = Figure(figsize=(13, 3.6))
+    axes = fig.subplots(1, 3)
+    axes[0].plot(epochs, [r["train_loss"] for r in history], label="train")
+    axes[0].plot([r["epoch"] for r in val], [r["val_loss"] for r in val], "o-", label="val")
+    axes[0].set(title="loss (weighted CE)", xlabel="epoch", yscale="log")
+    axes[0].legend()
+    axes[1].plot([r["epoch"] for r in val], [r["val_mse_cm"] for r in val], "o-")
+    axes[1].set(title="val error (official metric)", xlabel="epoch", ylabel="cm")
+    axes[2].plot(epochs, [r["lr"] for r in history])
+    axes[2].set(title="learning rate", xlabel="epoch",
+                yscale="log" if all(r["lr"] > 0 for r in history) else "linear")
+    save_figure(fig, path)
+
+
+def plot_pose_check(sampled: dict[str, np.ndarray], real: dict[str, np.ndarray], path) -> None:
+    """Histograms of sampled vs real pose statistics side by side, written as a PNG.
+
+    ``sampled`` and ``real`` map each statistic of
+    :func:`kalicalib.synthetic.posestats.pose_statistics` to its (N,) values.
+    """
+    units = {"focal_px": "fx at 960×540 (px)", "tilt_deg": "tilt below horizontal (°)",
+             "visible_grid_points": "visible grid points (of 91)",
+             "court_share": "court share of the image"}
+    fig = Figure(figsize=(16, 3.6))
+    names = list(sampled)
+    axes = fig.subplots(1, len(names))
+    for ax, name in zip(axes, names):
+        lo = min(sampled[name].min(), real[name].min())
+        hi = max(sampled[name].max(), real[name].max())
+        bins = np.linspace(lo, hi, 25)
+        ax.hist(real[name], bins, density=True, alpha=0.55, label=f"real (n={len(real[name])})")
+        ax.hist(sampled[name], bins, density=True, alpha=0.55,
+                label=f"sampler (n={len(sampled[name])})")
+        ax.axvline(np.median(real[name]), color="C0", ls="--")
+        ax.axvline(np.median(sampled[name]), color="C1", ls="--")
+        ax.set_xlabel(units[name])
+        ax.set_title(f"median real {np.median(real[name]):.3g} / sampler "
+                     f"{np.median(sampled[name]):.3g}", fontsize=9)
+    axes[0].legend(fontsize=8)
+    save_figure(fig, path, dpi=90)
