@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_dataset_fixture import fixture_camera
+from helpers import fixture_camera
 
 from kalicalib.court import FIBA, PAPER_GRID
 from kalicalib.datasets.augment import (

@@ -1,9 +1,9 @@
 import cv2
 import numpy as np
 import pytest
+from helpers import SIZE, broadcast_cameras
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from strategies import SIZE, broadcast_cameras
 
 from kalicalib.camera import Camera, crop_scale_matrix
 from kalicalib.court import FIBA, PAPER_GRID

@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from test_dataset_fixture import FIXTURE_SIZE, write_kaggle_fixture
+from helpers import FIXTURE_SIZE, write_kaggle_fixture
 
 from kalicalib.cli import main
 from kalicalib.datasets.base import FrameSource

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_dataset_fixture import fixture_camera, write_kaggle_fixture
+from helpers import fixture_camera, write_kaggle_fixture
 from torch.utils.data import DataLoader
 
 from kalicalib.camera import Camera

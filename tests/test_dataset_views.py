@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from test_dataset_fixture import fixture_camera, write_kaggle_fixture
+from helpers import fixture_camera, write_kaggle_fixture
 
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID

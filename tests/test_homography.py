@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
+from helpers import SIZE, broadcast_cameras
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from strategies import SIZE, broadcast_cameras
 
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID

@@ -1,12 +1,58 @@
-"""The README's Python examples run as written."""
+"""The README's Python examples run as written and compute what they say."""
 
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def _check_geometry(ns):
+    """The homography of projected grid points gives back the camera's floor mapping."""
+    H_true = ns["camera"].floor_homography
+    H_rec = ns["recovered"].floor_homography
+    np.testing.assert_allclose(H_rec / H_rec[2, 2], H_true / H_true[2, 2], rtol=1e-6, atol=1e-9)
+    assert ns["valid"].all()
+    expected, _ = ns["camera"].image_to_floor([[480.0, 400.0]])
+    np.testing.assert_allclose(ns["feet_cm"], expected, atol=1e-3)
+
+
+def _check_registrar(ns):
+    """The bundled model registers the synthetic frame; units and directions agree."""
+    reg = ns["reg"]
+    assert reg.status in ("ok", "fallback") and 0.0 <= reg.confidence <= 1.0
+    assert ns["feet_m"].shape == (2, 2) and np.isfinite(ns["feet_m"]).all()
+    np.testing.assert_allclose(ns["feet_m"] * 100, reg.image_to_court(
+        [[612.0, 431.0], [250.5, 388.0]]), rtol=1e-9)
+    assert ns["ball_px"].shape == (1, 2)
+    assert ns["camera"].P.shape == (3, 4) and ns["camera"].image_size == (960, 540)
+    back = reg.court_to_image(ns["feet_m"], unit="m")
+    np.testing.assert_allclose(back, [[612.0, 431.0], [250.5, 388.0]], atol=1e-6)
+
+
+def _check_training_item(ns):
+    """A training item at the paper's input size with heatmap targets of its keypoints."""
+    item = ns["item"]
+    assert tuple(item["image"].shape) == (3, 540, 960)
+    assert tuple(item["target"].shape) == (94, 135, 240)
+    assert 10 <= int(item["visible"].sum()) <= 93
+
+
+CHECKS = {"recovered": _check_geometry, "reg": _check_registrar, "item": _check_training_item}
+
+
+def _check_for(code):
+    names = [name for name in CHECKS if re.search(rf"^{name} = ", code, flags=re.M)]
+    assert len(names) == 1, "each README example needs exactly one check in tests/test_readme.py"
+    return CHECKS[names[0]]
+
+
+def test_every_check_has_its_example():
+    assert sorted(_check_for(code).__name__ for code in BLOCKS) == sorted(
+        f.__name__ for f in CHECKS.values())
 
 
 @pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
@@ -17,4 +63,6 @@ def test_readme_example_runs(code, tmp_path, monkeypatch):
         from kalicalib.synthetic import SyntheticFrames
 
         write_image(tmp_path / "frame.png", SyntheticFrames(1, seed=5)[0].image)
-    exec(compile(code, str(README), "exec"), {})
+    namespace = {}
+    exec(compile(code, str(README), "exec"), namespace)
+    _check_for(code)(namespace)

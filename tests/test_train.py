@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from train_sources import BlankCourtFrames
+from helpers import BlankCourtFrames
 
 from kalicalib.errors import InputError
 from kalicalib.network.weights import load_checkpoint
@@ -213,7 +213,7 @@ def test_the_fine_tune_config_matches_the_bundled_model():
 
 def test_train_command_on_a_kaggle_layout_folder(tmp_path, capsys):
     import yaml
-    from test_dataset_fixture import write_kaggle_fixture
+    from helpers import write_kaggle_fixture
     from test_model import torchvision_resnet18_state_dict
 
     from kalicalib.cli import main

@@ -2,7 +2,7 @@
 
 import pytest
 import yaml
-from train_sources import BlankCourtFrames
+from helpers import BlankCourtFrames
 
 from kalicalib.errors import InputError
 from kalicalib.training.ablate import (

@@ -36,7 +36,7 @@ def _free_port() -> int:
 
 
 def _worker(rank: int, world: int, port: int, out: str) -> None:
-    from train_sources import BlankCourtFrames
+    from helpers import BlankCourtFrames
 
     from kalicalib.training import train
 

@@ -5,7 +5,7 @@ land within a few pixels and the registered cameras score well on the official m
 import numpy as np
 import pytest
 import torch
-from train_sources import BlankCourtFrames
+from helpers import BlankCourtFrames
 
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.augment import NO_AUGMENT

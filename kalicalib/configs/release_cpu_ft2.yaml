@@ -1,6 +1,6 @@
-# Stage 3 of the bundled release model: stage 2 (configs/release_cpu_ft.yaml) fine-tuned again
+# Stage 3 of the bundled release model: stage 2 (release_cpu_ft.yaml) fine-tuned again
 # on new frames (another seed) at a lower learning rate. Run from the repo root:
-#   kalicalib train --config configs/release_cpu_ft2.yaml --init STAGE2/model.pt --out RUN --synthetic
+#   kalicalib train --config release_cpu_ft2 --init STAGE2/model.pt --out RUN --synthetic
 base: release_cpu_ft.yaml
 name: release_cpu_ft2
 seed: 11
