@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, UnidentifiedImageError
+from tqdm import tqdm
 
 from ..camera import Camera
 from ..challenge import flat_numbers
@@ -224,8 +226,6 @@ class DatasetReport:
 
 def _image_size_from_header(path: Path) -> tuple[int, int]:
     """(width, height) from the file header (no full decode); InputError when unreadable."""
-    from PIL import Image, UnidentifiedImageError
-
     if not path.is_file():
         raise InputError(f"{path}: image not found")
     try:
@@ -241,8 +241,6 @@ def scan(root: str | os.PathLike, decode: bool = False, progress: bool = True) -
     Reads every calibration and every image header (``decode=True``: the full image).
     Raises :class:`InputError` only when the instants file itself is missing or unreadable.
     """
-    from tqdm import tqdm
-
     root = Path(root)
     report = DatasetReport(root=root)
     report.instants = len(read_instants(root))

@@ -15,6 +15,8 @@ __all__ = ["AppearanceConfig", "PoseConfig", "PosePool", "PoseSampler", "View",
 
 
 def __getattr__(name):
+    # SyntheticFrames is a torch Dataset when torch is installed: import it (and torch) only
+    # when asked for, so that rendering stays torch-free and quick to start
     if name == "SyntheticFrames":
         from .source import SyntheticFrames
 
