@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from kalicalib.registration.keypoints import softmax
 from kalicalib.metric import per_image_errors_cm
-from kalicalib.registration import Registrar, RegistrationConfig, register_heatmaps
+from kalicalib.registration import Registrar, register_heatmaps
 from kalicalib.synthetic import SyntheticFrames
 
 REPO = Path(__file__).resolve().parents[1]

@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, from_mapping
 
 FEET_CM = 30.48
 
@@ -149,14 +149,7 @@ class KeypointGrid:
                 values["court"] = CourtSpec(**court)
             except TypeError as exc:
                 raise InputError(f"{where}.court: {exc}") from None
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise InputError(f"{where}: unknown keys {unknown} (known: {sorted(known)})")
-        try:
-            return cls(**values)
-        except (TypeError, ValueError, InputError) as exc:
-            raise InputError(f"{where}: {exc}") from None
+        return from_mapping(cls, values, where)
 
     @property
     def n_grid(self) -> int:

@@ -9,6 +9,7 @@ when an optional dependency is missing.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from types import ModuleType
 from typing import Sequence
@@ -33,6 +34,24 @@ def check_config(checks: Sequence[tuple[bool, str]], where: str) -> None:
     for ok, message in checks:
         if not ok:
             raise InputError(f"{where}: {message}")
+
+
+def from_mapping(cls, values, where: str):
+    """``cls(**values)`` for a dataclass ``cls``; an unknown key, a non-mapping or a value
+    the class rejects raises ``InputError("<where>: ...")`` listing the known keys."""
+    if values is None:
+        values = {}
+    if not isinstance(values, dict):
+        raise InputError(f"{where}: must be a mapping, got {type(values).__name__}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise InputError(f"{where}: unknown keys {unknown} (known: {sorted(known)})")
+    try:
+        return cls(**values)
+    except (TypeError, ValueError, KalicalibError) as exc:
+        message = str(exc)
+        raise InputError(message if message.startswith(where) else f"{where}: {message}") from None
 
 
 def as_array(value, shape: Sequence[int | None], name: str, dtype=np.float64) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from ..errors import InputError, check_config
+from ..errors import check_config, from_mapping
 
 
 @dataclass
@@ -69,9 +69,4 @@ class NetConfig:
 
     @classmethod
     def from_dict(cls, values: dict | None, where: str = "net config") -> "NetConfig":
-        values = dict(values or {})
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise InputError(f"{where}: unknown keys {unknown} (known: {sorted(known)})")
-        return cls(**values)
+        return from_mapping(cls, values, where)

@@ -33,7 +33,6 @@ network is fully convolutional). ``net.pretrained`` instead loads only an ImageN
 from __future__ import annotations
 
 import copy
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,7 +42,7 @@ from ..challenge import CHALLENGE_SIZE
 from ..court import KeypointGrid
 from ..datasets.augment import AugmentConfig
 from ..datasets.targets import TargetConfig
-from ..errors import InputError
+from ..errors import InputError, from_mapping
 from ..network.config import NetConfig
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -177,21 +176,7 @@ class TrainConfig:
 
 
 def _build(cls, values, where: str):
-    """``cls(**values)`` with unknown keys and bad values reported as ``config <where>``."""
-    if values is None:
-        values = {}
-    if not isinstance(values, dict):
-        raise InputError(f"config {where}: must be a mapping, got {type(values).__name__}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise InputError(f"config {where}: unknown keys {unknown} (known: {sorted(known)})")
-    try:
-        return cls(**values)
-    except (TypeError, ValueError, InputError) as exc:
-        message = str(exc)
-        raise InputError(message if message.startswith("config") else
-                         f"config {where}: {message}") from None
+    return from_mapping(cls, values, f"config {where}")
 
 
 def deep_merge(base: dict, over: dict) -> dict:
