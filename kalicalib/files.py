@@ -21,6 +21,8 @@ import numpy as np
 from .errors import InputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+_UMASK = os.umask(0o022)  # read once (reading it means setting it), then restored
+os.umask(_UMASK)
 
 
 def natural_key(path: str | os.PathLike) -> list:
@@ -33,7 +35,8 @@ def natural_key(path: str | os.PathLike) -> list:
 def atomic_output(path: str | os.PathLike, mode: str = "w") -> Iterator:
     """Open a temporary file beside ``path``; rename it onto ``path`` only on success.
 
-    A crash or exception leaves no half-written output behind.
+    A crash or exception leaves no half-written output behind. The file gets the
+    permissions ``open`` would give it (mkstemp's are owner-only).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -41,6 +44,7 @@ def atomic_output(path: str | os.PathLike, mode: str = "w") -> Iterator:
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

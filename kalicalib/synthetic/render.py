@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from ..camera import Camera
+from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec, court_markings_cm, densify
 from ..errors import DegenerateGeometryError
 from ..views import px_per_m_at
@@ -178,7 +179,7 @@ class SyntheticRenderer:
     sampler or pool brings its own lens settings (``PoseConfig.lens_probability``).
     """
 
-    def __init__(self, seed: int = 0, size: tuple[int, int] = (960, 540),
+    def __init__(self, seed: int = 0, size: tuple[int, int] = CHALLENGE_SIZE,
                  poses: PosePool | PoseSampler | None = None,
                  appearance: AppearanceConfig = AppearanceConfig(),
                  frames_per_arena: int = 32, arena_pool: int | None = None,

@@ -7,6 +7,7 @@ torch is optional: without it the class is a plain frame source.
 
 from __future__ import annotations
 
+from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec
 from ..datasets.base import Frame
 from ..errors import InputError
@@ -32,7 +33,7 @@ class SyntheticFrames(_Base):
         arena_pool: arenas per epoch that the frames draw from (cached per worker).
     """
 
-    def __init__(self, n: int, seed: int = 0, size: tuple[int, int] = (960, 540),
+    def __init__(self, n: int, seed: int = 0, size: tuple[int, int] = CHALLENGE_SIZE,
                  poses: PosePool | PoseSampler | None = None,
                  appearance: AppearanceConfig = AppearanceConfig(), arena_pool: int = 16,
                  court: CourtSpec = FIBA):
