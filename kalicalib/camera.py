@@ -68,7 +68,7 @@ class Camera:
         """Decompose a (3, 4) projection matrix into K, R, T (RQ decomposition, H&Z §6.2.4)."""
         P = as_array(P, (3, 4), "P")
         M = P[:, :3]
-        if abs(np.linalg.det(M)) < 1e-12 * np.abs(M).max() ** 3:
+        if abs(np.linalg.det(M)) <= 1e-12 * np.abs(M).max() ** 3:  # an all-zero P too
             raise DegenerateGeometryError("P: its left 3×3 block is singular (camera at infinity)")
         if np.linalg.det(M) < 0:  # P is defined up to scale, including sign
             P = -P

@@ -16,6 +16,7 @@ from .errors import InputError, KalicalibError
 from .files import load_json, write_json
 
 CHALLENGE_SIZE = (960, 540)  # (width, height) px of the challenge's images
+MAX_IMAGE_SIDE = 100_000  # px; a larger header size is an error, not a camera
 
 
 def flat_numbers(entry: dict, key: str, n: int, where: str) -> np.ndarray:
@@ -26,23 +27,35 @@ def flat_numbers(entry: dict, key: str, n: int, where: str) -> np.ndarray:
         raise InputError(f"{where}: missing key {key!r}") from None
     except (TypeError, ValueError):
         raise InputError(f"{where}: {key!r} is not a list of numbers") from None
-    if values.size != n or not np.all(np.isfinite(values)):
-        raise InputError(f"{where}: {key!r} must hold {n} finite numbers, got {values.size}")
+    if values.size != n:
+        raise InputError(f"{where}: {key!r} must hold {n} numbers, got {values.size}")
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise InputError(f"{where}: {key!r} holds non-finite values at positions "
+                         f"{bad.tolist()} ({', '.join(str(values[i]) for i in bad[:3])})")
     return values
 
 
-def _size(entry: dict, default) -> tuple[int, int]:
+def image_size_from_entry(entry: dict, default, where: str) -> tuple[int, int]:
+    """(width, height) of a challenge element (``default`` when it has none): whole numbers
+    of pixels in [1, :data:`MAX_IMAGE_SIDE`], else InputError."""
     if "width" not in entry or "height" not in entry:
         return default
-    w, h = (np.asarray(entry[k], float).ravel()[0] for k in ("width", "height"))
-    return int(round(w)), int(round(h))
+    size = []
+    for key in ("width", "height"):
+        value = flat_numbers(entry, key, 1, where)[0]
+        if not (1 <= value <= MAX_IMAGE_SIDE and value == round(value)):
+            raise InputError(f"{where}: {key!r} must be a whole number of pixels in "
+                             f"[1, {MAX_IMAGE_SIDE}], got {value:g}")
+        size.append(int(value))
+    return size[0], size[1]
 
 
 def camera_from_entry(entry, where: str, default_size=CHALLENGE_SIZE) -> Camera:
     """A :class:`Camera` from one challenge element: K, R, T when present, else ``P``."""
     if not isinstance(entry, dict):
         raise InputError(f"{where}: expected an object, got {type(entry).__name__}")
-    size = _size(entry, default_size)
+    size = image_size_from_entry(entry, default_size, where)
     try:
         if all(k in entry for k in ("K", "R", "T")):
             kc = flat_numbers(entry, "kc", 5, where) if "kc" in entry else np.zeros(5)
@@ -56,29 +69,34 @@ def camera_from_entry(entry, where: str, default_size=CHALLENGE_SIZE) -> Camera:
         raise type(exc)(f"{where}: {exc}") from None
 
 
-def _split_header(data, path) -> tuple[tuple[int, int], list]:
+def _split_header(data, path) -> tuple[tuple[int, int], list, int]:
+    """(size, views, index in the file of the first view)."""
     if not isinstance(data, list):
         raise InputError(f"{path}: expected a JSON list, got {type(data).__name__}")
     if data and isinstance(data[0], dict) and "P" not in data[0] and "width" in data[0]:
-        return _size(data[0], CHALLENGE_SIZE), data[1:]
-    return CHALLENGE_SIZE, data
+        return image_size_from_entry(data[0], CHALLENGE_SIZE, f"{path}[0]"), data[1:], 1
+    if not data:
+        raise InputError(f"{path}: holds no views")
+    return CHALLENGE_SIZE, data, 0
 
 
 def read_ground_truth(path) -> tuple[tuple[int, int], list[Camera]]:
-    """Read a ground-truth file → ((width, height), cameras in file order)."""
-    size, views = _split_header(load_json(path, "ground truth"), path)
+    """Read a ground-truth file → ((width, height), cameras in file order).
+
+    Errors name the element by its index in the file (the size header is element 0)."""
+    size, views, first = _split_header(load_json(path, "ground truth"), path)
     if not views:
         raise InputError(f"{path}: holds no views")
-    return size, [camera_from_entry(v, f"{path}[{i}]", size) for i, v in enumerate(views)]
+    return size, [camera_from_entry(v, f"{path}[{first + i}]", size) for i, v in enumerate(views)]
 
 
 def read_ground_truth_P(path) -> tuple[tuple[int, int], np.ndarray]:
     """Read a ground-truth file's ``P`` matrices only → ((width, height), (N, 3, 4))."""
-    size, views = _split_header(load_json(path, "ground truth"), path)
+    size, views, first = _split_header(load_json(path, "ground truth"), path)
     if not views:
         raise InputError(f"{path}: holds no views")
-    return size, np.stack([flat_numbers(v, "P", 12, f"{path}[{i}]").reshape(3, 4)
-                           if isinstance(v, dict) else _not_object(path, i, v)
+    return size, np.stack([flat_numbers(v, "P", 12, f"{path}[{first + i}]").reshape(3, 4)
+                           if isinstance(v, dict) else _not_object(path, first + i, v)
                            for i, v in enumerate(views)])
 
 

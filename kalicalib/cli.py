@@ -20,8 +20,31 @@ def _job(name: str) -> str:
     return f"kalicalib.jobs.{name}"
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors on one line, like every other kalicalib error (exit 2)."""
+
+    def error(self, message):
+        self.exit(2, f"kalicalib: error: {message} (see {self.prog} --help)\n")
+
+
+def _whole(minimum: int):
+    """argparse type: a whole number ≥ ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be ≥ {minimum}, got {value}")
+        return value
+    return parse
+
+
+_count, _natural = _whole(1), _whole(0)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="kalicalib",
         description="Basketball court registration: court↔image homography and camera.")
     parser.add_argument("--version", action="version", version=f"kalicalib {__version__}")
@@ -30,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="run the main job on bundled defaults")
     p.add_argument("--out", default="kalicalib-demo", help="output folder (default ./kalicalib-demo)")
-    p.add_argument("--frames", type=int, default=4, help="frames to render and register")
+    p.add_argument("--frames", type=_count, default=4, help="frames to render and register")
     p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
     p.set_defaults(job=_job("demo:run"))
 
@@ -45,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("image", help="input image")
     p.add_argument("--camera", required=True, help="JSON with one challenge element (at least P)")
     p.add_argument("--out", required=True, help="output image (.png, .jpg)")
-    p.add_argument("--thickness", type=int, default=2, help="line thickness in px")
+    p.add_argument("--thickness", type=_count, default=2, help="line thickness in px")
     p.set_defaults(job=_job("overlay:run"))
 
     p = sub.add_parser("dataset", help="inspect a DeepSportRadar dataset folder")
@@ -59,9 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("root", help="folder holding basketball-instants-dataset.json")
     q.add_argument("--out", required=True, help="output image (.png)")
     q.add_argument("--split", default="train", help="train, val, test, trainval or all")
-    q.add_argument("--index", type=int, default=0, help="view index in the split")
-    q.add_argument("--epoch", type=int, default=0, help="epoch (train views change with it)")
-    q.add_argument("--seed", type=int, default=0, help="base seed")
+    q.add_argument("--index", type=_natural, default=0, help="view index in the split")
+    q.add_argument("--epoch", type=_natural, default=0, help="epoch (train views change with it)")
+    q.add_argument("--seed", type=_natural, default=0, help="base seed")
     q.add_argument("--distortion", default="challenge", choices=["challenge", "undistort"],
                    help="the challenge's quirk (default) or proper undistortion")
     q.add_argument("--no-augment", action="store_true", help="no flip, no colour jitter")
@@ -75,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("torch", "onnx"),
                    help="network runtime (default: by the weights' suffix)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
-    p.add_argument("--batch-size", type=int, default=1, help="images per network call")
+    p.add_argument("--batch-size", type=_count, default=1, help="images per network call")
     p.add_argument("--decoder", choices=("argmax", "channel"), default="argmax",
                    help="keypoint decoder: argmax region (official code, default) or whole "
                         "channel (paper)")
@@ -85,20 +108,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="export the network to ONNX and verify it against eager")
     p.add_argument("--weights", help="checkpoint .pt (default: bundled model)")
     p.add_argument("--onnx", required=True, metavar="OUT.onnx", help="output file")
-    p.add_argument("--opset", type=int, default=18, help="ONNX opset (default 18)")
+    p.add_argument("--opset", type=_count, default=18, help="ONNX opset (default 18)")
     p.set_defaults(job=_job("export:run"))
 
     p = sub.add_parser("render", help="render synthetic broadcast frames with exact cameras")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--poses", metavar="FILE", help="challenge ground-truth JSON of real poses")
-    src.add_argument("--random", type=int, metavar="N", help="N frames of sampled poses")
+    src.add_argument("--random", type=_count, metavar="N", help="N frames of sampled poses")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_natural, default=0, help="random seed (default 0)")
     p.add_argument("--size", default="960x540", help="frame size WxH (default 960x540)")
     p.add_argument("--write-instants", action="store_true",
                    help="also write the Kaggle basketball-instants layout under OUT/instants/")
     p.add_argument("--no-distortion", action="store_true", help="no radial lens distortion")
-    p.add_argument("--repeat", type=int, default=1, metavar="K",
+    p.add_argument("--repeat", type=_count, default=1, metavar="K",
                    help="with --poses: render each pose K times (default 1)")
     p.add_argument("--flip", action="store_true", help="with --poses: mirror half the views")
     p.add_argument("--rezoom", metavar="LO,HI",
@@ -114,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--data", metavar="ROOT", help="the Kaggle basketball-instants-dataset folder")
     src.add_argument("--synthetic", action="store_true", help="synthetic frames (config data.synthetic)")
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR/last.pt exactly")
-    p.add_argument("--epochs", type=int, help="override optim.epochs")
+    p.add_argument("--epochs", type=_count, help="override optim.epochs")
     p.add_argument("--pretrained", metavar="PATH|imagenet|none", help="override net.pretrained")
     p.add_argument("--init", metavar="WEIGHTS|bundled|none",
                    help="start every weight from a kalicalib checkpoint (fine-tuning; "
@@ -131,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--configs", nargs="+", metavar="CFG",
                    help="row configs (default: the bundled paper + ablation/* configs)")
     p.add_argument("--base", metavar="CFG", help="replace each row's base: config (e.g. a small CPU one)")
-    p.add_argument("--epochs", type=int, help="override optim.epochs for every row")
+    p.add_argument("--epochs", type=_count, help="override optim.epochs for every row")
     p.add_argument("--resume", action="store_true", help="continue unfinished runs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(job=_job("ablate:run"))
@@ -141,7 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error (already printed)
+        return int(exc.code or 0)
     module, function = args.job.split(":")
     try:
         job = getattr(importlib.import_module(module), function)
@@ -149,7 +175,7 @@ def main(argv=None) -> int:
         if args.debug or (exc.name or "kalicalib").startswith("kalicalib"):
             raise
         print(f"kalicalib: error: {args.command} needs {exc.name}, which is not installed "
-              "(pip install 'kalicalib[torch,onnx]')", file=sys.stderr)
+              "(pip install 'kalicalib[onnx]' torch==2.13.0)", file=sys.stderr)
         return 2
     try:
         return job(args)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import types
+import typing
 from types import ModuleType
 from typing import Sequence
 
@@ -27,6 +29,12 @@ class InputError(KalicalibError):
 
 class DegenerateGeometryError(KalicalibError):
     """Geometry without a unique answer: collinear points, camera on the floor plane, ..."""
+
+
+def one_line(detail, limit: int = 200) -> str:
+    """A foreign exception (or text) as one short line, for the end of an error message."""
+    text = " ".join(str(detail).split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def check_config(checks: Sequence[tuple[bool, str]], where: str) -> None:
@@ -47,11 +55,60 @@ def from_mapping(cls, values, where: str):
     unknown = sorted(set(values) - known)
     if unknown:
         raise InputError(f"{where}: unknown keys {unknown} (known: {sorted(known)})")
+    hints = typing.get_type_hints(cls)
+    for key, value in values.items():
+        if not _fits(value, hints.get(key, typing.Any)):
+            hint = " (YAML reads 1e-4 as text: write 1.0e-4)" if _numeric_text(value) else ""
+            raise InputError(f"{where}: {key} must be {_type_name(hints[key])}, got {value!r}"
+                             f"{hint}")
     try:
         return cls(**values)
     except (TypeError, ValueError, KalicalibError) as exc:
         message = str(exc)
-        raise InputError(message if message.startswith(where) else f"{where}: {message}") from None
+        if message.startswith(where):
+            raise InputError(message) from None
+        section = where.split()[-1]  # "config optim" + "optim: lr ..." → "config optim: lr ..."
+        message = message.removeprefix(f"{section}: ").removeprefix(f"{section}.")
+        raise InputError(f"{where}: {message}") from None
+
+
+def _fits(value, hint) -> bool:
+    """Whether a config value (as YAML or JSON gives it) fits a field's type hint."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is typing.Any:
+        return True
+    if origin in (typing.Union, types.UnionType):
+        return any(_fits(value, a) for a in args)
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if origin in (tuple, list):
+        if not isinstance(value, (tuple, list)):
+            return False
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            return len(value) == len(args) and all(map(_fits, value, args))
+        return all(_fits(v, args[0] if args else typing.Any) for v in value)
+    return isinstance(value, hint) if isinstance(hint, type) else True
+
+
+def _type_name(hint) -> str:
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(hint))
+    if hint is type(None):
+        return "null"
+    return getattr(hint, "__name__", str(hint)) if not typing.get_args(hint) else str(hint)
+
+
+def _numeric_text(value) -> bool:
+    try:
+        return isinstance(value, str) and float(value) == float(value)
+    except ValueError:
+        return False
 
 
 def as_array(value, shape: Sequence[int | None], name: str, dtype=np.float64) -> np.ndarray:
@@ -73,12 +130,14 @@ def as_array(value, shape: Sequence[int | None], name: str, dtype=np.float64) ->
     return array
 
 
-def optional_import(module: str, extra: str) -> ModuleType:
-    """Import an optional dependency, or raise an InputError naming the extra that has it.
+def optional_import(module: str, requirement: str) -> ModuleType:
+    """Import a dependency that is optional, or not installed everywhere, or raise an
+    InputError that says what to install.
 
-    Example: ``ort = optional_import("onnxruntime", "onnx")``.
+    Example: ``ort = optional_import("onnxruntime", "kalicalib[onnx]")``.
     """
     try:
         return importlib.import_module(module)
-    except ImportError:
-        raise InputError(f"{module} is not installed: pip install 'kalicalib[{extra}]'") from None
+    except ImportError as exc:
+        missing = exc.name or module
+        raise InputError(f"{missing} is not installed: pip install '{requirement}'") from None

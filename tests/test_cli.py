@@ -120,16 +120,15 @@ def test_debug_shows_the_traceback(tmp_path):
     assert proc.returncode != 0 and "Traceback" in proc.stderr
 
 
-def test_every_command_has_help():
+def test_every_command_has_help(capsys):
     from kalicalib.cli import build_parser
 
     parser = build_parser()
     commands = parser._subparsers._group_actions[0].choices
     assert {"demo", "evaluate", "overlay"} <= set(commands)
     for name in commands:
-        with pytest.raises(SystemExit) as info:
-            main([name, "--help"])
-        assert info.value.code == 0
+        assert main([name, "--help"]) == 0
+        assert f"usage: kalicalib {name}" in capsys.readouterr().out
 
 
 def test_ci_runs_the_readme_test_command():

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..court import FIBA, CourtSpec
-from ..errors import optional_import
+from ..errors import check_config, optional_import
 
 @dataclass(frozen=True)
 class AugmentConfig:
@@ -36,6 +36,15 @@ class AugmentConfig:
     contrast: float = 0.5
     saturation: float = 0.5
     hue: float = 0.5
+
+    def __post_init__(self):
+        check_config([
+            (0 <= self.flip_probability <= 1,
+             f"flip_probability must be in [0, 1], got {self.flip_probability}"),
+            (min(self.brightness, self.contrast, self.saturation) >= 0 and 0 <= self.hue <= 0.5,
+             "brightness, contrast, saturation must be ≥ 0 and hue in [0, 0.5], got "
+             f"{self.brightness}, {self.contrast}, {self.saturation}, {self.hue}"),
+        ], "augment")
 
 
 NO_AUGMENT = AugmentConfig(flip=False, color_jitter=False)
@@ -52,7 +61,7 @@ class ColorJitter:
     """Seeded colour jitter of an RGB uint8 image (albumentations ``ColorJitter``)."""
 
     def __init__(self, config: AugmentConfig = AugmentConfig()):
-        A = optional_import("albumentations", "torch")
+        A = optional_import("albumentations", "albumentations>=2.0,<3")
         self._transform = A.ColorJitter(brightness=config.brightness, contrast=config.contrast,
                                         saturation=config.saturation, hue=config.hue, p=1.0)
 

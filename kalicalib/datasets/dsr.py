@@ -106,6 +106,9 @@ def _instant_views(root: Path, entry, where: str, offset: int | None) -> list[Vi
         raise InputError(f"{where}: offset {offset} not among the instant's offsets {offsets}")
     chosen = offsets[0] if offset is None else offset
     folder = root / arena / game
+    if not folder.resolve().is_relative_to(root.resolve()) or Path(arena).is_absolute():
+        raise InputError(f"{where}: arena_label/game_id {arena!r}/{game!r} leave the dataset "
+                         f"folder {root}")
     return [ViewRecord(arena, game, timestamp, c, chosen,
                        folder / f"camcourt{c + 1}_{timestamp}_{chosen}.png",
                        folder / f"camcourt{c + 1}_{timestamp}.json")

@@ -15,7 +15,9 @@ from __future__ import annotations
 import glob
 import hashlib
 import json
+import signal
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,29 +25,40 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..errors import InputError, KalicalibError
-from ..files import IMAGE_SUFFIXES, natural_key, read_image, write_image, write_json
+from ..files import (IMAGE_SUFFIXES, folder_lock, natural_key, read_image, write_image,
+                     write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
 from ..viz.overlay import overlay_image
 
-def collect_inputs(inputs: list[str]) -> list[Path]:
+FLUSH_EVERY_S = 2.0  # how often a running batch rewrites predictions.json
+
+def collect_inputs(inputs: list[str], notes: list[str] | None = None) -> list[Path]:
     """Expand image files, folders (their images, natural order) and globs, in order.
 
-    A path that does not exist is kept (it becomes a per-item error); a folder without
-    images or a glob that matches nothing is an input error.
+    A path that does not exist is kept (it becomes a per-item error), and so is a folder
+    entry with an image suffix that is not a readable file (a broken link, a link to a
+    folder). Other links and subfolders of an input folder are skipped, each named in
+    ``notes``. A folder without images or a glob that matches nothing is an input error.
     """
     paths: list[Path] = []
     for text in inputs:
         path = Path(text)
         if path.is_dir():
-            found = sorted((p for p in path.iterdir()
-                            if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES), key=natural_key)
+            entries = sorted(path.iterdir(), key=natural_key)
+            found = [p for p in entries if p.suffix.lower() in IMAGE_SUFFIXES]
+            skipped = [f"{p.name} ({_kind(p)})" for p in entries
+                       if p not in found and (p.is_symlink() or p.is_dir())]
+            if skipped and notes is not None:
+                notes.append(f"{path}: skipped {len(skipped)} entries that are not image "
+                             f"files: {', '.join(skipped[:5])}" + (" …" if len(skipped) > 5 else ""))
             if not found:
                 raise InputError(f"{path}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
             paths += found
-        elif not path.exists() and glob.has_magic(text):
+        elif not path.exists() and not path.is_symlink() and glob.has_magic(text):
             found = sorted((Path(p) for p in glob.glob(text, recursive=True)
-                            if Path(p).is_file()), key=natural_key)
+                            if Path(p).is_file() or Path(p).suffix.lower() in IMAGE_SUFFIXES),
+                           key=natural_key)
             if not found:
                 raise InputError(f"{text}: the pattern matches no files")
             paths += found
@@ -56,14 +69,29 @@ def collect_inputs(inputs: list[str]) -> list[Path]:
     return paths
 
 
+def _kind(path: Path) -> str:
+    if path.is_symlink():
+        return "link to a folder" if path.is_dir() else ("broken link" if not path.exists()
+                                                         else "link")
+    return "folder"
+
+
 def unique_stems(paths: list[Path]) -> list[str]:
-    """Output names: the file stems, made unique with ``-2``, ``-3`` … in input order."""
-    seen: dict[str, int] = {}
+    """Output names: the file stems, made unique with ``-2``, ``-3`` … in input order.
+
+    A name is never one that another input has as its own stem (``a/2.png``, ``b/2.png``,
+    ``c/2-2.png`` → ``2``, ``2-3``, ``2-2``), so the same inputs always get the same names.
+    """
+    own = {path.stem for path in paths}
+    taken: set[str] = set()
     stems = []
     for path in paths:
-        n = seen.get(path.stem, 0) + 1
-        seen[path.stem] = n
-        stems.append(path.stem if n == 1 else f"{path.stem}-{n}")
+        name, k = path.stem, 1
+        while name in taken or (k > 1 and name in own):
+            k += 1
+            name = f"{path.stem}-{k}"
+        taken.add(name)
+        stems.append(name)
     return stems
 
 
@@ -78,6 +106,7 @@ class PredictSummary:
     error: int = 0
     skipped: int = 0
     errors: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def text(self) -> str:
         return (f"{self.n} images: {self.ok} ok, {self.fallback} fallback, {self.error} errors "
@@ -131,18 +160,31 @@ def _entry(record: dict) -> dict:
 
 def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             backend: str | None = None, device: str = "cpu", batch_size: int = 1,
-            registrar=None, progress: bool = True, decoder: str = "argmax") -> PredictSummary:
+            registrar=None, progress: bool = True, decoder: str = "argmax",
+            flush_every_s: float = FLUSH_EVERY_S) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
-    ``decoder``; it is loaded only when some item still needs work.
+    ``decoder``; it is loaded only when some item still needs work. ``predictions.json`` is
+    rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
+    killed batch leaves its finished items usable; the output folder is locked meanwhile.
     """
     if batch_size < 1:
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")
-    paths = collect_inputs(inputs)
+    notes: list[str] = []
+    paths = collect_inputs(inputs, notes)
+    with folder_lock(out_dir, "kalicalib predict"):
+        summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
+                           registrar, progress, decoder, flush_every_s)
+    summary.notes = notes
+    return summary
+
+
+def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
+             progress, decoder, flush_every_s) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
@@ -158,6 +200,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
                                               config=RegistrationConfig(decoder=decoder))
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
+    flushed = time.monotonic()
     try:
         for start in range(0, len(todo), batch_size):
             chunk = todo[start:start + batch_size]
@@ -166,6 +209,9 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             for i, record in zip(chunk, results):
                 records[i] = record
             bar.update(len(chunk))
+            if time.monotonic() - flushed >= flush_every_s:
+                _write_predictions(out_dir, records)
+                flushed = time.monotonic()
     finally:  # also when interrupted: the per-item files let a rerun go on from here
         bar.close()
         _write_predictions(out_dir, records)
@@ -233,11 +279,22 @@ def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
 
 
 def run(args) -> int:
-    """``kalicalib predict``."""
-    summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
-                      backend=args.backend, device=args.device, batch_size=args.batch_size,
-                      progress=not args.quiet, decoder=args.decoder)
+    """``kalicalib predict``: exit 0 when at least one image was registered (ok or
+    fallback), 2 when none was; SIGTERM, like Ctrl-C, still writes predictions.json."""
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
+                          backend=args.backend, device=args.device, batch_size=args.batch_size,
+                          progress=not args.quiet, decoder=args.decoder)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    for line in summary.notes:
+        print(f"note: {line}", file=sys.stderr)
     for line in summary.errors:
         print(f"error: {line}", file=sys.stderr)
     print(summary.text())
-    return 0
+    return 0 if summary.ok + summary.fallback > 0 else 2
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt

@@ -65,6 +65,8 @@ def render_dataset(out_dir: str | Path, renderer: SyntheticRenderer, n_frames: i
     the ``k``-th entry of the ground truth.
     """
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"{out_dir}: exists and is not a folder")
     cameras, records, failures = [], [], []
     for i in tqdm(range(n_frames), desc="render", unit="frame", disable=not progress):
         try:

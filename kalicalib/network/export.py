@@ -45,7 +45,7 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
     Raises:
         InputError: unreadable weights, or the exported model disagrees with eager.
     """
-    onnx = optional_import("onnx", "onnx")
+    onnx = optional_import("onnx", "kalicalib[onnx]")
     model, meta = load_checkpoint(weights, map_location="cpu")
     w, h = (int(s) for s in meta["input_size"])
     generator = torch.Generator().manual_seed(seed)
@@ -104,7 +104,7 @@ def _as_conv(deconv):
 
 def _max_abs_diff(model, onnx_bytes: bytes, batch) -> float:
     """Largest |eager − onnxruntime| over the logits of ``batch`` (B, 3, H, W)."""
-    ort = optional_import("onnxruntime", "onnx")
+    ort = optional_import("onnxruntime", "kalicalib[onnx]")
     session = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
     with torch.no_grad():
         eager = model(batch).numpy()

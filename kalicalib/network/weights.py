@@ -9,12 +9,14 @@ pickle) and written atomically.
 
 from __future__ import annotations
 
+import pickle
+import warnings
 from pathlib import Path
 
 import torch
 
 from ..court import KeypointGrid
-from ..errors import InputError
+from ..errors import InputError, one_line
 from ..files import atomic_output
 from .config import NetConfig
 from .meta import CHECKPOINT_FORMAT, RELEASE_FORMAT, ModelMeta, weights_path
@@ -29,20 +31,40 @@ def read_state_dict(path, what: str, map_location="cpu") -> dict:
     if not Path(path_text).is_file():
         raise InputError(f"{path_text}: {what} not found")
     try:
-        data = torch.load(path_text, map_location=map_location, weights_only=True)
-    except Exception as exc:  # torch raises many kinds for corrupt files
-        raise InputError(f"{path_text}: not a readable PyTorch file "
-                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+        data = _load_weights_only(path_text, map_location)
+    except InputError as exc:
+        raise InputError(f"{path_text}: {exc}") from None
     if not isinstance(data, dict):
         raise InputError(f"{path_text}: expected a dict, got {type(data).__name__}")
     return data
+
+
+def _load_weights_only(path: str, map_location):
+    """``torch.load(weights_only=True)``; torch's errors become one-line InputErrors that
+    do not repeat its advice to load the file with pickle."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # its pickle-protocol notice
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError:
+        raise InputError("refused: it holds pickled objects, not plain weights (kalicalib "
+                         "loads tensors only, never code)") from None
+    except Exception as exc:  # torch raises many kinds for corrupt files
+        detail = one_line(exc)
+        raise InputError(f"not a readable PyTorch file ({type(exc).__name__}"
+                         f"{': ' + detail if detail else ''})") from None
 
 
 def imagenet_state_dict() -> dict:
     """The torchvision ImageNet ResNet-18 weights through torch.hub (cached after one download)."""
     try:
         return torch.hub.load_state_dict_from_url(IMAGENET_URL, map_location="cpu",
-                                                  progress=True, check_hash=True)
+                                                  progress=True, check_hash=True,
+                                                  weights_only=True)
+    except pickle.UnpicklingError:  # a planted file in the hub cache: never run its code
+        raise InputError(f"pretrained 'imagenet': the cached {IMAGENET_URL.rsplit('/', 1)[-1]} "
+                         f"in {torch.hub.get_dir()} holds pickled objects, not plain weights; "
+                         "delete it") from None
     except Exception as exc:
         raise InputError(
             f"pretrained 'imagenet': cannot download {IMAGENET_URL} ({type(exc).__name__}); "
@@ -103,8 +125,7 @@ def load_checkpoint(path, map_location="cpu") -> tuple[KaliCalibNet, dict]:
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:
-        raise InputError(f"{path}: weights do not match meta.net "
-                         f"({str(exc).splitlines()[0][:200]})") from None
+        raise InputError(f"{path}: weights do not match meta.net ({one_line(exc)})") from None
     return model.eval(), meta
 
 

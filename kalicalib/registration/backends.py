@@ -2,7 +2,8 @@
 
 Both are callables ``(B, 3, H, W) float32 → (B, C, H/4, W/4) logits`` with a ``meta``
 mapping (:class:`~kalicalib.network.meta.ModelMeta`); both are optional dependencies
-(``kalicalib[torch]``, ``kalicalib[onnx]``), imported only when a backend is built.
+(torch is a dependency, onnxruntime the extra ``kalicalib[onnx]``), imported only when a
+backend is built, so that either runtime works without the other.
 """
 
 from __future__ import annotations
@@ -12,18 +13,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, optional_import
+from ..errors import InputError, one_line, optional_import
 from ..network.meta import ONNX_META_KEY
 
 BACKENDS = ("torch", "onnx")
+TORCH = "torch==2.13.0"  # the pinned build; on a GPU machine install its CUDA build
 
 
 class TorchBackend:
     """A kalicalib checkpoint or release file run by eager PyTorch."""
 
     def __init__(self, path, device: str = "cpu"):
-        self.torch = optional_import("torch", "torch")
-        weights = optional_import("kalicalib.network.weights", "torch")
+        self.torch = optional_import("torch", TORCH)
+        weights = optional_import("kalicalib.network.weights", TORCH)
         if device.startswith("cuda") and not self.torch.cuda.is_available():
             raise InputError(f"device: {device!r} asked for, but torch sees no CUDA device")
         model, self.meta = weights.load_checkpoint(path, map_location="cpu")
@@ -40,7 +42,7 @@ class OnnxBackend:
     """An exported network (``kalicalib export``) run by onnxruntime."""
 
     def __init__(self, path, device: str = "cpu"):
-        ort = optional_import("onnxruntime", "onnx")
+        ort = optional_import("onnxruntime", "kalicalib[onnx]")
         providers = ["CPUExecutionProvider"]
         if device.startswith("cuda"):
             if "CUDAExecutionProvider" not in ort.get_available_providers():
@@ -53,7 +55,7 @@ class OnnxBackend:
         try:
             self.session = ort.InferenceSession(str(path), options, providers=providers)
         except Exception as exc:  # onnxruntime raises its own exception types
-            raise InputError(f"{path}: not a readable ONNX model ({str(exc)[:200]})") from None
+            raise InputError(f"{path}: not a readable ONNX model ({one_line(exc)})") from None
         self.input_name = self.session.get_inputs()[0].name
         meta = self.session.get_modelmeta().custom_metadata_map
         if ONNX_META_KEY not in meta:

@@ -4,7 +4,8 @@ environment (:mod:`.env`), logs (:mod:`.log`), the loop with exact resume and DD
 
 from .config import TrainConfig, config_from_dict, load_config, resolve_config_path
 from .data import make_sources
-from .loop import TrainResult, evaluate, train
+from .loop import TrainResult, train
+from .validate import evaluate
 
 __all__ = ["TrainConfig", "config_from_dict", "load_config", "resolve_config_path",
            "make_sources", "train", "evaluate", "TrainResult"]

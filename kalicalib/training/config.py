@@ -42,7 +42,7 @@ from ..challenge import CHALLENGE_SIZE
 from ..court import KeypointGrid
 from ..datasets.augment import AugmentConfig
 from ..datasets.targets import TargetConfig
-from ..errors import InputError, from_mapping
+from ..errors import InputError, check_config, from_mapping, one_line
 from ..network.config import NetConfig
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -54,6 +54,11 @@ SECTIONS = ("seed", "init", "input_size", "net", "grid", "augment", "targets", "
 class LossConfig:
     keypoint_weight: float = 1000.0
     background_weight: float = 1.0
+
+    def __post_init__(self):
+        check_config([(self.keypoint_weight > 0 and self.background_weight > 0,
+                       "keypoint_weight and background_weight must be positive, got "
+                       f"{self.keypoint_weight}, {self.background_weight}")], "loss")
 
 
 @dataclass
@@ -70,8 +75,17 @@ class OptimConfig:
     grad_clip_norm: float | None = None
 
     def __post_init__(self):
-        if self.epochs < 1 or self.batch_size < 1:
-            raise InputError("optim.epochs and optim.batch_size must be ≥ 1")
+        check_config([
+            (self.lr >= 0, f"lr must be ≥ 0, got {self.lr}"),
+            (self.weight_decay >= 0, f"weight_decay must be ≥ 0, got {self.weight_decay}"),
+            (self.batch_size >= 1, f"batch_size must be ≥ 1, got {self.batch_size}"),
+            (self.epochs >= 1, f"epochs must be ≥ 1, got {self.epochs}"),
+            (0 < self.lr_drop_fraction <= 1,
+             f"lr_drop_fraction must be in (0, 1], got {self.lr_drop_fraction}"),
+            (self.lr_drop_factor > 0, f"lr_drop_factor must be positive, got {self.lr_drop_factor}"),
+            (self.grad_clip_norm is None or self.grad_clip_norm > 0,
+             f"grad_clip_norm must be positive or null, got {self.grad_clip_norm}"),
+        ], "optim")
 
     @property
     def lr_drop_epoch(self) -> int:
@@ -99,10 +113,20 @@ class RunConfig:
     threads: int | None = None
 
     def __post_init__(self):
-        if self.amp not in ("auto", "bf16", "fp16", "off"):
-            raise InputError(f"run.amp: expected auto, bf16, fp16 or off, got {self.amp!r}")
-        if self.val_every < 1:
-            raise InputError(f"run.val_every: must be ≥ 1, got {self.val_every}")
+        check_config([
+            (self.amp in ("auto", "bf16", "fp16", "off"),
+             f"amp: expected auto, bf16, fp16 or off, got {self.amp!r}"),
+            (self.val_every >= 1, f"val_every: must be ≥ 1, got {self.val_every}"),
+            (self.num_workers >= 0, f"num_workers: must be ≥ 0, got {self.num_workers}"),
+            (self.tensorboard in ("auto", True, False, "true", "false"),
+             f"tensorboard: expected auto, true or false, got {self.tensorboard!r}"),
+            (self.val_max_items is None or self.val_max_items >= 1,
+             f"val_max_items: must be ≥ 1 or null, got {self.val_max_items}"),
+            (self.mean_camera_samples >= 0,
+             f"mean_camera_samples: must be ≥ 0, got {self.mean_camera_samples}"),
+            (self.threads is None or self.threads >= 1,
+             f"threads: must be ≥ 1 or null, got {self.threads}"),
+        ], "run")
 
 
 @dataclass
@@ -130,8 +154,15 @@ class SyntheticData:
     pool_rezoom: tuple[float, float] | None = None
 
     def __post_init__(self):
-        if not 0.0 <= float(self.pool_share) <= 1.0:
-            raise InputError(f"pool_share: must lie in [0, 1], got {self.pool_share}")
+        check_config([
+            (0.0 <= self.pool_share <= 1.0, f"pool_share: must lie in [0, 1], got {self.pool_share}"),
+            (self.train_frames >= 1 and self.val_frames >= 0 and self.arena_pool >= 1,
+             f"need train_frames ≥ 1, val_frames ≥ 0, arena_pool ≥ 1, got {self.train_frames}, "
+             f"{self.val_frames}, {self.arena_pool}"),
+            (self.size is None or min(self.size) >= 16, f"size: at least 16 px, got {self.size}"),
+            (self.pool_rezoom is None or 0 < self.pool_rezoom[0] <= self.pool_rezoom[1],
+             f"pool_rezoom: need 0 < lo ≤ hi, got {self.pool_rezoom}"),
+        ], "data.synthetic")
         self.size = tuple(self.size) if self.size else None
         self.pool_rezoom = tuple(self.pool_rezoom) if self.pool_rezoom else None
 
@@ -209,7 +240,9 @@ def read_yaml(path: str | Path) -> dict:
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        raise InputError(f"{path}: not valid YAML ({one_line(exc, 120)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot be read as text ({one_line(exc, 120)})") from None
     if not isinstance(data, dict):
         raise InputError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     unknown = sorted(set(data) - set(SECTIONS))
@@ -251,8 +284,11 @@ def config_from_dict(raw: dict, where: str = "config") -> TrainConfig:
     unknown = sorted(set(data) - {"synthetic", "real"})
     if unknown:
         raise InputError(f"config data: unknown keys {unknown} (known: ['real', 'synthetic'])")
+    seed = raw.get("seed", 0)
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
+        raise InputError(f"{where}: seed must be a whole number ≥ 0, got {seed!r}")
     return TrainConfig(
-        seed=int(raw.get("seed", 0)), init=_optional_str(raw.get("init"), f"{where}: init"),
+        seed=seed, init=_optional_str(raw.get("init"), f"{where}: init"),
         input_size=(int(size[0]), int(size[1])),
         net=_build(NetConfig, {"n_channels": grid.n_channels, **raw.get("net", {})}, "net"),
         grid=grid,

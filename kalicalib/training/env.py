@@ -7,6 +7,7 @@ torchrun describes the process group in the environment (``RANK``, ``WORLD_SIZE`
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 from dataclasses import dataclass
@@ -132,3 +133,10 @@ def broadcast_object(obj):
     holder = [obj]
     dist.broadcast_object_list(holder, src=0)
     return holder[0]
+
+
+def autocast(device: torch.device, dtype):
+    """``torch.autocast`` to ``dtype``, or nothing for float32 (``dtype`` None)."""
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=dtype)

@@ -18,7 +18,6 @@ gloo on CPU); rank 0 validates and writes. AMP and channels_last are used on CUD
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import gc
 import math
@@ -28,70 +27,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DistributedSampler, Subset
 
 from ..challenge import camera_from_entry, camera_to_entry
-from ..court import KeypointGrid
-from ..errors import InputError, KalicalibError
-from ..files import write_json
-from ..metric import per_image_errors_cm
+from ..errors import InputError
+from ..files import remove_stale_temporaries, write_json
 from ..network.loss import KaliCalibLoss
 from ..network.model import KaliCalibNet
 from ..network.weights import (build_model, load_init, read_state_dict, save_checkpoint,
                                save_release)
-from ..registration import average_camera, register_heatmaps
+from ..registration import average_camera
 from ..viz.plots import plot_curves
 from .config import TrainConfig
 from .data import make_datasets, make_loader, sample_training_cameras
-from .env import (DistEnv, amp_dtype, broadcast_object, mean_across_ranks, pick_device,
-                  rng_state, seed_everything, set_rng_state, setup_distributed)
+from .env import (DistEnv, amp_dtype, autocast, broadcast_object, mean_across_ranks,
+                  pick_device, rng_state, seed_everything, set_rng_state, setup_distributed)
+from .validate import evaluate
 from .log import MetricsLog, progress_bar
-
-
-# ------------------------------------------------------------------------------ validation
-@torch.no_grad()
-def evaluate(model: torch.nn.Module, loader, criterion, grid: KeypointGrid,
-             input_size: tuple[int, int], device, mean_camera=None, dtype=None) -> dict:
-    """Validation loss and the official metric (cm) over a loader of clean val items.
-
-    Every image (``input_size`` (W, H), the network input) is registered from its softmax
-    heatmaps (:func:`register_heatmaps`; a failed registration falls back to
-    ``mean_camera``) and scored against its true ``P``.
-    """
-    model.eval()
-    losses, preds, gts, fallbacks = [], [], [], 0
-    for batch in loader:
-        x = batch["image"].to(device)
-        with _autocast(device, dtype):
-            logits = model(x)
-        losses.append(float(criterion(logits, batch["target"].to(device))) * len(x))
-        probs = torch.softmax(logits.float(), dim=1).cpu().numpy()
-        for p, P, key in zip(probs, batch["P"].numpy(), batch["key"]):
-            try:
-                reg = register_heatmaps(p, grid, input_size, fallback_camera=mean_camera)
-                preds.append(reg.camera.P)
-                fallbacks += reg.status != "ok"
-            except KalicalibError as exc:  # scored as the official missing camera
-                print(f"kalicalib train: validation {key}: {exc}", file=sys.stderr)
-                preds.append(np.full((3, 4), np.nan))
-                fallbacks += 1
-            gts.append(P)
-    if not preds:
-        return {}
-    errors = per_image_errors_cm(np.stack(preds), np.stack(gts), *input_size)
-    return {"val_loss": sum(losses) / len(preds), "val_mse_cm": float(np.mean(errors)),
-            "val_median_cm": float(np.median(errors)), "val_fallback": fallbacks / len(preds),
-            "val_n": len(preds)}
-
-
-def _autocast(device: torch.device, dtype):
-    if dtype is None:
-        return contextlib.nullcontext()
-    return torch.autocast(device.type, dtype=dtype)
 
 
 # ------------------------------------------------------------------------------ run state
@@ -124,6 +79,7 @@ class _Run:
     step: int = 0
     history: list[dict] = field(default_factory=list)
     best: float = math.inf
+    best_epoch: int | None = None  # the epoch best.pt must hold
 
     @property
     def net(self) -> KaliCalibNet:
@@ -133,11 +89,15 @@ class _Run:
     def last_path(self) -> Path:
         return self.out_dir / "last.pt"
 
+    @property
+    def best_path(self) -> Path:
+        return self.out_dir / "best.pt"
+
     def save(self, path: Path) -> None:
         save_checkpoint(path, self.net, self.meta, optimizer=self.optimizer.state_dict(),
                         scheduler=self.scheduler.state_dict(), scaler=self.scaler.state_dict(),
                         epoch=self.epoch, step=self.step, history=self.history, best=self.best,
-                        rng=rng_state(), config=self.config.raw)
+                        best_epoch=self.best_epoch, rng=rng_state(), config=self.config.raw)
 
     def restore(self, path: Path) -> None:
         state = read_state_dict(path, "checkpoint")
@@ -153,7 +113,21 @@ class _Run:
         self.scaler.load_state_dict(state["scaler"])
         self.epoch, self.step = state["epoch"], state["step"]
         self.history, self.best, self.meta = state["history"], state["best"], state["meta"]
+        self.best_epoch = state.get("best_epoch")
         set_rng_state(state["rng"])
+        self._repair_best()
+
+    def _repair_best(self) -> None:
+        """A kill between writing last.pt and best.pt leaves best.pt older than the best
+        last.pt records; that best is last.pt's own epoch, so its weights are at hand."""
+        if self.best_epoch is None or self.best_epoch != self.epoch:
+            return
+        held = (read_state_dict(self.best_path, "checkpoint").get("epoch")
+                if self.best_path.exists() else None)
+        if held != self.best_epoch:
+            print(f"kalicalib train: {self.best_path} was from epoch {held}, the best is epoch "
+                  f"{self.best_epoch}: rewritten from last.pt", file=sys.stderr)
+            self.save(self.best_path)
 
 
 def _build_run(config: TrainConfig, out_dir: Path, dev: torch.device, env: DistEnv,
@@ -227,6 +201,11 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
         raise InputError(f"{out_dir}: already holds a run (last.pt); pass --resume to continue "
                          "it or choose another --out")
     resuming = resume and (out_dir / "last.pt").exists()
+    if resume and not resuming:
+        print(f"kalicalib train: --resume: {out_dir} holds no last.pt; starting a new run",
+              file=sys.stderr)
+    if resuming:
+        remove_stale_temporaries(out_dir)  # of writes a kill interrupted
     run = _build_run(config, out_dir, dev, env, resuming)
     train_set, val_set = make_datasets(config, train_source, val_source)
     if len(train_set) < config.optim.batch_size * env.world_size:
@@ -311,7 +290,7 @@ def _train_step(run: _Run, batch: dict) -> torch.Tensor:
     if run.channels_last:
         x = x.contiguous(memory_format=torch.channels_last)
     y = batch["target"].to(run.device, non_blocking=True)
-    with _autocast(run.device, run.dtype):
+    with autocast(run.device, run.dtype):
         logits = run.model(x)
     loss = run.criterion(logits, y)
     run.optimizer.zero_grad(set_to_none=True)
@@ -333,10 +312,11 @@ def _end_epoch(run: _Run, row: dict, val_loader, log: MetricsLog, bar) -> None:
                             run.device, _mean_camera(run.meta), run.dtype))
     run.history.append(row)
     improved = row.get("val_mse_cm", math.inf) < run.best
-    run.best = min(run.best, row.get("val_mse_cm", math.inf))
-    run.save(run.last_path)
     if improved:
-        run.save(run.out_dir / "best.pt")
+        run.best, run.best_epoch = row["val_mse_cm"], run.epoch
+    run.save(run.last_path)  # the resume point first: it says which epoch best.pt holds
+    if improved:
+        run.save(run.best_path)
     log.write(run.history)
     if bar is not None and "val_mse_cm" in row:
         bar.write(f"epoch {run.epoch}: val {row['val_mse_cm']:.1f} cm (median "
@@ -346,7 +326,7 @@ def _end_epoch(run: _Run, row: dict, val_loader, log: MetricsLog, bar) -> None:
 
 def _finish(run: _Run) -> None:
     """Release file of the best weights (else the last) and the curves PNG."""
-    best_path = run.out_dir / "best.pt"
+    best_path = run.best_path
     release = run.net
     if best_path.exists():
         release = KaliCalibNet(run.net.config)
@@ -362,4 +342,4 @@ def _mean_camera(meta: dict):
     return camera_from_entry(meta["mean_camera"], "checkpoint mean_camera")
 
 
-__all__ = ["train", "evaluate", "TrainResult"]
+__all__ = ["train", "TrainResult"]
