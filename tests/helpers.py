@@ -124,3 +124,32 @@ def broadcast_cameras(draw, centred=True, distortion=False):
         k1 = draw(st.floats(-0.12, -0.0))
         cam = Camera(K=cam.K, R=cam.R, T=cam.T, kc=[k1, 0, 0, 0, 0], image_size=SIZE)
     return cam
+
+
+TINY_INPUT_SIZE = [128, 64]
+
+
+def write_tiny_release(path: Path) -> Path:
+    """A real KaliCalibNet, tiny and untrained (seed 0), saved as a release file."""
+    import torch
+
+    from kalicalib.network.model import KaliCalibNet, NetConfig
+    from kalicalib.network.weights import save_release
+
+    torch.manual_seed(0)
+    model = KaliCalibNet(NetConfig(width=8, nonlocal_stages=(4,)))
+    meta = {"net": model.config.as_dict(), "grid": {}, "input_size": TINY_INPUT_SIZE}
+    save_release(model, meta, path, fp16=False)
+    return path
+
+
+def write_pickle_bomb(path: Path, marker: Path) -> Path:
+    """A torch file whose unpickling would run code (create ``marker``): a planted file."""
+    import torch
+
+    class Bomb:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    torch.save({"model": Bomb(), "format": "kalicalib-release-1"}, path)
+    return path

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import TINY_INPUT_SIZE, write_tiny_release
 
 from kalicalib.challenge import write_ground_truth
 from kalicalib.cli import main
@@ -24,23 +25,15 @@ from kalicalib.registration import Registrar, mean_camera
 from kalicalib.synthetic.blank import broadcast_camera, render_blank_court
 
 FRAME_SIZE = (192, 108)
-INPUT_SIZE = [128, 64]
+INPUT_SIZE = TINY_INPUT_SIZE
 CORRUPT = (3, 10)
 
 
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory) -> Path:
     """A real KaliCalibNet, tiny and untrained, saved as a release file."""
-    torch = pytest.importorskip("torch")
-    from kalicalib.network.model import KaliCalibNet, NetConfig
-    from kalicalib.network.weights import save_release
-
-    torch.manual_seed(0)
-    model = KaliCalibNet(NetConfig(width=8, nonlocal_stages=(4,)))
-    meta = {"net": model.config.as_dict(), "grid": {}, "input_size": INPUT_SIZE}
-    path = tmp_path_factory.mktemp("weights") / "tiny.pt"
-    save_release(model, meta, path, fp16=False)
-    return path
+    pytest.importorskip("torch")
+    return write_tiny_release(tmp_path_factory.mktemp("weights") / "tiny.pt")
 
 
 @pytest.fixture(scope="module")

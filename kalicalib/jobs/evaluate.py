@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import sys
 
 from ..challenge import read_ground_truth_P, read_predictions_P
 from ..errors import InputError
@@ -34,6 +35,9 @@ def run(args) -> int:
         raise InputError(f"{args.predictions}: {len(pred)} predictions for {len(gt)} "
                          f"ground-truth views in {args.ground_truth}")
     missing = is_missing(pred)
+    if missing.any():
+        print(f"warning: {int(missing.sum())} of {len(pred)} predictions have no P and are "
+              "scored as missing", file=sys.stderr)
     errors = per_image_errors_cm(pred, gt, width, height)
     summary = summarize(errors, int(missing.sum()))
     if args.per_image:
