@@ -5,7 +5,6 @@ run code. The numbers in the comments are the items of the reliability issue."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -13,7 +12,6 @@ import textwrap
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from helpers import BlankCourtFrames, write_kaggle_fixture, write_pickle_bomb, write_tiny_release
 

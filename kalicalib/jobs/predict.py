@@ -25,8 +25,8 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..errors import InputError, KalicalibError
-from ..files import (IMAGE_SUFFIXES, folder_lock, natural_key, read_image, write_image,
-                     write_json)
+from ..files import (IMAGE_SUFFIXES, folder_lock, natural_key, read_image,
+                     remove_stale_temporaries, write_image, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
 from ..viz.overlay import overlay_image
@@ -177,6 +177,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     notes: list[str] = []
     paths = collect_inputs(inputs, notes)
     with folder_lock(out_dir, "kalicalib predict"):
+        remove_stale_temporaries(out_dir)  # of writes a killed run left; none can be ours
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
                            registrar, progress, decoder, flush_every_s)
     summary.notes = notes
