@@ -483,3 +483,25 @@ def test_usage_and_argument_errors_are_one_line(tmp_path, monkeypatch, capsys, a
     monkeypatch.chdir(tmp_path)
     one_line_error(capsys, main(argv), message)
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--index", "99"], "--index: 99 is outside the"),
+    (["--split", "bogus"], "bogus"),
+    (["--index", "-1"], "--index: must be ≥ 0"),
+])
+def test_dataset_sample_bad_arguments(tmp_path, capsys, extra, message):
+    root = tmp_path / "data"
+    write_kaggle_fixture(root)
+    code = main(["dataset", "sample", str(root), "--out", str(tmp_path / "s.png"), *extra])
+    one_line_error(capsys, code, message)
+    assert not (tmp_path / "s.png").exists()
+
+
+def test_a_plain_install_has_what_the_main_job_needs():  # 2
+    import tomllib
+
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    core = " ".join(pyproject["project"]["dependencies"])
+    for package in ("torch", "albumentations", "opencv-python-headless", "numpy"):
+        assert package in core, package
