@@ -21,6 +21,7 @@ from ..errors import KalicalibError, check_config
 from ..homography import (apply_homography, estimate_homography, homography_to_camera,
                           normalized_homography)
 from .keypoints import DECODERS, Keypoints
+from .refine import RefineConfig
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,9 @@ class RegistrationConfig:
             held-out set every such fit scored worse than the mean camera. The default box
             holds broadcast main cameras with margin (the 344 public calibrations lie in
             x 1376–1502, y 2417–4257, z −1593…−598 cm): beyond the near sideline, 3–40 m up.
+        refine_lines: refine the fit against the painted lines of the image
+            (:mod:`.refine`, settings in ``refine``); needs the image, so it runs in
+            :class:`~kalicalib.registration.Registrar`, not from heatmaps alone.
     """
 
     decoder: str = "argmax"
@@ -59,6 +63,8 @@ class RegistrationConfig:
     max_distance_cm: float = 1800.0
     refine_threshold_px: float = 0.0
     camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
+    refine_lines: bool = False
+    refine: RefineConfig = RefineConfig()
 
     def __post_init__(self):
         checks = [
@@ -181,23 +187,34 @@ def _fit(points_px, used, grid, image_size, config) -> Fit:
         return Fit(f"homography: only {int(inliers.sum())} RANSAC inliers", H, inliers)
     H, inliers = _refine(H, inliers, grid, points_px, config, image_size[0])
     rmse = float(np.sqrt(np.mean(_residuals_px(H, grid, points_px, inliers) ** 2)))
+    reason, camera, distance, camera_ms = check_homography(H, image_size, config,
+                                                           points_px[inliers])
+    return Fit(reason, H, inliers, rmse, distance, camera, camera_ms)
+
+
+def check_homography(H: np.ndarray, image_size, config: RegistrationConfig,
+                     visible_px: np.ndarray) -> tuple[str, Camera | None, float, float]:
+    """The plausibility checks of a court→image homography and the camera it implies.
+
+    Returns ``(reason, camera, floor distance cm, camera ms)``; ``reason`` is empty and
+    ``camera`` set when every check passes. ``visible_px`` (N, 2) are pixels known to show
+    the floor (the inliers).
+    """
     distance = plausibility_distance_cm(normalized_homography(np.linalg.inv(H)), image_size)
     if not config.min_distance_cm <= distance <= config.max_distance_cm:
-        return Fit(f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} "
-                    f"cm apart on the floor, outside [{config.min_distance_cm:.0f}, "
-                    f"{config.max_distance_cm:.0f}] cm", H, inliers, rmse, distance)
+        return (f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} cm "
+                f"apart on the floor, outside [{config.min_distance_cm:.0f}, "
+                f"{config.max_distance_cm:.0f}] cm", None, distance, 0.0)
     t0 = time.perf_counter()
     try:
-        camera = homography_to_camera(H, image_size, visible_px=points_px[inliers])
+        camera = homography_to_camera(H, image_size, visible_px=visible_px)
     except KalicalibError as exc:
-        return Fit(f"camera: {exc}", H, inliers, rmse, distance)
+        return f"camera: {exc}", None, distance, 0.0
     camera_ms = 1e3 * (time.perf_counter() - t0)
     if config.camera_box_cm is not None:
         box = np.asarray(config.camera_box_cm, float)
         if not np.all((box[:, 0] <= camera.C) & (camera.C <= box[:, 1])):
             x, y, z = camera.C
-            return Fit(f"implausible camera: centre ({x:.0f}, {y:.0f}, {z:.0f}) cm outside "
-                        f"camera_box_cm", H, inliers, rmse, distance, None, camera_ms)
-    return Fit("", H, inliers, rmse, distance, camera, camera_ms)
-
-
+            return (f"implausible camera: centre ({x:.0f}, {y:.0f}, {z:.0f}) cm outside "
+                    f"camera_box_cm", None, distance, camera_ms)
+    return "", camera, distance, camera_ms

@@ -4,11 +4,13 @@
 keypoints (:mod:`.keypoints`), maps them to pixels of the original image, fits the
 homography and camera (:mod:`.fit`) and, when no fit is plausible, returns the fallback
 camera (:mod:`.fallback`) with status ``"fallback"`` and the reason, so that
-``Registration.camera`` is never None.
+``Registration.camera`` is never None. :func:`refine_registration` then aligns an ok fit
+with the painted lines of the image (:mod:`.refine`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -20,8 +22,9 @@ from ..errors import InputError, as_array
 from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
 from ..homography import normalized_homography
 from .fallback import camera_at_size, mean_camera
-from .fit import Fit, RegistrationConfig, fit_keypoints
+from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
+from .refine import refine_homography
 from .result import Registration
 
 
@@ -77,3 +80,30 @@ def _fallback(fit: Fit, common: dict, fallback_camera: Camera | None) -> Registr
         status="fallback", reason=fit.reason, camera=camera, homography_court_to_image=H,
         homography_image_to_court=normalized_homography(np.linalg.inv(H)), inliers=inliers,
         confidence=0.0, **common)
+
+
+def refine_registration(image_bgr: np.ndarray, reg: Registration, grid: KeypointGrid,
+                        config: RegistrationConfig) -> Registration:
+    """``reg`` with its homography refined against the painted lines of ``image_bgr``.
+
+    Only an ok registration is refined; the refined fit must pass the same plausibility
+    checks, else the input fit is kept. ``reg.refinement`` records what happened.
+    """
+    if not reg.ok:
+        return reg
+    t0 = time.perf_counter()
+    inliers = np.flatnonzero(reg.inliers[: grid.n_grid])
+    result = refine_homography(image_bgr, reg.homography_court_to_image, grid.court,
+                               grid.grid_points_cm[inliers], reg.keypoints_px[inliers],
+                               config.refine)
+    changes = {}
+    if result.accepted:
+        reason, camera, distance, _ = check_homography(result.H, reg.image_size, config,
+                                                       reg.keypoints_px[inliers])
+        if reason:
+            result.accepted, result.reason = False, f"refinement: refined fit rejected ({reason})"
+        else:
+            changes = dict(camera=camera, homography_court_to_image=result.H, distance_cm=distance,
+                           homography_image_to_court=normalized_homography(np.linalg.inv(result.H)))
+    timings = {**reg.timings_ms, "refine": 1e3 * (time.perf_counter() - t0)}
+    return dataclasses.replace(reg, refinement=result.as_dict(), timings_ms=timings, **changes)

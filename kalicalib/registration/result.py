@@ -32,6 +32,8 @@ class Registration:
             min(1, inliers / 8) × (1 − RMS residual / RANSAC threshold); a heuristic.
         distance_cm: the plausibility distance (NaN if no homography).
         timings_ms: time spent per stage.
+        refinement: what the line refinement did (:meth:`Refinement.as_dict`), or None when
+            it did not run.
     """
 
     status: str
@@ -48,6 +50,7 @@ class Registration:
     confidence: float
     distance_cm: float = float("nan")
     timings_ms: dict = field(default_factory=dict)
+    refinement: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -100,6 +103,7 @@ class Registration:
             "n_used": int(self.used.sum()), "n_inliers": int(self.inliers.sum()),
             "distance_cm": _num(self.distance_cm),
             "keypoints": keypoints,
+            "refinement": self.refinement,
             "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
         }
 

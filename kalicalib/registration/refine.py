@@ -1,0 +1,293 @@
+"""Line refinement: align the fitted homography with the painted court lines of the image.
+
+The network's keypoints sit on a heatmap of 1/4 of its input (8 px per cell at 960 wide for
+the bundled 480×272 model), so a keypoint fit is a few pixels off. The painted lines are
+visible at full resolution: from the fitted homography, every court marking is sampled every
+``step_cm`` on the floor and searched for along its image normal for a thin ridge — brighter
+or darker than *both* sides at the line's own projected width, in any colour channel, so a
+step edge such as the bottom of an advertising board does not answer. The homography is then
+refined by robust least squares (``scipy.optimize.least_squares``, trf, soft-L1) on the
+point-to-line distances of the found ridges, with the keypoints as a weak prior, coarse to
+fine. The result is kept only when the alignment score — the share of visible line samples
+that lie on a ridge — improves.
+
+Pixel lengths are given at a 960 px wide image and scale with the image width. Lines are
+taken as centred on the court model's polylines (within half a line width, 2.5 cm, of where
+the rule books put them).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..challenge import CHALLENGE_SIZE
+from ..court import FIBA, CourtSpec, court_markings_cm
+from ..errors import check_config
+from ..homography import apply_homography, normalized_homography
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Settings of the line refinement (pixel lengths at 960 px wide).
+
+    Attributes:
+        step_cm: spacing of the line samples on the floor.
+        radii_px: search half-lengths along the normals, one round each, coarse to fine.
+        score_radius_px: a sample counts as aligned when a ridge lies this close.
+        min_contrast: grey levels a ridge must stand above both of its sides.
+        min_samples: fewest samples that must find a ridge, else refinement abstains.
+        soft_px: scale of the soft-L1 loss (residuals beyond it count less and less).
+        keypoint_weight: weight of a keypoint residual relative to a line residual.
+        min_gain: the alignment score must rise by more than this for the result to be kept.
+    """
+
+    step_cm: float = 20.0
+    radii_px: tuple[float, ...] = (12.0, 6.0, 3.0)
+    score_radius_px: float = 1.5
+    min_contrast: float = 8.0
+    min_samples: int = 24
+    soft_px: float = 1.0
+    keypoint_weight: float = 0.05
+    min_gain: float = 0.0
+
+    def __post_init__(self):
+        check_config([
+            (self.step_cm > 0, f"step_cm must be positive, got {self.step_cm}"),
+            (len(self.radii_px) >= 1 and min(self.radii_px) > 0,
+             f"radii_px must be positive lengths, got {self.radii_px}"),
+            (self.min_samples >= 8, f"min_samples must be ≥ 8, got {self.min_samples}"),
+            (self.min_contrast > 0, f"min_contrast must be positive, got {self.min_contrast}"),
+        ], "refine config")
+
+
+@dataclass
+class Refinement:
+    """What the line refinement did.
+
+    ``H`` is the refined court→image homography when ``accepted``, else the input one;
+    ``score_before``/``score_after`` are the alignment scores (share of visible line samples
+    on a ridge); ``reason`` says why a result was not kept or why refinement abstained.
+    """
+
+    H: np.ndarray
+    accepted: bool
+    reason: str
+    score_before: float
+    score_after: float
+    n_samples: int = 0
+    n_found: int = 0
+    rms_px: float = float("nan")
+    rounds: list[dict] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"accepted": self.accepted, "reason": self.reason,
+                "score_before": float(self.score_before), "score_after": float(self.score_after),
+                "n_samples": int(self.n_samples), "n_found": int(self.n_found),
+                "rms_px": float(self.rms_px) if np.isfinite(self.rms_px) else None}
+
+
+@lru_cache(maxsize=8)
+def line_samples_cm(court: CourtSpec = FIBA, step_cm: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
+    """((M, 2) floor points, (M, 2) unit tangents) every ``step_cm`` along every marking."""
+    points, tangents = [], []
+    for poly in court_markings_cm(court).values():
+        a, b = poly[:-1, :2], poly[1:, :2]
+        lengths = np.linalg.norm(b - a, axis=1)
+        for p, q, length in zip(a, b, lengths):
+            if length < 1e-6:
+                continue
+            n = max(1, int(round(length / step_cm)))
+            t = (np.arange(n) + 0.5) / n
+            points.append(p + t[:, None] * (q - p))
+            tangents.append(np.repeat(((q - p) / length)[None], n, axis=0))
+    return np.concatenate(points), np.concatenate(tangents)
+
+
+def _jacobians(H: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Image points (M, 2), depth sign w (M,), and (M, 2, 2) d(u, v)/d(x, y) at court X."""
+    h = np.column_stack([X, np.ones(len(X))]) @ H.T
+    w = h[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = h[:, :2] / w[:, None]
+        J = (H[None, :2, :2] - uv[:, :, None] * H[None, 2:3, :2]) / w[:, None, None]
+    return uv, w, J
+
+
+class LineSearch:
+    """Ridge search along the normals of projected line samples in one image."""
+
+    def __init__(self, image_bgr: np.ndarray, court: CourtSpec = FIBA,
+                 config: RefineConfig = RefineConfig()):
+        self.channels = [c.astype(np.float32) for c in cv2.split(image_bgr)]
+        self.size = (image_bgr.shape[1], image_bgr.shape[0])
+        self.scale = self.size[0] / CHALLENGE_SIZE[0]
+        self.court, self.config = court, config
+        self.X, self.T = line_samples_cm(court, config.step_cm)
+
+    def visible(self, H: np.ndarray, margin_px: float):
+        """The samples in front of the camera and inside the image: (indices, points px,
+        unit normals px, line half-width px)."""
+        uv, w, J = _jacobians(H, self.X)
+        sign = np.sign(np.median(w[np.isfinite(w)])) if np.isfinite(w).any() else 1.0
+        tangent = np.einsum("mij,mj->mi", J, self.T)
+        normal_court = np.column_stack([-self.T[:, 1], self.T[:, 0]])
+        across = np.linalg.norm(np.einsum("mij,mj->mi", J, normal_court), axis=1)
+        length = np.linalg.norm(tangent, axis=1)
+        wd, ht = self.size
+        with np.errstate(invalid="ignore"):
+            ok = (w * sign > 0) & np.isfinite(uv).all(1) & (length > 1e-9)
+            ok &= (uv[:, 0] > margin_px) & (uv[:, 0] < wd - 1 - margin_px)
+            ok &= (uv[:, 1] > margin_px) & (uv[:, 1] < ht - 1 - margin_px)
+            half_width = 0.5 * self.court.line_width_cm * across
+            ok &= (half_width > 0.25) & (half_width < 12 * self.scale)
+        idx = np.flatnonzero(ok)
+        normals = np.column_stack([-tangent[idx, 1], tangent[idx, 0]]) / length[idx, None]
+        return idx, uv[idx], normals, half_width[idx]
+
+    def ridges(self, points: np.ndarray, normals: np.ndarray, half_width: np.ndarray,
+               radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+        """Best ridge offset along each normal within ±``radius_px`` → (offsets px, contrast).
+
+        The response at offset s is, in the best channel and polarity, how far the value at s
+        stands above (or below) the values one line width to either side — both sides, so a
+        step edge scores zero.
+        """
+        step = 0.5
+        offsets = np.arange(-radius_px, radius_px + step / 2, step, dtype=np.float32)
+        side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float32)[:, None]
+        base = points.astype(np.float32)[:, None, :] + offsets[None, :, None] * normals.astype(
+            np.float32)[:, None, :]
+        n = normals.astype(np.float32)[:, None, :]
+        maps = [base, base - side[..., None] * n, base + side[..., None] * n]
+        best = np.full(base.shape[:2], -np.inf, np.float32)
+        for channel in self.channels:
+            centre, left, right = (cv2.remap(channel, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
+                                             borderMode=cv2.BORDER_REPLICATE) for m in maps)
+            bright = np.minimum(centre - left, centre - right)
+            dark = np.minimum(left - centre, right - centre)
+            np.maximum(best, np.maximum(bright, dark), out=best)
+        k = best.argmax(axis=1)
+        rows = np.arange(len(k))
+        contrast = best[rows, k]
+        # sub-pixel peak: a parabola through the best offset and its neighbours
+        inner = (k > 0) & (k < len(offsets) - 1)
+        shift = np.zeros(len(k), np.float32)
+        a, b, c = (best[rows[inner], k[inner] + d] for d in (-1, 0, 1))
+        denom = a - 2 * b + c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shift[inner] = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
+        return offsets[k] + step * np.clip(shift, -0.5, 0.5), contrast
+
+    def score(self, H: np.ndarray) -> tuple[float, int]:
+        """Alignment of ``H``: the share of visible samples with a ridge within
+        ``score_radius_px``, and how many samples were visible."""
+        radius = self.config.score_radius_px * self.scale
+        idx, points, normals, half = self.visible(H, radius + 20 * self.scale)
+        if len(idx) == 0:
+            return 0.0, 0
+        _, contrast = self.ridges(points, normals, half, radius)
+        return float(np.mean(contrast >= self.config.min_contrast)), len(idx)
+
+
+def _from_four(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The homography mapping 4 points ``src`` onto ``dst`` (H&Z §4.1, h33 = 1)."""
+    A = np.zeros((8, 8))
+    b = dst.reshape(-1)
+    for i, ((x, y), (u, v)) in enumerate(zip(src, dst)):
+        A[2 * i] = [x, y, 1, 0, 0, 0, -u * x, -u * y]
+        A[2 * i + 1] = [0, 0, 0, x, y, 1, -v * x, -v * y]
+    return np.append(np.linalg.solve(A, b), 1.0).reshape(3, 3)
+
+
+def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
+                      keypoints_cm=None, keypoints_px=None,
+                      config: RefineConfig = RefineConfig()) -> Refinement:
+    """Refine a court→image homography against the painted lines of ``image_bgr``.
+
+    Args:
+        image_bgr: (H, W, 3) uint8, the image the homography maps into.
+        H: (3, 3) court cm → image px.
+        keypoints_cm, keypoints_px: (K, 2) floor points and their detected pixels (e.g. the
+            RANSAC inliers), a weak prior that keeps directions without lines in place.
+    Returns:
+        a :class:`Refinement`; its ``H`` is the input when the result was not kept.
+    """
+    H0 = normalized_homography(np.asarray(H, float))
+    search = LineSearch(image_bgr, court, config)
+    before, n_visible = search.score(H0)
+    result = Refinement(H0, False, "", before, before, n_visible)
+    if n_visible < config.min_samples:
+        result.reason = f"refinement: only {n_visible} line samples in view"
+        return result
+    H1, ok = H0, True
+    kp_cm = None if keypoints_cm is None else np.asarray(keypoints_cm, float).reshape(-1, 2)
+    kp_px = None if keypoints_px is None else np.asarray(keypoints_px, float).reshape(-1, 2)
+    for radius in config.radii_px:
+        H1, info = _round(search, H1, radius * search.scale, kp_cm, kp_px)
+        result.rounds.append(info)
+        if H1 is None:
+            result.reason = info["reason"]
+            return result
+    result.n_found, result.rms_px = result.rounds[-1]["found"], result.rounds[-1]["rms_px"]
+    after, _ = search.score(H1)
+    result.score_after = after
+    if not ok or after <= before + config.min_gain:
+        result.reason = (f"refinement: alignment {after:.3f} is not above the input's "
+                         f"{before:.3f}; the input fit is kept")
+        return result
+    result.H, result.accepted = normalized_homography(H1), True
+    return result
+
+
+def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
+    """One search-and-fit round → (refined H or None, what happened)."""
+    cfg = search.config
+    idx, points, normals, half = search.visible(H, radius + 20 * search.scale)
+    offsets, contrast = search.ridges(points, normals, half, radius)
+    found = contrast >= cfg.min_contrast
+    info = {"radius_px": float(radius), "visible": int(len(idx)), "found": int(found.sum()),
+            "rms_px": float("nan"), "reason": ""}
+    if found.sum() < cfg.min_samples:
+        info["reason"] = (f"refinement: only {int(found.sum())} of {len(idx)} line samples "
+                          f"found a painted line (at least {cfg.min_samples} needed)")
+        return None, info
+    X = search.X[idx[found]]
+    target = points[found] + offsets[found, None] * normals[found]
+    n = normals[found]
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    if np.any(hi - lo < 50.0):  # lines along one direction only: keep the 4 points apart
+        centre = (lo + hi) / 2
+        lo, hi = np.minimum(lo, centre - 300), np.maximum(hi, centre + 300)
+    src = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    dst0 = apply_homography(H, src)
+    if not np.isfinite(dst0).all():
+        info["reason"] = "refinement: the fitted homography sends the lines to infinity"
+        return None, info
+    scale = search.scale
+    use_kp = kp_cm is not None and kp_px is not None and len(kp_cm) > 0
+    kp_weight = np.sqrt(cfg.keypoint_weight * len(X) / max(len(kp_cm), 1)) if use_kp else 0.0
+
+    def residuals(delta):
+        Hd = _from_four(src, dst0 + delta.reshape(4, 2) * scale)
+        proj = apply_homography(Hd, X)
+        r = np.einsum("mi,mi->m", proj - target, n) / scale
+        if use_kp:
+            r = np.concatenate([r, kp_weight * (apply_homography(Hd, kp_cm) - kp_px).ravel()
+                                / scale / np.sqrt(len(X))])
+        return np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3)
+
+    try:
+        fit = least_squares(residuals, np.zeros(8), loss="soft_l1", f_scale=cfg.soft_px,
+                            method="trf", x_scale=1.0, max_nfev=60)
+        H_new = _from_four(src, dst0 + fit.x.reshape(4, 2) * scale)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        info["reason"] = f"refinement: the fit failed ({exc})"
+        return None, info
+    line_r = residuals(fit.x)[: len(X)]
+    info["rms_px"] = float(np.sqrt(np.mean(np.minimum(line_r, 3 * cfg.soft_px) ** 2)))
+    return H_new, info
