@@ -121,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write-instants", action="store_true",
                    help="also write the Kaggle basketball-instants layout under OUT/instants/")
     p.add_argument("--no-distortion", action="store_true", help="no radial lens distortion")
+    p.add_argument("--appearance", choices=("train", "holdout", "harsh"), default="train",
+                   help="appearance families: what training draws (default), the held-out "
+                        "families training never draws, or those beyond the training ranges")
     p.add_argument("--repeat", type=_count, default=1, metavar="K",
                    help="with --poses: render each pose K times (default 1)")
     p.add_argument("--flip", action="store_true", help="with --poses: mirror half the views")

@@ -34,14 +34,15 @@ def _zoom_range(text: str | None) -> tuple[float, float] | None:
 
 def renderer_for(poses_path=None, random_frames: int | None = None, seed: int = 0,
                  size: tuple[int, int] = CHALLENGE_SIZE, distortion: bool = True, repeat: int = 1,
-                 flip: bool = False, rezoom: str | None = None
+                 flip: bool = False, rezoom: str | None = None, families: str = "train"
                  ) -> tuple[SyntheticRenderer, int]:
     """The renderer and frame count of ``kalicalib render``'s options.
 
     ``poses_path``: a challenge ground-truth JSON, rendered ``repeat`` times over (with
     ``flip`` / ``rezoom`` each copy differs); otherwise ``random_frames`` sampled poses.
+    ``families``: the appearance families (``train``, ``holdout``, ``harsh``).
     """
-    appearance = AppearanceConfig(lens_distortion=distortion)
+    appearance = AppearanceConfig(lens_distortion=distortion, families=families)
     if poses_path is None:
         if random_frames is None or random_frames < 1:
             raise InputError(f"--random: need at least 1 frame, got {random_frames}")
@@ -107,7 +108,7 @@ def run(args) -> int:
     renderer, n = renderer_for(poses_path=args.poses, random_frames=args.random,
                                seed=args.seed, size=parse_size(args.size),
                                distortion=not args.no_distortion, repeat=args.repeat,
-                               flip=args.flip, rezoom=args.rezoom)
+                               flip=args.flip, rezoom=args.rezoom, families=args.appearance)
     summary = render_dataset(args.out, renderer, n, instants=args.write_instants,
                              progress=not args.quiet)
     print(f"{summary['frames']} frames written to {args.out}/ "

@@ -12,6 +12,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
+
+FAMILIES = ("train", "holdout", "harsh")
+HOLDOUT_FAMILIES = {
+    "floor": "pale maple, dark walnut and grey-washed wood; teal, orange, purple, sky-blue paint",
+    "lines": "cream, sky-blue, green, orange and pink lines, 3.5–4.5 cm wide",
+    "apron": "a contrasting apron painted right up to the boundary line",
+    "stands": "dark stands: near-black seats, sparse dimly lit spectators",
+    "boards": "LED boards: bright gradients and bars, no lettering",
+    "lighting": "a strong side-to-side gradient (one touchline in shadow)",
+    "kits": "fluorescent kits",
+}
+
 
 @dataclass(frozen=True)
 class AppearanceConfig:
@@ -23,6 +36,11 @@ class AppearanceConfig:
     (backboards, rims, supports), ``players`` (0–``max_players`` standing figures).
     Photometry: ``lighting`` (gradients, highlights), ``vignetting``, ``motion_blur``,
     ``noise``, ``jpeg``, ``score_bar``, ``lens_distortion`` (k1 in ``k1_range``).
+
+    ``families`` picks the look of each group: ``"train"`` (what training draws),
+    ``"holdout"`` (named families training never draws: :data:`HOLDOUT_FAMILIES`) or
+    ``"harsh"`` (the held-out families beyond the training ranges: heavy blur, noise and
+    compression, low light and colour casts, wide aprons, thin lines, broadcast graphics).
     """
 
     painted_areas: bool = True
@@ -43,6 +61,20 @@ class AppearanceConfig:
     lens_distortion: bool = True
     lens_distortion_probability: float = 0.5
     k1_range: tuple[float, float] = (-0.12, -0.05)
+    families: str = "train"
+
+    def __post_init__(self):
+        if self.families not in FAMILIES:
+            raise InputError(f"appearance families: one of {list(FAMILIES)}, got {self.families!r}")
+
+    @property
+    def holdout(self) -> bool:
+        """Draw the held-out families (also under ``harsh``), never seen in training."""
+        return self.families in ("holdout", "harsh")
+
+    @property
+    def harsh(self) -> bool:
+        return self.families == "harsh"
 
     @classmethod
     def plain(cls) -> "AppearanceConfig":
@@ -77,3 +109,16 @@ WOODS_BGR = [(120, 170, 215), (95, 150, 205), (80, 130, 190), (110, 160, 200), (
              (140, 185, 225)]
 PAINTED_FLOORS_BGR = [(150, 90, 40), (70, 120, 60), (110, 110, 110), (60, 60, 150),
                       (140, 120, 60), (40, 40, 40), (90, 140, 170)]
+
+
+HOLDOUT_WOODS_BGR = [(175, 215, 240), (45, 70, 105), (150, 160, 165)]
+HOLDOUT_PAINTED_BGR = [(140, 130, 20), (30, 110, 230), (120, 40, 100), (210, 170, 110)]
+HOLDOUT_LINES_BGR = [(200, 235, 250), (240, 200, 120), (90, 180, 90), (40, 120, 240),
+                     (180, 110, 250)]
+
+
+def palettes(appearance: AppearanceConfig) -> tuple[list, list]:
+    """(wood tones, paint colours) of the floor family ``appearance`` asks for."""
+    if appearance.holdout:
+        return HOLDOUT_WOODS_BGR, HOLDOUT_PAINTED_BGR
+    return WOODS_BGR, PAINTED_FLOORS_BGR

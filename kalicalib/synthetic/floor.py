@@ -15,13 +15,14 @@ import cv2
 import numpy as np
 
 from ..court import FIBA, CourtSpec, court_markings_cm
-from .appearance import (PAINTED_FLOORS_BGR, WOODS_BGR, AppearanceConfig, jitter, luminance,
+from .appearance import (HOLDOUT_LINES_BGR, AppearanceConfig, jitter, luminance, palettes,
                          random_colour)
 
 CM_PER_PX = 2.0
 MARGIN_X_CM = 700.0
 MARGIN_Y_CM = 600.0
 _SHIFT = 3  # sub-pixel bits of cv2 drawing
+LINE_WIDTHS_CM = {"train": (4.5, 8.0), "holdout": (3.5, 4.5), "harsh": (2.0, 3.5)}
 WORDS = ["KALI", "ARENA", "BASKET", "SPORT", "CLUB", "LIGUE", "PRO A", "ENERGY", "BANK",
          "AUTO", "MOBILE", "AIR", "HOTEL", "CITY", "TV", "CUP", "STAR", "NOVA"]
 
@@ -126,10 +127,10 @@ def _painted(rng, h, w, base_bgr) -> np.ndarray:
     return cv2.resize(_tint(gain, base_bgr), (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def _contrasting_line_colour(rng, surfaces: list[tuple]) -> tuple:
+def _contrasting_line_colour(rng, surfaces: list[tuple], holdout: bool = False) -> tuple:
     """A line colour whose luma differs by ≥ 45 from every surface it crosses."""
-    candidates = [(245, 245, 245)] * 6 + [(20, 20, 20), (40, 200, 240), (200, 60, 30),
-                                          (30, 30, 170)]
+    candidates = HOLDOUT_LINES_BGR if holdout else (
+        [(245, 245, 245)] * 6 + [(20, 20, 20), (40, 200, 240), (200, 60, 30), (30, 30, 170)])
     first = [candidates[i] for i in rng.permutation(len(candidates))]
     for c in first + [(255, 255, 255), (0, 0, 0)]:
         c = jitter(c, rng, 8)
@@ -183,20 +184,22 @@ def build_floor(rng: np.random.Generator, appearance: AppearanceConfig,
     x0, y0 = -MARGIN_X_CM, -MARGIN_Y_CM
     w = int(round((L + 2 * MARGIN_X_CM) / CM_PER_PX)) + 1
     h = int(round((W + 2 * MARGIN_Y_CM) / CM_PER_PX)) + 1
+    woods, paints = palettes(appearance)
     wood = rng.uniform() < 0.75
     if wood:
-        base = jitter(WOODS_BGR[rng.integers(len(WOODS_BGR))], rng, 12)
+        base = jitter(woods[rng.integers(len(woods))], rng, 12)
         image = _wood(rng, h, w, base, planks_along_x=bool(rng.uniform() < 0.7))
     else:
-        base = jitter(PAINTED_FLOORS_BGR[rng.integers(len(PAINTED_FLOORS_BGR))], rng, 15)
+        base = jitter(paints[rng.integers(len(paints))], rng, 15)
         image = _painted(rng, h, w, base)
     canvas = _Canvas(image, x0, y0, CM_PER_PX)
     surfaces = [base]
     border = base
 
-    if appearance.out_of_bounds and rng.uniform() < 0.65:
-        band = jitter(PAINTED_FLOORS_BGR[rng.integers(len(PAINTED_FLOORS_BGR))], rng, 20)
-        inset = rng.uniform(80, 200)  # the band starts this far outside the lines
+    if appearance.out_of_bounds and rng.uniform() < (0.85 if appearance.holdout else 0.65):
+        band = jitter(paints[rng.integers(len(paints))], rng, 20)
+        # the band starts this far outside the lines (held out: right at the boundary)
+        inset = rng.uniform(0, 15) if appearance.holdout else rng.uniform(80, 200)
         outside = np.ones((h, w), np.uint8)
         cx0, cy0 = (np.array([-inset, -inset]) - [x0, y0]) / CM_PER_PX
         cx1, cy1 = (np.array([L + inset, W + inset]) - [x0, y0]) / CM_PER_PX
@@ -207,7 +210,7 @@ def build_floor(rng: np.random.Generator, appearance: AppearanceConfig,
             surfaces.append(band)
 
     if appearance.painted_areas:
-        key_colour = jitter(PAINTED_FLOORS_BGR[rng.integers(len(PAINTED_FLOORS_BGR))], rng, 20)
+        key_colour = jitter(paints[rng.integers(len(paints))], rng, 20)
         if rng.uniform() < 0.3:  # three-point area in another tone
             tone = jitter(base, rng, 30) if rng.uniform() < 0.6 else jitter(key_colour, rng, 30)
             for left in (True, False):
@@ -241,12 +244,12 @@ def build_floor(rng: np.random.Generator, appearance: AppearanceConfig,
             canvas.text(" ".join(rng.choice(WORDS, int(rng.integers(1, 3)))), (x, y),
                         rng.uniform(40, 110), random_colour(rng), angle)
 
-    line = _contrasting_line_colour(rng, surfaces)
+    line = _contrasting_line_colour(rng, surfaces, appearance.holdout)
     if appearance.distractor_lines and rng.uniform() < 0.5:
         other = random_colour(rng, value=(0.5, 1.0))
         _distractor_lines(canvas, rng, court, other)
 
-    width_cm = rng.uniform(4.5, 8.0)
+    width_cm = rng.uniform(*LINE_WIDTHS_CM[appearance.families])
     for poly in court_markings_cm(court).values():
         canvas.polyline(poly, line, width_cm)
     return FloorTexture(image, x0, y0, CM_PER_PX, line, border, width_cm)

@@ -38,6 +38,12 @@ def gain_and_offset(rng: np.random.Generator, size: tuple[int, int],
         coarse = rng.uniform(1 - 0.25, 1 + 0.15, (3, 4)).astype(np.float32)
         gain *= cv2.resize(coarse, (sw, sh), interpolation=cv2.INTER_CUBIC)
         gain *= np.float32(rng.uniform(0.75, 1.2))
+        if appearance.holdout:  # held-out family: one side of the image in shadow
+            lo, hi = sorted(rng.uniform([0.5, 1.1], [0.7, 1.3]))
+            ramp = np.linspace(lo, hi, sw, dtype=np.float32)
+            gain *= ramp[::-1] if rng.uniform() < 0.5 else ramp
+        if appearance.harsh:  # low light
+            gain *= np.float32(rng.uniform(0.35, 0.6))
         ys, xs = np.mgrid[0:sh, 0:sw].astype(np.float32)
         for _ in range(int(rng.integers(0, 5))):  # reflections of ceiling lights
             cx, cy = rng.uniform(0, sw), rng.uniform(0, sh * 0.8)
@@ -76,8 +82,10 @@ def apply_photometry(image: np.ndarray, rng: np.random.Generator,
     h, w = image.shape[:2]
     fields = gain_and_offset(rng, (w, h), appearance)
     blur = 0
-    if appearance.motion_blur and rng.uniform() < 0.3:
-        blur = max(2, int(round(rng.uniform(2, 7) * w / 960)))  # the same smear at any size
+    harsh = appearance.harsh
+    if appearance.motion_blur and rng.uniform() < (0.8 if harsh else 0.3):
+        length = rng.uniform(6, 14) if harsh else rng.uniform(2, 7)
+        blur = max(2, int(round(length * w / 960)))  # the same smear at any size
         image = cv2.blur(image, (blur, 1 + int(rng.uniform() < 0.3)))
     if fields is not None:
         gain3, add3 = fields
@@ -86,9 +94,13 @@ def apply_photometry(image: np.ndarray, rng: np.random.Generator,
             image = cv2.add(image, add3)
     if appearance.noise:
         dx, dy = (int(v) for v in rng.integers(0, _NOISE_PAD, 2))
-        pos, neg = _noise_tiles(w, h, int(rng.integers(1, 6)))
+        pos, neg = _noise_tiles(w, h, int(rng.integers(6, 13) if harsh else rng.integers(1, 6)))
         window = np.s_[dy:dy + h, dx:dx + w]
         image = cv2.subtract(cv2.add(image, pos[window]), neg[window])
+    if harsh:  # a colour cast: per-channel gains
+        cast = rng.uniform(0.7, 1.3, 3)
+        image = cv2.merge([cv2.convertScaleAbs(c, alpha=float(g))
+                           for c, g in zip(cv2.split(image), cast)])
     return image, blur
 
 
@@ -115,7 +127,25 @@ def draw_score_bar(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator
     mask[bar] = 255
 
 
-def jpeg(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Re-encode as JPEG at a random quality (35–90)."""
-    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(35, 91))])
+def jpeg(image: np.ndarray, rng: np.random.Generator, harsh: bool = False) -> np.ndarray:
+    """Re-encode as JPEG at a random quality (35–90; ``harsh``: 12–35)."""
+    quality = int(rng.integers(12, 36) if harsh else rng.integers(35, 91))
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     return cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else image
+
+
+def draw_broadcast_graphics(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator
+                            ) -> None:
+    """A lower-third banner and a channel logo (the harsh family); marks them in ``mask``."""
+    h, w = image.shape[:2]
+    y0, y1 = int(h * rng.uniform(0.72, 0.8)), int(h * rng.uniform(0.86, 0.93))
+    x0, x1 = int(w * rng.uniform(0.03, 0.12)), int(w * rng.uniform(0.6, 0.9))
+    image[y0:y1, x0:x1] = random_colour(rng, saturation=(0.3, 0.9), value=(0.2, 0.6))
+    cv2.putText(image, " ".join(rng.choice(list("ABCDEFGHLMNPRSTV"), 8)),
+                (x0 + 10, y1 - max(4, (y1 - y0) // 3)), cv2.FONT_HERSHEY_SIMPLEX,
+                (y1 - y0) / 45.0, (240, 240, 240), 2, cv2.LINE_AA)
+    mask[y0:y1, x0:x1] = 255
+    r = max(6, int(h * 0.05))
+    cx, cy = w - 2 * r - int(w * 0.02), 2 * r
+    cv2.circle(image, (cx, cy), r, random_colour(rng, value=(0.8, 1.0)), -1, cv2.LINE_AA)
+    mask[cy - r:cy + r, cx - r:cx + r] = 255

@@ -24,7 +24,7 @@ from .appearance import AppearanceConfig
 from .drawing import Target, warp_plane
 from .floor import FloorTexture
 from .lens import distort, pinhole_canvas
-from .photometry import apply_photometry, draw_score_bar, jpeg
+from .photometry import apply_photometry, draw_broadcast_graphics, draw_score_bar, jpeg
 from .poses import PoseConfig, PosePool, PoseSampler, View
 from .scene import Arena, build_arena, draw_scene_objects, draw_surroundings, sample_players
 from .seeding import stream_rng
@@ -158,10 +158,12 @@ def render_frame(camera: Camera, arena: Arena, players: list, rng: np.random.Gen
     if pinhole_map is not None:
         image, mask = distort(image, mask, pinhole_map)
     image, blur = apply_photometry(image, rng, appearance)
-    if appearance.score_bar and rng.uniform() < 0.4:
+    if appearance.score_bar and (appearance.harsh or rng.uniform() < 0.4):
         draw_score_bar(image, mask, rng, arena.team_bgr)
-    if appearance.jpeg and rng.uniform() < 0.6:
-        image = jpeg(image, rng)
+    if appearance.harsh:
+        draw_broadcast_graphics(image, mask, rng)
+    if appearance.jpeg and (appearance.harsh or rng.uniform() < 0.6):
+        image = jpeg(image, rng, appearance.harsh)
     return RenderResult(image, camera, mask > 0,
                         {"blur_px": blur, "line_bgr": arena.floor.line_bgr,
                          "line_width_cm": arena.floor.line_width_cm})

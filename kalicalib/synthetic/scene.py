@@ -63,15 +63,41 @@ def _board_texture(rng: np.random.Generator) -> np.ndarray:
     return strip
 
 
-def _crowd_texture(rng: np.random.Generator, team_bgr) -> np.ndarray:
-    """Rows of seats with spectators, 5 cm/px; seat pitch 50 cm × 85 cm along the slope."""
+def _led_board_texture(rng: np.random.Generator) -> np.ndarray:
+    """A held-out board family: bright LED panels of gradients and bars, no lettering."""
+    h, w = 36, 1600
+    strip = np.zeros((h, w, 3), np.uint8)
+    x = 0
+    while x < w:
+        n = min(int(rng.integers(160, 400)), w - x)
+        a = np.array(random_colour(rng, value=(0.8, 1.0)), np.float32)
+        b = np.array(random_colour(rng, value=(0.6, 1.0)), np.float32)
+        t = np.linspace(0, 1, n, dtype=np.float32)[None, :, None]
+        strip[:, x:x + n] = (a * (1 - t) + b * t).astype(np.uint8)
+        for _ in range(int(rng.integers(1, 4))):  # bars across the panel
+            y0 = int(rng.integers(0, h - 6))
+            strip[y0:y0 + int(rng.integers(3, 8)), x:x + n] = random_colour(rng, value=(0.9, 1))
+        x += n
+    return strip
+
+
+def _crowd_texture(rng: np.random.Generator, team_bgr, dark: bool = False) -> np.ndarray:
+    """Rows of seats with spectators, 5 cm/px; seat pitch 50 cm × 85 cm along the slope.
+
+    ``dark``: the held-out family of near-black stands with sparse, dimly lit spectators.
+    """
     rows, cols, tw, th = 24, 110, 10, 17
-    seat = jitter(random_colour(rng, saturation=(0.2, 0.9), value=(0.15, 0.6)), rng, 10)
+    seat = jitter(random_colour(rng, saturation=(0.2, 0.9),
+                                value=(0.02, 0.1) if dark else (0.15, 0.6)), rng, 10)
     palette = np.array(CLOTHES_BGR + [team_bgr[0], team_bgr[1]] * 2, np.float32)
     clothes = palette[rng.integers(len(palette), size=(rows, cols))]
     clothes += rng.normal(0, 18, clothes.shape).astype(np.float32)
     skins = np.array(SKINS_BGR, np.float32)[rng.integers(len(SKINS_BGR), size=(rows, cols))]
-    occupied = (rng.uniform(size=(rows, cols)) < rng.uniform(0.45, 0.95)).astype(np.float32)
+    if dark:
+        clothes *= 0.45
+        skins *= 0.45
+    occupied = (rng.uniform(size=(rows, cols)) < (rng.uniform(0.15, 0.45) if dark else
+                                                    rng.uniform(0.45, 0.95))).astype(np.float32)
     aisle = int(rng.integers(14, 30))
     occupied[:, ::aisle] = 0  # stairs between the blocks of seats
     yy, xx = np.mgrid[0:th, 0:tw]
@@ -98,13 +124,17 @@ def build_arena(rng: np.random.Generator, appearance: AppearanceConfig,
                 court: CourtSpec = FIBA) -> Arena:
     """A random arena: floor, boards, stands, team colours."""
     floor = build_floor(rng, appearance, court)
-    team = (random_colour(rng, value=(0.4, 1.0)), random_colour(rng, value=(0.4, 1.0)))
-    if rng.uniform() < 0.5:
+    kit = dict(saturation=(0.9, 1.0), value=(0.95, 1.0)) if appearance.holdout else dict(
+        value=(0.4, 1.0))
+    team = (random_colour(rng, **kit), random_colour(rng, **kit))
+    if rng.uniform() < 0.5 and not appearance.holdout:
         team = ((235, 235, 235), team[1])
+    boards = _led_board_texture if appearance.holdout else _board_texture
     return Arena(
         floor=floor,
-        board_texture=_board_texture(rng) if appearance.boards else None,
-        crowd_texture=_crowd_texture(rng, team) if appearance.stands else None,
+        board_texture=boards(rng) if appearance.boards else None,
+        crowd_texture=(_crowd_texture(rng, team, dark=appearance.holdout)
+                       if appearance.stands else None),
         board_far_cm=rng.uniform(150, 350),
         board_end_cm=rng.uniform(200, 450),
         board_height_cm=rng.uniform(80, 100),

@@ -140,7 +140,9 @@ class SyntheticData:
       pooled), or null for the built-in pose sampler;
     * ``pool_share``: with ``poses``, the share of train frames cut from the pose pool, the
       rest from the sampler (1.0 = pool only); ``pool_flip`` / ``pool_rezoom`` multiply the
-      pool (:class:`~kalicalib.synthetic.PosePool`).
+      pool (:class:`~kalicalib.synthetic.PosePool`);
+    * ``appearance``: the appearance families drawn (``train``; ``holdout`` and ``harsh`` are
+      for evaluation: a model trained on them has no unseen families left to be judged on).
     """
 
     train_frames: int = 480
@@ -152,6 +154,7 @@ class SyntheticData:
     pool_share: float = 1.0
     pool_flip: bool = False
     pool_rezoom: tuple[float, float] | None = None
+    appearance: str = "train"
 
     def __post_init__(self):
         check_config([
@@ -162,6 +165,8 @@ class SyntheticData:
             (self.size is None or min(self.size) >= 16, f"size: at least 16 px, got {self.size}"),
             (self.pool_rezoom is None or 0 < self.pool_rezoom[0] <= self.pool_rezoom[1],
              f"pool_rezoom: need 0 < lo ≤ hi, got {self.pool_rezoom}"),
+            (self.appearance in ("train", "holdout", "harsh"),
+             f"appearance: train, holdout or harsh, got {self.appearance!r}"),
         ], "data.synthetic")
         self.size = tuple(self.size) if self.size else None
         self.pool_rezoom = tuple(self.pool_rezoom) if self.pool_rezoom else None

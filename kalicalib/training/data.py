@@ -21,7 +21,7 @@ from ..datasets.dsr import DeepSportDataset
 from ..datasets.training import MixedFrames, TrainingDataset
 from ..errors import InputError, KalicalibError
 from ..metric import per_image_errors_cm
-from ..synthetic import PosePool
+from ..synthetic import AppearanceConfig, PosePool
 from ..synthetic.source import SyntheticFrames
 from ..views import resize_frame
 from .config import TrainConfig
@@ -138,7 +138,8 @@ def _synthetic_sources(config: TrainConfig):
         extra = dict(flip=opts.pool_flip, rezoom=opts.pool_rezoom) if multiply else {}
         return PosePool(cameras, size=size, seed=seed, **extra)
 
-    common = dict(size=size, arena_pool=int(opts.arena_pool))
+    common = dict(size=size, arena_pool=int(opts.arena_pool),
+                  appearance=AppearanceConfig(families=opts.appearance))
     n_train = int(opts.train_frames)
     train_pool = pool(opts.poses, config.seed, multiply=True)
     train = SyntheticFrames(n_train, seed=config.seed, poses=train_pool, **common)

@@ -1,0 +1,105 @@
+"""Out-of-distribution evaluation: the same 164 held-out real poses (dsr_val.json, never used
+in training) drawn three ways — with the training appearance families (in-distribution), with
+the held-out families training never draws, and harsh (beyond the training ranges) — and
+registered by the bundled model under each post-processing configuration.
+
+Usage: python benchmarks/eval_ood.py [--weights W] [--configs baseline refine ...] [--seed S]
+Writes benchmarks/results/ood_eval.json (per set × configuration: the official metric, the
+fallback count, the Spearman ρ of confidence against the error, the time per frame) and
+prints a Markdown table for docs/MODEL.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from kalicalib.challenge import read_ground_truth_P
+from kalicalib.files import read_image
+from kalicalib.metric import per_image_errors_cm, summarize
+from kalicalib.registration import Registrar, RegistrationConfig
+
+REPO = Path(__file__).resolve().parents[1]
+POSES = REPO.parent / "shared" / "data" / "poses" / "dsr_val.json"
+HELD_OUT_SEED = 990001
+SETS = {"in-distribution": "train", "appearance hold-out": "holdout", "harsh": "harsh"}
+CONFIGS = {
+    "baseline": RegistrationConfig(),
+    "refine": RegistrationConfig(refine_lines=True),
+}
+
+
+def render(out: Path, families: str, seed: int) -> Path:
+    if not (out / "ground_truth.json").is_file():
+        subprocess.run([sys.executable, "-m", "kalicalib.cli", "render", "--poses", str(POSES),
+                        "--appearance", families, "--seed", str(seed), "--out", str(out),
+                        "--quiet"], check=True)
+    return out
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    ranks = [np.argsort(np.argsort(v, kind="stable")) for v in (a, b)]
+    return float(np.corrcoef(*ranks)[0, 1])
+
+
+def evaluate(folder: Path, registrar: Registrar, desc: str) -> dict:
+    size, gt = read_ground_truth_P(folder / "ground_truth.json")
+    P, confidence, fallbacks, reasons, ms = [], [], 0, [], []
+    for i in tqdm(range(len(gt)), desc=desc, unit="img", leave=False):
+        start = time.perf_counter()
+        reg = registrar.register(read_image(folder / "images" / f"{i}.png"))
+        ms.append(1e3 * (time.perf_counter() - start))
+        P.append(reg.camera.P)
+        confidence.append(reg.confidence)
+        if not reg.ok:
+            fallbacks += 1
+            reasons.append(reg.reason.split(":")[0])
+    errors = per_image_errors_cm(np.stack(P), gt, *size)
+    return {**summarize(errors, 0).as_dict(), "fallbacks": fallbacks,
+            "fallback_reasons": {r: reasons.count(r) for r in sorted(set(reasons))},
+            "spearman_confidence_error": spearman(np.asarray(confidence), errors),
+            "ms_per_frame": float(np.mean(ms)), "per_image_cm": [float(e) for e in errors]}
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", default=None, help="default: the bundled model")
+    parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    parser.add_argument("--work", default="/tmp/kalicalib-ood-eval")
+    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
+    args = parser.parse_args()
+    if not POSES.is_file():
+        sys.exit(f"{POSES}: the held-out poses are not available")
+    work = Path(args.work)
+    folders = {name: render(work / families, families, args.seed)
+               for name, families in SETS.items()}
+    results = {"weights": args.weights or "bundled", "seed": args.seed, "poses": POSES.name,
+               "sets": {}}
+    for name, folder in folders.items():
+        results["sets"][name] = {}
+        for config in args.configs:
+            registrar = Registrar.from_checkpoint(args.weights, config=CONFIGS[config])
+            results["sets"][name][config] = evaluate(folder, registrar, f"{name}/{config}")
+    out = REPO / "benchmarks" / "results" / "ood_eval.json"
+    out.write_text(json.dumps(results, indent=1) + "\n")
+    print("| set | post-processing | mean cm | median cm | < 50 cm | < 100 cm | fallbacks "
+          "| ρ(conf, err) | ms/frame |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, rows in results["sets"].items():
+        for config, r in rows.items():
+            print(f"| {name} | {config} | {r['mse_cm']:.1f} | {r['median_cm']:.1f} | "
+                  f"{100 * r['under_50']:.1f} % | {100 * r['under_100']:.1f} % | "
+                  f"{r['fallbacks']} | {r['spearman_confidence_error']:.2f} | "
+                  f"{r['ms_per_frame']:.0f} |")
+    return results
+
+
+if __name__ == "__main__":
+    main()
