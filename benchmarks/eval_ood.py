@@ -31,8 +31,10 @@ POSES = REPO.parent / "shared" / "data" / "poses" / "dsr_val.json"
 HELD_OUT_SEED = 990001
 SETS = {"in-distribution": "train", "appearance hold-out": "holdout", "harsh": "harsh"}
 CONFIGS = {
-    "baseline": RegistrationConfig(),
-    "refine": RegistrationConfig(refine_lines=True),
+    "baseline": RegistrationConfig(voting=False, refine_lines=False),
+    "refine": RegistrationConfig(voting=False, refine_lines=True),
+    "vote": RegistrationConfig(voting=True, refine_lines=False),
+    "vote+refine": RegistrationConfig(voting=True, refine_lines=True),
 }
 
 
@@ -72,14 +74,15 @@ def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default=None, help="default: the bundled model")
     parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    parser.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "ood_eval.json"))
     parser.add_argument("--work", default="/tmp/kalicalib-ood-eval")
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
     args = parser.parse_args()
     if not POSES.is_file():
         sys.exit(f"{POSES}: the held-out poses are not available")
     work = Path(args.work)
-    folders = {name: render(work / families, families, args.seed)
-               for name, families in SETS.items()}
+    folders = {name: render(work / SETS[name], SETS[name], args.seed) for name in args.sets}
     results = {"weights": args.weights or "bundled", "seed": args.seed, "poses": POSES.name,
                "sets": {}}
     for name, folder in folders.items():
@@ -87,7 +90,7 @@ def main() -> dict:
         for config in args.configs:
             registrar = Registrar.from_checkpoint(args.weights, config=CONFIGS[config])
             results["sets"][name][config] = evaluate(folder, registrar, f"{name}/{config}")
-    out = REPO / "benchmarks" / "results" / "ood_eval.json"
+    out = Path(args.out)
     out.write_text(json.dumps(results, indent=1) + "\n")
     print("| set | post-processing | mean cm | median cm | < 50 cm | < 100 cm | fallbacks "
           "| ρ(conf, err) | ms/frame |")

@@ -52,6 +52,10 @@ class RegistrationConfig:
         refine_lines: refine the fit against the painted lines of the image
             (:mod:`.refine`, settings in ``refine``); needs the image, so it runs in
             :class:`~kalicalib.registration.Registrar`, not from heatmaps alone.
+        voting: fit several hypotheses (point sets × ``voting_thresholds_px``) and keep the
+            one the painted lines support best (:mod:`.vote`), instead of the first that
+            passes; a hypothesis failing only the floor-distance check needs an alignment
+            score of ``min_evidence``. Needs the image, like ``refine_lines``.
     """
 
     decoder: str = "argmax"
@@ -65,6 +69,9 @@ class RegistrationConfig:
     camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
     refine_lines: bool = False
     refine: RefineConfig = RefineConfig()
+    voting: bool = False
+    voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
+    min_evidence: float = 0.5
 
     def __post_init__(self):
         checks = [
@@ -108,6 +115,7 @@ class Fit:
     distance: float = float("nan")
     camera: Camera | None = None
     camera_ms: float = 0.0
+    distance_ok: bool = True  # False: passed every check but the floor-distance one
 
 
 def _candidate_sets(kp: Keypoints, grid: KeypointGrid,
@@ -136,7 +144,7 @@ def fit_keypoints(points_px: np.ndarray, kp: Keypoints, grid: KeypointGrid, imag
         image_size: (W, H) of the original image.
     """
     for used in _candidate_sets(kp, grid, config):
-        fit = _fit(points_px, used, grid, image_size, config)
+        fit = fit_set(points_px, used, grid, image_size, config)
         if not fit.reason:
             break
     return used, fit
@@ -170,8 +178,12 @@ def _refine(H, inliers, grid, points_px, config, image_width):
     return H2, refined
 
 
-def _fit(points_px, used, grid, image_size, config) -> Fit:
-    """RANSAC homography, plausibility check, camera."""
+def fit_set(points_px, used, grid, image_size, config, soft_distance: bool = False) -> Fit:
+    """RANSAC homography of the keypoints ``used``, plausibility checks, camera.
+
+    ``soft_distance``: a fit failing only the floor-distance check keeps its camera, with
+    ``distance_ok`` False, for the image evidence to judge (:mod:`.vote`).
+    """
     n = int(used.sum())
     if n < config.min_points:
         return Fit(f"{n} grid keypoints detected, at least {config.min_points} needed")
@@ -188,20 +200,22 @@ def _fit(points_px, used, grid, image_size, config) -> Fit:
     H, inliers = _refine(H, inliers, grid, points_px, config, image_size[0])
     rmse = float(np.sqrt(np.mean(_residuals_px(H, grid, points_px, inliers) ** 2)))
     reason, camera, distance, camera_ms = check_homography(H, image_size, config,
-                                                           points_px[inliers])
-    return Fit(reason, H, inliers, rmse, distance, camera, camera_ms)
+                                                           points_px[inliers], soft_distance)
+    distance_ok = config.min_distance_cm <= distance <= config.max_distance_cm
+    return Fit(reason, H, inliers, rmse, distance, camera, camera_ms, distance_ok)
 
 
 def check_homography(H: np.ndarray, image_size, config: RegistrationConfig,
-                     visible_px: np.ndarray) -> tuple[str, Camera | None, float, float]:
+                     visible_px: np.ndarray, soft_distance: bool = False
+                     ) -> tuple[str, Camera | None, float, float]:
     """The plausibility checks of a court→image homography and the camera it implies.
 
     Returns ``(reason, camera, floor distance cm, camera ms)``; ``reason`` is empty and
-    ``camera`` set when every check passes. ``visible_px`` (N, 2) are pixels known to show
-    the floor (the inliers).
+    ``camera`` set when every check passes (with ``soft_distance``, every check but the
+    floor-distance one). ``visible_px`` (N, 2) are pixels known to show the floor.
     """
     distance = plausibility_distance_cm(normalized_homography(np.linalg.inv(H)), image_size)
-    if not config.min_distance_cm <= distance <= config.max_distance_cm:
+    if not soft_distance and not config.min_distance_cm <= distance <= config.max_distance_cm:
         return (f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} cm "
                 f"apart on the floor, outside [{config.min_distance_cm:.0f}, "
                 f"{config.max_distance_cm:.0f}] cm", None, distance, 0.0)

@@ -24,14 +24,16 @@ from ..homography import normalized_homography
 from .fallback import camera_at_size, mean_camera
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
-from .refine import refine_homography
+from .refine import Refinement, refine_homography
 from .result import Registration
+from .vote import vote
 
 
 def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLENGE_SIZE,
                       config: RegistrationConfig = RegistrationConfig(),
                       fallback_camera: Camera | None = None,
-                      stride: int = HEATMAP_STRIDE) -> Registration:
+                      stride: int = HEATMAP_STRIDE, image_bgr: np.ndarray | None = None
+                      ) -> Registration:
     """Register one image from its softmax heatmaps.
 
     Args:
@@ -40,11 +42,15 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
         grid: the keypoint grid the channels follow.
         image_size: (W, H) of the original image; keypoints are rescaled to it.
         fallback_camera: returned when registration fails; default the mean camera.
+        image_bgr: the original image; with it ``config.voting`` chooses among hypotheses by
+            the painted lines (:mod:`.vote`) and ``config.refine_lines`` refines the fit.
     """
     t0 = time.perf_counter()
     p = as_array(probs, (None, None, None), "heatmaps", dtype=np.float32)
     if p.shape[0] != grid.n_channels:
         raise InputError(f"heatmaps: {p.shape[0]} channels, the grid needs {grid.n_channels}")
+    if image_bgr is not None:
+        image_size = (image_bgr.shape[1], image_bgr.shape[0])
     w, h = (int(round(s)) for s in as_array(image_size, (2,), "image_size"))
     if w <= 0 or h <= 0:
         raise InputError(f"image_size: must be positive, got {w}x{h}")
@@ -52,7 +58,17 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     kp = decode_keypoints(p, grid.n_keypoints, config.decoder, config.min_score)
     points_px = resize_points(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))
     t1 = time.perf_counter()
-    used, fit = fit_keypoints(points_px, kp, grid, (w, h), config)
+    agreement, evidence, refinement = None, None, None
+    if config.voting and image_bgr is not None:
+        ballot = vote(image_bgr, points_px, kp, grid, config)
+        if ballot.chosen is None:
+            used, fit = np.zeros(len(kp.scores), bool), Fit(ballot.reason())
+        else:
+            used, fit = ballot.chosen.used, ballot.chosen.fit
+            agreement, evidence = ballot.agreement, ballot.chosen.evidence
+            refinement = ballot.chosen.refinement
+    else:
+        used, fit = fit_keypoints(points_px, kp, grid, (w, h), config)
     t2 = time.perf_counter()
     timings = {"keypoints": 1e3 * (t1 - t0), "homography": 1e3 * (t2 - t1) - fit.camera_ms,
                "camera": fit.camera_ms}
@@ -62,12 +78,22 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
         return _fallback(fit, common, fallback_camera)
     threshold = config.ransac_threshold_px * w / CHALLENGE_SIZE[0]
     n_in, n_used = int(fit.inliers.sum()), int(used.sum())
-    confidence = (float(kp.scores[fit.inliers].mean()) * n_in / n_used * min(1.0, n_in / 8)
-                  * max(0.0, 1.0 - fit.rmse / threshold))
-    return Registration(
+    support = n_in / n_used * min(1.0, n_in / 8)
+    if evidence is None:  # the heuristic of the keypoints alone
+        confidence = (float(kp.scores[fit.inliers].mean()) * support
+                      * max(0.0, 1.0 - fit.rmse / threshold))
+    else:  # evidence: line alignment, inlier support, agreement between hypotheses
+        confidence = evidence * support * (0.5 + 0.5 * agreement)
+    reg = Registration(
         status="ok", reason="", camera=fit.camera, homography_court_to_image=fit.H,
         homography_image_to_court=normalized_homography(np.linalg.inv(fit.H)),
         inliers=fit.inliers, confidence=float(np.clip(confidence, 0, 1)), **common)
+    if config.refine_lines and image_bgr is not None:
+        reg = refine_registration(image_bgr, reg, grid, config, refinement)
+        if evidence is not None and reg.refinement["accepted"]:
+            reg.confidence = float(np.clip(
+                reg.refinement["score_after"] * support * (0.5 + 0.5 * agreement), 0, 1))
+    return reg
 
 
 def _fallback(fit: Fit, common: dict, fallback_camera: Camera | None) -> Registration:
@@ -83,8 +109,10 @@ def _fallback(fit: Fit, common: dict, fallback_camera: Camera | None) -> Registr
 
 
 def refine_registration(image_bgr: np.ndarray, reg: Registration, grid: KeypointGrid,
-                        config: RegistrationConfig) -> Registration:
-    """``reg`` with its homography refined against the painted lines of ``image_bgr``.
+                        config: RegistrationConfig, result: Refinement | None = None
+                        ) -> Registration:
+    """``reg`` with its homography refined against the painted lines of ``image_bgr``
+    (or with ``result``, a refinement of it already made).
 
     Only an ok registration is refined; the refined fit must pass the same plausibility
     checks, else the input fit is kept. ``reg.refinement`` records what happened.
@@ -93,13 +121,15 @@ def refine_registration(image_bgr: np.ndarray, reg: Registration, grid: Keypoint
         return reg
     t0 = time.perf_counter()
     inliers = np.flatnonzero(reg.inliers[: grid.n_grid])
-    result = refine_homography(image_bgr, reg.homography_court_to_image, grid.court,
-                               grid.grid_points_cm[inliers], reg.keypoints_px[inliers],
-                               config.refine)
+    if result is None:
+        result = refine_homography(image_bgr, reg.homography_court_to_image, grid.court,
+                                   grid.grid_points_cm[inliers], reg.keypoints_px[inliers],
+                                   config.refine)
     changes = {}
     if result.accepted:
         reason, camera, distance, _ = check_homography(result.H, reg.image_size, config,
-                                                       reg.keypoints_px[inliers])
+                                                       reg.keypoints_px[inliers],
+                                                       soft_distance=config.voting)
         if reason:
             result.accepted, result.reason = False, f"refinement: refined fit rejected ({reason})"
         else:

@@ -183,10 +183,10 @@ class LineSearch:
             shift[inner] = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
         return offsets[k] + step * np.clip(shift, -0.5, 0.5), contrast
 
-    def score(self, H: np.ndarray) -> tuple[float, int]:
+    def score(self, H: np.ndarray, radius_px: float | None = None) -> tuple[float, int]:
         """Alignment of ``H``: the share of visible samples with a ridge within
-        ``score_radius_px``, and how many samples were visible."""
-        radius = self.config.score_radius_px * self.scale
+        ``radius_px`` (default ``score_radius_px``), and how many samples were visible."""
+        radius = (radius_px or self.config.score_radius_px) * self.scale
         idx, points, normals, half = self.visible(H, radius + 20 * self.scale)
         if len(idx) == 0:
             return 0.0, 0

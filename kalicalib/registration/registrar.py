@@ -23,7 +23,7 @@ from ..views import resize_image
 from .backends import load_backend
 from .fit import RegistrationConfig
 from .keypoints import softmax
-from .postprocess import refine_registration, register_heatmaps
+from .postprocess import register_heatmaps
 from .result import Registration
 
 
@@ -105,9 +105,7 @@ class Registrar:
             probs = softmax(lg, axis=0)
             t4 = time.perf_counter()
             reg = register_heatmaps(probs, self.grid, (image.shape[1], image.shape[0]),
-                                    self.config, self.fallback_camera)
-            if self.config.refine_lines:
-                reg = refine_registration(image, reg, self.grid, self.config)
+                                    self.config, self.fallback_camera, image_bgr=image)
             reg.timings_ms = {"preprocess": 1e3 * (t1 - t0) / len(images),
                               "network": 1e3 * (t2 - t1) / len(images),
                               "softmax": 1e3 * (t4 - t3), **reg.timings_ms}

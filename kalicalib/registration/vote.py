@@ -1,0 +1,157 @@
+"""Hypothesis voting: many fits of the keypoints, judged by the painted lines of the image.
+
+One RANSAC pass over every detected keypoint fails in two ways: a few confidently wrong
+keypoints (a mirrored key, a row off by one) pull the fit to an implausible camera, and the
+plausibility checks cannot tell a right unusual view from a wrong usual one. Here each of
+several point sets (all keypoints, without the border-cut ones, only the strong ones, each
+half of the court) is fitted at each of several RANSAC thresholds; every fit is checked for
+plausibility inside the loop (camera box, focal length and height through
+:func:`~kalicalib.homography.homography_to_camera`); the floor-distance scale check is one
+signal among others — a fit failing only it needs strong image evidence. The plausible fits
+are ranked by their alignment with the painted lines (:class:`~.refine.LineSearch`) within
+a few pixels — an unrefined fit is that far off — not by inlier count alone; with line
+refinement on, the best distinct few are refined and the best refined alignment wins.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..court import KeypointGrid
+from ..metric import per_image_errors_cm
+from .fit import Fit, RegistrationConfig, fit_set
+from .keypoints import Keypoints
+from .refine import LineSearch, Refinement, refine_homography
+
+STRONG_SCORE = 0.3  # keypoints at least this sure form the "strong" point set
+AGREE_CM = 50.0  # two fits agree when their official-metric distance is below this
+COARSE_RADIUS_PX = 6.0  # the alignment of unrefined fits is judged this loosely (at 960)
+REFINE_TOP = 2  # distinct hypotheses refined before choosing
+
+
+@dataclass
+class Hypothesis:
+    """One fit of one point set at one RANSAC threshold, and its image evidence."""
+
+    name: str
+    used: np.ndarray
+    fit: Fit
+    evidence: float = float("nan")  # alignment score with the painted lines
+    refinement: Refinement | None = None
+
+    @property
+    def final_evidence(self) -> float:
+        """The alignment after refinement when it was refined, else the coarse one."""
+        if self.refinement is None:
+            return self.evidence
+        return max(self.refinement.score_after if self.refinement.accepted else 0.0,
+                   self.refinement.score_before)
+
+    @property
+    def plausible(self) -> bool:
+        return not self.fit.reason
+
+
+@dataclass
+class Vote:
+    """The outcome of voting: the chosen hypothesis (None when none is plausible), every
+    hypothesis tried, and the share of plausible ones that agree with the chosen."""
+
+    chosen: Hypothesis | None
+    hypotheses: list[Hypothesis]
+    agreement: float = 0.0
+
+    def reason(self) -> str:
+        """Why no hypothesis was chosen: how many were tried and what failed them."""
+        counts = Counter(_kind(h) for h in self.hypotheses)
+        tried = ", ".join(f"{n} {kind}" for kind, n in counts.most_common())
+        return f"no plausible hypothesis among {len(self.hypotheses)} fits ({tried})"
+
+
+def _kind(h: Hypothesis) -> str:
+    if h.plausible and not h.fit.distance_ok:
+        return "with too little line evidence for their floor scale"
+    return h.fit.reason.split(":")[0] if h.fit.reason else "plausible"
+
+
+def point_sets(kp: Keypoints, grid: KeypointGrid, config: RegistrationConfig
+               ) -> list[tuple[str, np.ndarray]]:
+    """Named (K,) masks of grid keypoints to fit, distinct, each with enough points."""
+    detected = kp.detected.copy()
+    detected[grid.n_grid:] = False
+    x = np.zeros(len(detected))
+    x[: grid.n_grid] = grid.grid_points_cm[:, 0]
+    half = grid.court.length_cm / 2
+    candidates = [("all", detected), ("no-border", detected & ~kp.touches_border),
+                  ("strong", detected & (kp.scores >= STRONG_SCORE)),
+                  ("left half", detected & (x <= half + 1.0)),
+                  ("right half", detected & (x >= half - 1.0))]
+    out, seen = [], set()
+    for name, mask in candidates:
+        key = mask.tobytes()
+        if mask.sum() >= config.min_points + 1 and key not in seen:
+            seen.add(key)
+            out.append((name, mask))
+    return out or [("all", detected)]
+
+
+def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: KeypointGrid,
+         config: RegistrationConfig) -> Vote:
+    """Fit every point set at every threshold and choose by image evidence.
+
+    Args:
+        image_bgr: (H, W, 3) the original image (for the line evidence).
+        points_px: (K, 2) keypoints in its pixels (NaN if not detected).
+    """
+    size = (image_bgr.shape[1], image_bgr.shape[0])
+    search = LineSearch(image_bgr, grid.court, config.refine)
+    hypotheses = []
+    for name, mask in point_sets(kp, grid, config):
+        for threshold in config.voting_thresholds_px:
+            cfg = dataclasses.replace(config, ransac_threshold_px=threshold)
+            fit = fit_set(points_px, mask, grid, size, cfg, soft_distance=True)
+            hypotheses.append(Hypothesis(f"{name} @ {threshold:g} px", mask, fit))
+    for h in hypotheses:
+        if h.plausible:
+            h.evidence = search.score(h.fit.H, COARSE_RADIUS_PX)[0]
+    eligible = [h for h in hypotheses if h.plausible and (
+        h.fit.distance_ok or h.evidence >= config.min_evidence)]
+    if not eligible:
+        return Vote(None, hypotheses)
+    ranked = sorted(eligible, key=lambda h: (-round(h.evidence, 3), -int(h.fit.inliers.sum())))
+    chosen = ranked[0]
+    if config.refine_lines:
+        finalists = _distinct(ranked, size)[:REFINE_TOP]
+        for h in finalists:
+            inl = np.flatnonzero(h.fit.inliers[: grid.n_grid])
+            h.refinement = refine_homography(image_bgr, h.fit.H, grid.court,
+                                             grid.grid_points_cm[inl], points_px[inl],
+                                             config.refine)
+        chosen = max(finalists, key=lambda h: h.final_evidence)
+        if not chosen.fit.distance_ok and chosen.final_evidence < config.min_evidence:
+            return Vote(None, hypotheses)
+    return Vote(chosen, hypotheses, _agreement(chosen, eligible, size))
+
+
+def _distinct(ranked: list[Hypothesis], size) -> list[Hypothesis]:
+    """The hypotheses in rank order, without those agreeing with a better-ranked one."""
+    kept: list[Hypothesis] = []
+    for h in ranked:
+        if not kept or _agreement(h, kept, size, include_self=True) == 0.0:
+            kept.append(h)
+    return kept
+
+
+def _agreement(chosen: Hypothesis, others: list[Hypothesis], size,
+               include_self: bool = False) -> float:
+    """Share of ``others`` (``chosen`` left out) within ``AGREE_CM`` of ``chosen``."""
+    rest = [h for h in others if include_self or h is not chosen]
+    if not rest:
+        return 1.0
+    errors = per_image_errors_cm(np.stack([h.fit.camera.P for h in rest]),
+                                 np.repeat(chosen.fit.camera.P[None], len(rest), 0), *size)
+    return float(np.mean(errors < AGREE_CM))
