@@ -178,11 +178,13 @@ def _refine(H, inliers, grid, points_px, config, image_width):
     return H2, refined
 
 
-def fit_set(points_px, used, grid, image_size, config, soft_distance: bool = False) -> Fit:
+def fit_set(points_px, used, grid, image_size, config, soft_distance: bool = False,
+            max_iters: int = 2000) -> Fit:
     """RANSAC homography of the keypoints ``used``, plausibility checks, camera.
 
     ``soft_distance``: a fit failing only the floor-distance check keeps its camera, with
-    ``distance_ok`` False, for the image evidence to judge (:mod:`.vote`).
+    ``distance_ok`` False, for the image evidence to judge (:mod:`.vote`). ``max_iters``
+    bounds the RANSAC iterations.
     """
     n = int(used.sum())
     if n < config.min_points:
@@ -190,7 +192,8 @@ def fit_set(points_px, used, grid, image_size, config, soft_distance: bool = Fal
     idx = np.flatnonzero(used)
     threshold = config.ransac_threshold_px * image_size[0] / CHALLENGE_SIZE[0]
     try:
-        H, mask = estimate_homography(grid.grid_points_cm[idx], points_px[idx], threshold)
+        H, mask = estimate_homography(grid.grid_points_cm[idx], points_px[idx], threshold,
+                                      max_iters=max_iters)
     except KalicalibError as exc:
         return Fit(f"homography: {exc}")
     inliers = np.zeros(len(points_px), bool)

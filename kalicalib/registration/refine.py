@@ -28,7 +28,7 @@ from scipy.optimize import least_squares
 from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec, court_markings_cm
 from ..errors import check_config
-from ..homography import apply_homography, normalized_homography
+from ..homography import normalized_homography
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ class RefineConfig:
     """
 
     step_cm: float = 20.0
-    radii_px: tuple[float, ...] = (12.0, 6.0, 3.0)
+    radii_px: tuple[float, ...] = (12.0, 4.0)
     score_radius_px: float = 1.5
     min_contrast: float = 8.0
     min_samples: int = 24
@@ -194,14 +194,30 @@ class LineSearch:
         return float(np.mean(contrast >= self.config.min_contrast)), len(idx)
 
 
-def _from_four(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The homography mapping 4 points ``src`` onto ``dst`` (H&Z §4.1, h33 = 1)."""
-    A = np.zeros((8, 8))
-    b = dst.reshape(-1)
-    for i, ((x, y), (u, v)) in enumerate(zip(src, dst)):
-        A[2 * i] = [x, y, 1, 0, 0, 0, -u * x, -u * y]
-        A[2 * i + 1] = [0, 0, 0, x, y, 1, -v * x, -v * y]
-    return np.append(np.linalg.solve(A, b), 1.0).reshape(3, 3)
+def _normalizer(points: np.ndarray) -> np.ndarray:
+    """(3, 3) similarity taking ``points`` (N, 2) to zero mean and unit RMS radius (H&Z §4.4)."""
+    centre = points.mean(axis=0)
+    scale = np.sqrt(np.mean(np.sum((points - centre) ** 2, axis=1))) or 1.0
+    return np.array([[1 / scale, 0, -centre[0] / scale], [0, 1 / scale, -centre[1] / scale],
+                     [0, 0, 1.0]])
+
+
+def _project(h: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points (N, 2) through the homography of 8 parameters (h33 = 1): (u, v, w)."""
+    w = h[6] * X[:, 0] + h[7] * X[:, 1] + 1.0
+    u = (h[0] * X[:, 0] + h[1] * X[:, 1] + h[2]) / w
+    v = (h[3] * X[:, 0] + h[4] * X[:, 1] + h[5]) / w
+    return u, v, w
+
+
+def _point_jacobians(h: np.ndarray, X: np.ndarray):
+    """(N, 8) derivatives of u and of v with respect to the 8 parameters."""
+    u, v, w = _project(h, X)
+    x, y = X[:, 0] / w, X[:, 1] / w
+    zero, inv = np.zeros_like(x), 1.0 / w
+    du = np.stack([x, y, inv, zero, zero, zero, -u * x, -u * y], axis=1)
+    dv = np.stack([zero, zero, zero, x, y, inv, -v * x, -v * y], axis=1)
+    return u, v, du, dv
 
 
 def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
@@ -259,34 +275,49 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     X = search.X[idx[found]]
     target = points[found] + offsets[found, None] * normals[found]
     n = normals[found]
-    lo, hi = X.min(axis=0), X.max(axis=0)
-    if np.any(hi - lo < 50.0):  # lines along one direction only: keep the 4 points apart
-        centre = (lo + hi) / 2
-        lo, hi = np.minimum(lo, centre - 300), np.maximum(hi, centre + 300)
-    src = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
-    dst0 = apply_homography(H, src)
-    if not np.isfinite(dst0).all():
+    # fit in normalised coordinates (H&Z §4.4): court and image points near unit scale
+    Tc, Ti = _normalizer(X), _normalizer(target)
+    s_img = 1.0 / Ti[0, 0]
+    Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
+    qn = target @ Ti[:2, :2].T + Ti[:2, 2]
+    Hn = Ti @ H @ np.linalg.inv(Tc)
+    if abs(Hn[2, 2]) < 1e-12:
         info["reason"] = "refinement: the fitted homography sends the lines to infinity"
         return None, info
-    scale = search.scale
+    h0 = (Hn / Hn[2, 2]).ravel()[:8]
+    unit = s_img / search.scale  # normalised image units → px at 960 wide
     use_kp = kp_cm is not None and kp_px is not None and len(kp_cm) > 0
-    kp_weight = np.sqrt(cfg.keypoint_weight * len(X) / max(len(kp_cm), 1)) if use_kp else 0.0
+    if use_kp:
+        Kn = kp_cm @ Tc[:2, :2].T + Tc[:2, 2]
+        kn = kp_px @ Ti[:2, :2].T + Ti[:2, 2]
+        kp_weight = np.sqrt(cfg.keypoint_weight / len(kp_cm)) * unit
 
-    def residuals(delta):
-        Hd = _from_four(src, dst0 + delta.reshape(4, 2) * scale)
-        proj = apply_homography(Hd, X)
-        r = np.einsum("mi,mi->m", proj - target, n) / scale
+    def residuals(h):
+        u, v, _ = _project(h, Xn)
+        r = unit * ((u - qn[:, 0]) * n[:, 0] + (v - qn[:, 1]) * n[:, 1])
         if use_kp:
-            r = np.concatenate([r, kp_weight * (apply_homography(Hd, kp_cm) - kp_px).ravel()
-                                / scale / np.sqrt(len(X))])
-        return np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3)
+            ku, kv, _ = _project(h, Kn)
+            r = np.concatenate([r, kp_weight * (ku - kn[:, 0]), kp_weight * (kv - kn[:, 1])])
+        return r
+
+    def jacobian(h):
+        _, _, du, dv = _point_jacobians(h, Xn)
+        J = unit * (du * n[:, :1] + dv * n[:, 1:])
+        if use_kp:
+            _, _, kdu, kdv = _point_jacobians(h, Kn)
+            J = np.concatenate([J, kp_weight * kdu, kp_weight * kdv])
+        return J
 
     try:
-        fit = least_squares(residuals, np.zeros(8), loss="soft_l1", f_scale=cfg.soft_px,
-                            method="trf", x_scale=1.0, max_nfev=60)
-        H_new = _from_four(src, dst0 + fit.x.reshape(4, 2) * scale)
+        fit = least_squares(residuals, h0, jac=jacobian, loss="soft_l1", f_scale=cfg.soft_px,
+                            method="trf", max_nfev=30)
+        Hn_new = np.append(fit.x, 1.0).reshape(3, 3)
+        H_new = np.linalg.inv(Ti) @ Hn_new @ Tc
     except (np.linalg.LinAlgError, ValueError) as exc:
         info["reason"] = f"refinement: the fit failed ({exc})"
+        return None, info
+    if not np.all(np.isfinite(H_new)):
+        info["reason"] = "refinement: the fit diverged"
         return None, info
     line_r = residuals(fit.x)[: len(X)]
     info["rms_px"] = float(np.sqrt(np.mean(np.minimum(line_r, 3 * cfg.soft_px) ** 2)))

@@ -31,6 +31,8 @@ STRONG_SCORE = 0.3  # keypoints at least this sure form the "strong" point set
 AGREE_CM = 50.0  # two fits agree when their official-metric distance is below this
 COARSE_RADIUS_PX = 6.0  # the alignment of unrefined fits is judged this loosely (at 960)
 REFINE_TOP = 2  # distinct hypotheses refined before choosing
+CLEAR_LEAD = 0.15  # a coarse-evidence lead this large skips refining the runner-up
+VOTING_RANSAC_ITERS = 200  # per hypothesis: ten small fits instead of one large
 
 
 @dataclass
@@ -111,10 +113,14 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
     search = LineSearch(image_bgr, grid.court, config.refine)
     hypotheses = []
     for name, mask in point_sets(kp, grid, config):
-        for threshold in config.voting_thresholds_px:
+        # loosest threshold first; each tighter one refits the previous inliers (quick)
+        for threshold in sorted(config.voting_thresholds_px, reverse=True):
             cfg = dataclasses.replace(config, ransac_threshold_px=threshold)
-            fit = fit_set(points_px, mask, grid, size, cfg, soft_distance=True)
+            fit = fit_set(points_px, mask, grid, size, cfg, soft_distance=True,
+                          max_iters=VOTING_RANSAC_ITERS)
             hypotheses.append(Hypothesis(f"{name} @ {threshold:g} px", mask, fit))
+            if fit.inliers is not None and fit.inliers.sum() > config.min_points:
+                mask = fit.inliers
     for h in hypotheses:
         if h.plausible:
             h.evidence = search.score(h.fit.H, COARSE_RADIUS_PX)[0]
@@ -126,6 +132,8 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
     chosen = ranked[0]
     if config.refine_lines:
         finalists = _distinct(ranked, size)[:REFINE_TOP]
+        if len(finalists) > 1 and finalists[0].evidence - finalists[1].evidence >= CLEAR_LEAD:
+            finalists = finalists[:1]
         for h in finalists:
             inl = np.flatnonzero(h.fit.inliers[: grid.n_grid])
             h.refinement = refine_homography(image_bgr, h.fit.H, grid.court,
