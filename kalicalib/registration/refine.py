@@ -155,7 +155,7 @@ class LineSearch:
 
         The response at offset s is, in the best channel and polarity, how far the value at s
         stands above (or below) the values one line width to either side — both sides, so a
-        step edge scores zero.
+        step edge scores zero — less half their difference, so the two sides must look alike.
         """
         step = 0.5
         offsets = np.arange(-radius_px, radius_px + step / 2, step, dtype=np.float32)
@@ -168,8 +168,10 @@ class LineSearch:
         for channel in self.channels:
             centre, left, right = (cv2.remap(channel, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
                                              borderMode=cv2.BORDER_REPLICATE) for m in maps)
-            bright = np.minimum(centre - left, centre - right)
-            dark = np.minimum(left - centre, right - centre)
+            # symmetric: the two sides alike (a player or a board edge on one side is not)
+            asymmetry = 0.5 * np.abs(left - right)
+            bright = np.minimum(centre - left, centre - right) - asymmetry
+            dark = np.minimum(left - centre, right - centre) - asymmetry
             np.maximum(best, np.maximum(bright, dark), out=best)
         k = best.argmax(axis=1)
         rows = np.arange(len(k))
@@ -192,6 +194,9 @@ class LineSearch:
             return 0.0, 0
         _, contrast = self.ridges(points, normals, half, radius)
         return float(np.mean(contrast >= self.config.min_contrast)), len(idx)
+
+
+GATE_PX = 2.0  # a line sample this far from the first fit sits out the second (at 960)
 
 
 def _normalizer(points: np.ndarray) -> np.ndarray:
@@ -292,33 +297,43 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
         kn = kp_px @ Ti[:2, :2].T + Ti[:2, 2]
         kp_weight = np.sqrt(cfg.keypoint_weight / len(kp_cm)) * unit
 
-    def residuals(h):
+    keep = np.ones(len(X), bool)  # the line samples in consensus with the fit
+
+    def line_residuals(h):
         u, v, _ = _project(h, Xn)
-        r = unit * ((u - qn[:, 0]) * n[:, 0] + (v - qn[:, 1]) * n[:, 1])
+        return unit * ((u - qn[:, 0]) * n[:, 0] + (v - qn[:, 1]) * n[:, 1])
+
+    def residuals(h):
+        r = line_residuals(h)[keep]
         if use_kp:
             ku, kv, _ = _project(h, Kn)
             r = np.concatenate([r, kp_weight * (ku - kn[:, 0]), kp_weight * (kv - kn[:, 1])])
         return r
 
     def jacobian(h):
-        _, _, du, dv = _point_jacobians(h, Xn)
-        J = unit * (du * n[:, :1] + dv * n[:, 1:])
+        _, _, du, dv = _point_jacobians(h, Xn[keep])
+        J = unit * (du * n[keep, :1] + dv * n[keep, 1:])
         if use_kp:
             _, _, kdu, kdv = _point_jacobians(h, Kn)
             J = np.concatenate([J, kp_weight * kdu, kp_weight * kdv])
         return J
 
     try:
-        fit = least_squares(residuals, h0, jac=jacobian, loss="soft_l1", f_scale=cfg.soft_px,
-                            method="trf", max_nfev=30)
-        Hn_new = np.append(fit.x, 1.0).reshape(3, 3)
-        H_new = np.linalg.inv(Ti) @ Hn_new @ Tc
+        h = h0
+        for _ in range(2):  # fit; then refit on the samples that agree with that fit
+            h = least_squares(residuals, h, jac=jacobian, loss="soft_l1", f_scale=cfg.soft_px,
+                              method="trf", max_nfev=30).x
+            agree = np.abs(line_residuals(h)) < GATE_PX
+            if agree.sum() < cfg.min_samples or agree.all():
+                break
+            keep = agree
+        H_new = np.linalg.inv(Ti) @ np.append(h, 1.0).reshape(3, 3) @ Tc
     except (np.linalg.LinAlgError, ValueError) as exc:
         info["reason"] = f"refinement: the fit failed ({exc})"
         return None, info
     if not np.all(np.isfinite(H_new)):
         info["reason"] = "refinement: the fit diverged"
         return None, info
-    line_r = residuals(fit.x)[: len(X)]
+    line_r = line_residuals(h)[keep]
     info["rms_px"] = float(np.sqrt(np.mean(np.minimum(line_r, 3 * cfg.soft_px) ** 2)))
     return H_new, info

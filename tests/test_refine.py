@@ -1,0 +1,132 @@
+"""Line refinement and hypothesis voting against the pixels of rendered frames."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import kalicalib.registration.refine as refine
+from kalicalib.camera import Camera
+from kalicalib.court import PAPER_GRID
+from kalicalib.datasets.targets import frame_targets
+from kalicalib.homography import homography_to_camera, normalized_homography
+from kalicalib.metric import per_image_errors_cm
+from kalicalib.registration import RegistrationConfig, register_heatmaps
+from kalicalib.registration.fit import plausibility_distance_cm
+from kalicalib.registration.refine import LineSearch, refine_homography
+from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
+from kalicalib.synthetic.blank import render_blank_court
+
+SIZE = (960, 540)
+# the engine with everything but lens distortion (a homography cannot model a lens)
+RENDERER = SyntheticRenderer(seed=3, appearance=AppearanceConfig(lens_distortion=False))
+
+
+def _error_cm(H, truth: Camera) -> float:
+    camera = homography_to_camera(H, truth.image_size)
+    return float(per_image_errors_cm(camera.P[None], truth.P[None], *truth.image_size)[0])
+
+
+def _perturbed(truth: Camera, px: float, seed: int = 0) -> np.ndarray:
+    """The true homography with the image corners moved by up to ``px`` each way."""
+    w, h = truth.image_size
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float32)
+    H = normalized_homography(truth.floor_homography)
+    court = cv2.perspectiveTransform(corners[None], np.linalg.inv(H))[0]
+    moved = corners + np.random.default_rng(seed).choice([-px, px], (4, 2)).astype(np.float32)
+    return cv2.getPerspectiveTransform(court.astype(np.float32), moved).astype(float)
+
+
+@pytest.fixture(scope="module")
+def frame():
+    result = RENDERER.frame(0)
+    return result.image, result.camera
+
+
+def test_an_8_px_corner_error_is_refined_back_under_3_cm(frame):
+    image, truth = frame
+    H = _perturbed(truth, 8.0)
+    assert _error_cm(H, truth) > 5.0
+    result = refine_homography(image, H)
+    assert result.accepted and result.score_after > result.score_before
+    assert _error_cm(result.H, truth) < 3.0
+
+
+def _with_players(image, points, share: float, seed: int = 1):
+    """``image`` with player-sized blobs (one kit colour each, 14 × 44 px) standing on line
+    samples until ``share`` of ``points`` are covered; returns (image, share covered)."""
+    rng = np.random.default_rng(seed)
+    out, mask = image.copy(), np.zeros(image.shape[:2], np.uint8)
+    inside = np.zeros(len(points), bool)
+    while inside.mean() < share:
+        u, v = points[rng.choice(np.flatnonzero(~inside))].astype(int)
+        kit = tuple(int(c) for c in rng.integers(0, 255, 3))
+        cv2.ellipse(out, (u, v - 16), (7, 22), 0, 0, 360, kit, -1, cv2.LINE_AA)
+        cv2.ellipse(mask, (u, v - 16), (7, 22), 0, 0, 360, 255, -1)
+        inside = mask[points[:, 1].astype(int), points[:, 0].astype(int)] > 0
+    return out, float(inside.mean())
+
+
+def test_refinement_holds_with_30_percent_of_the_lines_under_players(frame):
+    image, truth = frame
+    H_true = normalized_homography(truth.floor_homography)
+    _, points, _, _ = LineSearch(image).visible(H_true, 20)
+    covered, share = _with_players(image, points, 0.3)
+    assert share >= 0.3
+    result = refine_homography(covered, _perturbed(truth, 8.0))
+    assert result.accepted
+    assert _error_cm(result.H, truth) < 5.0
+
+
+def test_a_refinement_that_lowers_the_alignment_is_rejected(frame, monkeypatch):
+    image, truth = frame
+    H = _perturbed(truth, 3.0)
+    shift = np.array([[1, 0, 25.0], [0, 1, -15.0], [0, 0, 1]])
+    monkeypatch.setattr(refine, "_round", lambda search, Hin, *a: (shift @ Hin, {
+        "found": 100, "rms_px": 0.5, "reason": ""}))
+    result = refine_homography(image, H)
+    assert not result.accepted and result.score_after < result.score_before
+    np.testing.assert_allclose(result.H, normalized_homography(H))
+    assert "input fit is kept" in result.reason
+
+
+def test_refinement_abstains_without_visible_markings(frame):
+    _, truth = frame
+    blank = render_blank_court(truth, truth.image_size)  # the floor, no lines drawn
+    result = refine_homography(blank, _perturbed(truth, 8.0))
+    assert not result.accepted and "found a painted line" in result.reason
+
+
+def _horizon_view() -> Camera:
+    """A real-looking main camera tilted up to the far stands: the floor distance of
+    (W/4, H/2)–(3W/4, H/2) is far above the 1800 cm the plain check allows."""
+    return Camera.look_at([1400, 3600, -700], [1400, -1500, -150], focal_px=900,
+                          image_size=SIZE, roll_deg=0.5)
+
+
+def test_a_true_camera_beyond_the_floor_scale_check_is_accepted_on_evidence():
+    truth = _horizon_view()
+    assert plausibility_distance_cm(np.linalg.inv(truth.floor_homography), SIZE) > 1800
+    image = RENDERER.render_camera(truth, 0, 0).image
+    probs = frame_targets(truth, PAPER_GRID, SIZE)["target"]  # the oracle's heatmaps
+    plain = register_heatmaps(probs, PAPER_GRID, SIZE, RegistrationConfig(voting=False))
+    assert plain.status == "fallback" and "implausible homography" in plain.reason
+    voted = register_heatmaps(probs, PAPER_GRID, config=RegistrationConfig(voting=True),
+                              image_bgr=image)
+    assert voted.ok, voted.reason
+    # near the horizon the metric's far grid points amplify any error: the mean camera
+    # scores thousands of cm here, the plain check's fallback
+    assert per_image_errors_cm(voted.camera.P[None], truth.P[None], *SIZE)[0] < 30.0
+
+
+def test_the_oracle_with_voting_and_refinement_stays_under_2_cm():
+    errors = []
+    for i in range(6):
+        result = RENDERER.frame(i)
+        probs = frame_targets(result.camera, PAPER_GRID, SIZE)["target"]
+        reg = register_heatmaps(probs, PAPER_GRID, config=RegistrationConfig(
+            voting=True, refine_lines=True), image_bgr=result.image)
+        assert reg.ok and reg.refinement is not None
+        errors.append(per_image_errors_cm(reg.camera.P[None], result.camera.P[None], *SIZE)[0])
+    assert np.mean(errors) < 2.0
