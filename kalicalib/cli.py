@@ -102,6 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--decoder", choices=("argmax", "channel"), default="argmax",
                    help="keypoint decoder: argmax region (official code, default) or whole "
                         "channel (paper)")
+    p.add_argument("--no-voting", action="store_true",
+                   help="one RANSAC pass instead of hypotheses judged by the painted lines")
+    p.add_argument("--no-refine", action="store_true",
+                   help="no refinement of the fit against the painted lines")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("predict:run"))
 

@@ -136,9 +136,9 @@ def _stamp(path: Path) -> list[int] | None:
     return [stat.st_size, stat.st_mtime_ns]
 
 
-def weights_identity(weights, decoder: str) -> str:
-    """``"sha256:<first 16 hex> (<decoder>)"``: what a rerun must match to reuse work (the
-    weights' content, not their file name)."""
+def weights_identity(weights, post: str) -> str:
+    """``"sha256:<first 16 hex> (<post>)"``: what a rerun must match to reuse work (the
+    weights' content, not their file name, and the post-processing, e.g. ``"argmax"``)."""
     path = weights_path(weights)
     digest = hashlib.sha256()
     try:
@@ -147,7 +147,7 @@ def weights_identity(weights, decoder: str) -> str:
                 digest.update(block)
     except OSError as exc:
         raise InputError(f"{path}: weights not found or unreadable ({exc.strerror})") from None
-    return f"sha256:{digest.hexdigest()[:16]} ({decoder})"
+    return f"sha256:{digest.hexdigest()[:16]} ({post})"
 
 
 def _entry(record: dict) -> dict:
@@ -161,11 +161,13 @@ def _entry(record: dict) -> dict:
 def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             backend: str | None = None, device: str = "cpu", batch_size: int = 1,
             registrar=None, progress: bool = True, decoder: str = "argmax",
-            flush_every_s: float = FLUSH_EVERY_S) -> PredictSummary:
+            flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
+            refine: bool = True) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
-    ``decoder``; it is loaded only when some item still needs work. ``predictions.json`` is
+    ``decoder``, ``voting`` and ``refine`` (:class:`~kalicalib.registration.RegistrationConfig`'s
+    ``voting`` and ``refine_lines``); it is loaded only when some item still needs work. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
     """
@@ -178,18 +180,21 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     paths = collect_inputs(inputs, notes)
     with folder_lock(out_dir, "kalicalib predict"):
         remove_stale_temporaries(out_dir)  # of writes a killed run left; none can be ours
+        config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine)
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
-                           registrar, progress, decoder, flush_every_s)
+                           registrar, progress, config, flush_every_s)
     summary.notes = notes
     return summary
 
 
 def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
-             progress, decoder, flush_every_s) -> PredictSummary:
+             progress, config, flush_every_s) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
-    weights_id = None if registrar is not None else weights_identity(weights, decoder)
+    post = ", ".join([config.decoder] + [name for name, on in (
+        ("voting", config.voting), ("refine", config.refine_lines)) if on])
+    weights_id = None if registrar is not None else weights_identity(weights, post)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
         png = out_dir / f"{stem}.png" if overlay else None
@@ -199,7 +204,7 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
-                                              config=RegistrationConfig(decoder=decoder))
+                                              config=config)
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
     flushed = time.monotonic()
     try:
@@ -286,7 +291,8 @@ def run(args) -> int:
     try:
         summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
-                          progress=not args.quiet, decoder=args.decoder)
+                          progress=not args.quiet, decoder=args.decoder,
+                          voting=not args.no_voting, refine=not args.no_refine)
     finally:
         signal.signal(signal.SIGTERM, previous)
     for line in summary.notes:

@@ -67,9 +67,9 @@ class RegistrationConfig:
     max_distance_cm: float = 1800.0
     refine_threshold_px: float = 0.0
     camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
-    refine_lines: bool = False
+    refine_lines: bool = True
     refine: RefineConfig = RefineConfig()
-    voting: bool = False
+    voting: bool = True
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
     min_evidence: float = 0.5
 
