@@ -55,7 +55,8 @@ class RegistrationConfig:
         voting: fit several hypotheses (point sets × ``voting_thresholds_px``) and keep the
             one the painted lines support best (:mod:`.vote`), instead of the first that
             passes; a hypothesis failing only the floor-distance check needs an alignment
-            score of ``min_evidence``. Needs the image, like ``refine_lines``.
+            ``min_evidence`` above that of the same fit moved off the lines (and, with
+            ``refine_lines``, a refinement that raises it). Needs the image.
     """
 
     decoder: str = "argmax"
@@ -71,7 +72,7 @@ class RegistrationConfig:
     refine: RefineConfig = RefineConfig()
     voting: bool = True
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
-    min_evidence: float = 0.5
+    min_evidence: float = 0.25
 
     def __post_init__(self):
         checks = [

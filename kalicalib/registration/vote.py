@@ -30,6 +30,9 @@ from .refine import LineSearch, Refinement, refine_homography
 STRONG_SCORE = 0.3  # keypoints at least this sure form the "strong" point set
 AGREE_CM = 50.0  # two fits agree when their official-metric distance is below this
 COARSE_RADIUS_PX = 6.0  # the alignment of unrefined fits is judged this loosely (at 960)
+NULL_SHIFT_PX = 20.0  # how far off the lines a fit is moved to measure chance alignment
+MIN_EXCESS = 0.0  # the alignment a non-primary fit needs above chance
+PRIMARY_SETS = ("all", "no-border")
 REFINE_TOP = 2  # distinct hypotheses refined before choosing
 CLEAR_LEAD = 0.15  # a coarse-evidence lead this large skips refining the runner-up
 VOTING_RANSAC_ITERS = 200  # per hypothesis: ten small fits instead of one large
@@ -42,8 +45,14 @@ class Hypothesis:
     name: str
     used: np.ndarray
     fit: Fit
+    primary: bool = False  # what one RANSAC pass would fit: no line evidence required
     evidence: float = float("nan")  # alignment score with the painted lines
+    chance: float = 0.0  # the alignment of the same fit moved off the lines
     refinement: Refinement | None = None
+
+    @property
+    def excess(self) -> float:
+        return self.evidence - self.chance
 
     @property
     def final_evidence(self) -> float:
@@ -111,21 +120,32 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
     """
     size = (image_bgr.shape[1], image_bgr.shape[0])
     search = LineSearch(image_bgr, grid.court, config.refine)
-    hypotheses = []
+    hypotheses, seen = [], set()
     for name, mask in point_sets(kp, grid, config):
         # loosest threshold first; each tighter one refits the previous inliers (quick)
-        for threshold in sorted(config.voting_thresholds_px, reverse=True):
+        for k, threshold in enumerate(sorted(config.voting_thresholds_px, reverse=True)):
             cfg = dataclasses.replace(config, ransac_threshold_px=threshold)
             fit = fit_set(points_px, mask, grid, size, cfg, soft_distance=True,
                           max_iters=VOTING_RANSAC_ITERS)
-            hypotheses.append(Hypothesis(f"{name} @ {threshold:g} px", mask, fit))
+            key = None if fit.inliers is None else fit.inliers.tobytes()
+            if key not in seen or key is None:  # the same inliers give the same fit
+                primary = k == 0 and name in PRIMARY_SETS
+                hypotheses.append(Hypothesis(f"{name} @ {threshold:g} px", mask, fit, primary))
+                seen.add(key)
             if fit.inliers is not None and fit.inliers.sum() > config.min_points:
                 mask = fit.inliers
+    shift = np.array([[1, 0, NULL_SHIFT_PX * search.scale],
+                      [0, 1, NULL_SHIFT_PX * search.scale], [0, 0, 1]])
     for h in hypotheses:
         if h.plausible:
             h.evidence = search.score(h.fit.H, COARSE_RADIUS_PX)[0]
+            if not (h.primary and h.fit.distance_ok):  # judged against chance
+                h.chance = search.score(shift @ h.fit.H, COARSE_RADIUS_PX)[0]
+    # a fit one RANSAC pass would make stands as it is; any other must beat chance, and an
+    # unusual floor scale by ``min_evidence``
     eligible = [h for h in hypotheses if h.plausible and (
-        h.fit.distance_ok or h.evidence >= config.min_evidence)]
+        (h.fit.distance_ok and (h.primary or h.excess > MIN_EXCESS))
+        or h.excess >= config.min_evidence)]
     if not eligible:
         return Vote(None, hypotheses)
     ranked = sorted(eligible, key=lambda h: (-round(h.evidence, 3), -int(h.fit.inliers.sum())))
@@ -139,9 +159,12 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
             h.refinement = refine_homography(image_bgr, h.fit.H, grid.court,
                                              grid.grid_points_cm[inl], points_px[inl],
                                              config.refine)
-        chosen = max(finalists, key=lambda h: h.final_evidence)
-        if not chosen.fit.distance_ok and chosen.final_evidence < config.min_evidence:
+        # a fit one RANSAC pass would not make needs the lines to confirm it
+        confirmed = [h for h in finalists if (h.primary and h.fit.distance_ok)
+                     or h.refinement.accepted]
+        if not confirmed:
             return Vote(None, hypotheses)
+        chosen = max(confirmed, key=lambda h: h.final_evidence)
     return Vote(chosen, hypotheses, _agreement(chosen, eligible, size))
 
 

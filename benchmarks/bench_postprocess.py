@@ -1,0 +1,75 @@
+"""Post-processing time per 960×540 frame on ONE CPU core, beside the network's: decoding,
+hypothesis voting and line refinement, on frames of the held-out appearance families.
+
+The network runs once per frame (its time is reported apart); each post-processing
+configuration then registers the same cached heatmaps with the image. Target: voting +
+refinement ≤ 40 ms per frame.
+
+Usage: python benchmarks/bench_postprocess.py [--frames 40] [--seed 20]
+→ prints the figures, writes results/postprocess.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from kalicalib.registration import Registrar, RegistrationConfig, register_heatmaps
+from kalicalib.registration.keypoints import softmax
+from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
+
+CONFIGS = {
+    "keypoints only (one RANSAC pass)": RegistrationConfig(voting=False, refine_lines=False),
+    "refine": RegistrationConfig(voting=False, refine_lines=True),
+    "vote": RegistrationConfig(voting=True, refine_lines=False),
+    "vote + refine (default)": RegistrationConfig(voting=True, refine_lines=True),
+}
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--seed", type=int, default=20)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    registrar = Registrar.from_checkpoint()
+    renderer = SyntheticRenderer(seed=args.seed, appearance=AppearanceConfig(families="holdout"))
+    items, network_ms = [], []
+    for i in range(args.frames):
+        image = renderer.frame(i).image
+        start = time.perf_counter()
+        logits = registrar.network(registrar.preprocess([image]))[0]
+        network_ms.append(1e3 * (time.perf_counter() - start))
+        items.append((image, softmax(logits, axis=0)))
+    result = {"frames": args.frames, "threads": 1, "size": list(items[0][0].shape[1::-1]),
+              "network_ms": float(np.mean(network_ms)), "load_average": list(os.getloadavg()),
+              "post_ms": {}}
+    for name, config in CONFIGS.items():
+        times, stages = [], {}
+        for image, probs in items:
+            start = time.perf_counter()
+            reg = register_heatmaps(probs, registrar.grid, config=config, image_bgr=image,
+                                    fallback_camera=registrar.fallback_camera)
+            times.append(1e3 * (time.perf_counter() - start))
+            for key, value in reg.timings_ms.items():
+                stages.setdefault(key, []).append(value)
+        result["post_ms"][name] = {"mean": float(np.mean(times)),
+                                   "p90": float(np.percentile(times, 90)),
+                                   "stages": {k: float(np.mean(v)) for k, v in stages.items()}}
+        print(f"{name:34s} {np.mean(times):6.1f} ms (p90 {np.percentile(times, 90):5.1f})")
+    print(f"{'network (480×272 input)':34s} {result['network_ms']:6.1f} ms")
+    out = Path(__file__).resolve().parent / "results" / "postprocess.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
