@@ -185,13 +185,16 @@ class LineSearch:
             shift[inner] = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
         return offsets[k] + step * np.clip(shift, -0.5, 0.5), contrast
 
-    def score(self, H: np.ndarray, radius_px: float | None = None) -> tuple[float, int]:
+    def score(self, H: np.ndarray, radius_px: float | None = None,
+              every: int = 1) -> tuple[float, int]:
         """Alignment of ``H``: the share of visible samples with a ridge within
-        ``radius_px`` (default ``score_radius_px``), and how many samples were visible."""
+        ``radius_px`` (default ``score_radius_px``), and how many samples were visible;
+        ``every`` > 1 looks at every n-th visible sample only (a quicker estimate)."""
         radius = (radius_px or self.config.score_radius_px) * self.scale
         idx, points, normals, half = self.visible(H, radius + 20 * self.scale)
         if len(idx) == 0:
             return 0.0, 0
+        points, normals, half = points[::every], normals[::every], half[::every]
         _, contrast = self.ridges(points, normals, half, radius)
         return float(np.mean(contrast >= self.config.min_contrast)), len(idx)
 
@@ -245,7 +248,7 @@ def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
     if n_visible < config.min_samples:
         result.reason = f"refinement: only {n_visible} line samples in view"
         return result
-    H1, ok = H0, True
+    H1 = H0
     kp_cm = None if keypoints_cm is None else np.asarray(keypoints_cm, float).reshape(-1, 2)
     kp_px = None if keypoints_px is None else np.asarray(keypoints_px, float).reshape(-1, 2)
     for radius in config.radii_px:
@@ -257,7 +260,7 @@ def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
     result.n_found, result.rms_px = result.rounds[-1]["found"], result.rounds[-1]["rms_px"]
     after, _ = search.score(H1)
     result.score_after = after
-    if not ok or after <= before + config.min_gain:
+    if after <= before + config.min_gain:
         result.reason = (f"refinement: alignment {after:.3f} is not above the input's "
                          f"{before:.3f}; the input fit is kept")
         return result

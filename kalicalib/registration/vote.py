@@ -30,11 +30,13 @@ from .refine import LineSearch, Refinement, refine_homography
 STRONG_SCORE = 0.3  # keypoints at least this sure form the "strong" point set
 AGREE_CM = 50.0  # two fits agree when their official-metric distance is below this
 COARSE_RADIUS_PX = 6.0  # the alignment of unrefined fits is judged this loosely (at 960)
+COARSE_EVERY = 3  # the coarse ranking looks at every third line sample
 NULL_SHIFT_PX = 20.0  # how far off the lines a fit is moved to measure chance alignment
 MIN_EXCESS = 0.0  # the alignment a non-primary fit needs above chance
 PRIMARY_SETS = ("all", "no-border")
 REFINE_TOP = 2  # distinct hypotheses refined before choosing
 CLEAR_LEAD = 0.15  # a coarse-evidence lead this large skips refining the runner-up
+SETTLED_SCORE = 0.85  # so does a refined leader this well aligned
 VOTING_RANSAC_ITERS = 200  # per hypothesis: ten small fits instead of one large
 
 
@@ -138,9 +140,9 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
                       [0, 1, NULL_SHIFT_PX * search.scale], [0, 0, 1]])
     for h in hypotheses:
         if h.plausible:
-            h.evidence = search.score(h.fit.H, COARSE_RADIUS_PX)[0]
+            h.evidence = search.score(h.fit.H, COARSE_RADIUS_PX, COARSE_EVERY)[0]
             if not (h.primary and h.fit.distance_ok):  # judged against chance
-                h.chance = search.score(shift @ h.fit.H, COARSE_RADIUS_PX)[0]
+                h.chance = search.score(shift @ h.fit.H, COARSE_RADIUS_PX, COARSE_EVERY)[0]
     # a fit one RANSAC pass would make stands as it is; any other must beat chance, and an
     # unusual floor scale by ``min_evidence``
     eligible = [h for h in hypotheses if h.plausible and (
@@ -154,7 +156,11 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
         finalists = _distinct(ranked, size)[:REFINE_TOP]
         if len(finalists) > 1 and finalists[0].evidence - finalists[1].evidence >= CLEAR_LEAD:
             finalists = finalists[:1]
-        for h in finalists:
+        for i, h in enumerate(finalists):
+            if i and finalists[0].refinement.accepted and \
+                    finalists[0].refinement.score_after >= SETTLED_SCORE:
+                finalists = finalists[:1]  # the leader's lines are found: settled
+                break
             inl = np.flatnonzero(h.fit.inliers[: grid.n_grid])
             h.refinement = refine_homography(image_bgr, h.fit.H, grid.court,
                                              grid.grid_points_cm[inl], points_px[inl],
