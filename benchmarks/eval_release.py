@@ -3,7 +3,8 @@ real poses of ../shared/data/poses/dsr_val.json (never used in training) with a 
 training run uses, registered by `kalicalib predict`, scored by `kalicalib evaluate`, next to
 the constant mean training camera of the same checkpoint.
 
-Usage: python benchmarks/eval_release.py [--weights W] [--work DIR] [--seed S]
+Usage: python benchmarks/eval_release.py [--weights W] [--work DIR] [--seed S] [--post single|default]
+(the out-of-distribution figures are benchmarks/eval_ood.py's)
 Writes benchmarks/results/release_eval.json and docs/release_confidence.png (error against
 the registration's confidence, and the mean error of the frames kept above a confidence
 threshold), and prints the commands and the figures.
@@ -36,6 +37,9 @@ def main() -> dict:
     parser.add_argument("--weights", default=None, help="default: the bundled model")
     parser.add_argument("--work", default="/tmp/kalicalib-release-eval")
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
+    parser.add_argument("--post", choices=("single", "default"), default="single",
+                        help="post-processing: the single RANSAC pass the training stages were "
+                             "compared with (default), or predict's default (voting + refinement)")
     args = parser.parse_args()
     if not POSES.is_file():
         sys.exit(f"{POSES}: the held-out poses are not available")
@@ -45,7 +49,8 @@ def main() -> dict:
     if not (render_dir / "ground_truth.json").is_file():
         run(cli + ["render", "--poses", str(POSES), "--out", str(render_dir), "--seed", str(args.seed)])
     weights = ["--weights", args.weights] if args.weights else []
-    run(cli + ["predict", str(render_dir / "images"), "--out", str(pred_dir)] + weights)
+    post = [] if args.post == "default" else ["--no-voting", "--no-refine"]
+    run(cli + ["predict", str(render_dir / "images"), "--out", str(pred_dir)] + weights + post)
     gt = str(render_dir / "ground_truth.json")
     model = json.loads(run(cli + ["evaluate", str(pred_dir / "predictions.json"), gt, "--json"]))
 
@@ -62,6 +67,7 @@ def main() -> dict:
     constant = json.loads(run(cli + ["evaluate", str(constant_path), gt, "--json"]))
     statuses = [e.get("status") for e in json.loads((pred_dir / "predictions.json").read_text())]
     result = {"weights": args.weights or "bundled", "seed": args.seed, "poses": str(POSES.name),
+              "post": args.post,
               "model": model, "mean_camera": constant,
               "status_counts": {s: statuses.count(s) for s in sorted(set(map(str, statuses)))}}
     result["confidence"] = confidence_study(pred_dir, gt, REPO / "docs" / "release_confidence.png")

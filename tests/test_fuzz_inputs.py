@@ -74,47 +74,44 @@ def _clean_error(code, err):
     assert err.strip().count("\n") == 0 and err.startswith("kalicalib: error:"), err
 
 
+def _fuzz_one(world, capsys, content: bytes, name: str, argv, output: Path):
+    """Run a command on a fuzzed ``name``; on failure: a clean error and no ``output``."""
+    (world / name).write_bytes(content)
+    if output.is_dir():
+        shutil.rmtree(output)
+    output.unlink(missing_ok=True)
+    code, err = _run(capsys, argv)
+    if code != 0:
+        _clean_error(code, err)
+        assert not (output / "ground_truth.json" if output.suffix == "" else output).exists()
+
+
 @FUZZ
 @given(content=CONTENT, as_ground_truth=st.booleans())
 def test_evaluate_survives_any_file(world, capsys, content, as_ground_truth):
-    bad = world / "bad.json"
-    bad.write_bytes(content)
-    argv = [str(world / "pred.json"), str(bad)] if as_ground_truth else [str(bad),
-                                                                        str(world / "gt.json")]
+    bad = str(world / "bad.json")
+    files = [str(world / "pred.json"), bad] if as_ground_truth else [bad, str(world / "gt.json")]
     out = world / "per_image.csv"
-    out.unlink(missing_ok=True)
-    code, err = _run(capsys, ["evaluate", *argv, "--per-image", str(out)])
-    if code != 0:
-        _clean_error(code, err)
-        assert not out.exists()
+    _fuzz_one(world, capsys, content, "bad.json",
+              ["evaluate", *files, "--per-image", str(out)], out)
 
 
 @FUZZ
 @given(content=CONTENT)
 def test_overlay_survives_any_camera_file(world, capsys, content):
-    bad = world / "camera.json"
-    bad.write_bytes(content)
     out = world / "overlay.png"
-    out.unlink(missing_ok=True)
-    code, err = _run(capsys, ["overlay", str(world / "frame.png"), "--camera", str(bad),
-                              "--out", str(out)])
-    if code != 0:
-        _clean_error(code, err)
-        assert not out.exists()
+    _fuzz_one(world, capsys, content, "camera.json",
+              ["overlay", str(world / "frame.png"), "--camera", str(world / "camera.json"),
+               "--out", str(out)], out)
 
 
 @FUZZ
 @given(content=CONTENT)
 def test_render_survives_any_pose_file(world, capsys, content):
-    bad = world / "poses.json"
-    bad.write_bytes(content)
     out = world / "render"
-    shutil.rmtree(out, ignore_errors=True)
-    code, err = _run(capsys, ["render", "--poses", str(bad), "--out", str(out), "--quiet",
-                              "--size", "96x54"])
-    if code != 0:
-        _clean_error(code, err)
-        assert not (out / "ground_truth.json").exists()
+    _fuzz_one(world, capsys, content, "poses.json",
+              ["render", "--poses", str(world / "poses.json"), "--out", str(out), "--quiet",
+               "--size", "96x54"], out)
 
 
 @settings(max_examples=12, deadline=None, derandomize=True,
