@@ -292,14 +292,13 @@ SLOW_PREDICT = textwrap.dedent("""
             time.sleep(0.25)
             return super().register_batch(images)
 
+    import kalicalib.jobs.predict as job
+    job.Registrar = Slow
     if sys.argv[4] == "cli":  # as `kalicalib predict`, signal handling included
-        import kalicalib.jobs.predict as job
         from kalicalib.cli import main
-        job.Registrar = Slow
         sys.exit(main(["predict", sys.argv[2], "--weights", sys.argv[1], "--out", sys.argv[3],
                        "--quiet"]))
-    registrar = Slow.from_checkpoint(sys.argv[1])
-    predict([sys.argv[2]], sys.argv[3], registrar=registrar, progress=False, flush_every_s=0.0)
+    predict([sys.argv[2]], sys.argv[3], weights=sys.argv[1], progress=False, flush_every_s=0.0)
 """)
 
 
@@ -334,9 +333,17 @@ def test_a_killed_predict_leaves_its_finished_items_usable(tmp_path, tiny_weight
     assert len(entries) == 30
     done = [e for e in entries if e.get("status") in ("ok", "fallback")]
     assert len(done) >= 2 and all("P" in e for e in done)
-    assert entries[-1]["status"] == "pending" and no_leftovers(out) == []
+    assert entries[-1]["status"] == "pending"
     if how == "SIGTERM":
         assert proc.returncode == 130 and not (out / LOCK_NAME).exists()
+        assert no_leftovers(out) == []
+    # a kill -9 may land mid-write: predictions.json stays whole (the rename is atomic), the
+    # temporary file is left, and the rerun (taking over the dead run's lock) removes it
+    from kalicalib.jobs.predict import predict
+
+    again = predict([str(folder)], out, weights=tiny_weights, progress=False)
+    assert again.skipped >= len(done) and again.ok + again.fallback == 30
+    assert no_leftovers(out) == [] and not (out / LOCK_NAME).exists()
 
 
 # ---------------------------------------------------------------------------------- train
