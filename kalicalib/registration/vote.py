@@ -11,6 +11,11 @@ signal among others — a fit failing only it needs strong image evidence. The p
 are ranked by their alignment with the painted lines (:class:`~.refine.LineSearch`) within
 a few pixels — an unrefined fit is that far off — not by inlier count alone; with line
 refinement on, the best distinct few are refined and the best refined alignment wins.
+
+A fit that one RANSAC pass would not have made (a subset, a tighter threshold, an unusual
+floor scale) must align better than the same fit moved off the lines, and — with refinement
+on — be confirmed by an accepted refinement: on the harsh set, subsets that passed the
+plausibility checks alone produced kilometre-off cameras where the single pass fell back.
 """
 
 from __future__ import annotations
