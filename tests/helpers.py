@@ -153,3 +153,21 @@ def write_pickle_bomb(path: Path, marker: Path) -> Path:
 
     torch.save({"model": Bomb(), "format": "kalicalib-release-1"}, path)
     return path
+
+
+def tiny_raw(**over) -> dict:
+    """A training config mapping small enough to train in seconds on CPU, with ``over``
+    merged in."""
+    from kalicalib.training.config import deep_merge
+
+    raw = {"seed": 3, "input_size": [64, 48], "net": {"width": 8},
+           "targets": {"radius_hm": 1.0}, "augment": {"color_jitter": False},
+           "optim": {"batch_size": 2, "epochs": 2, "lr": 1e-3},
+           "run": {"val_every": 1, "num_workers": 0, "mean_camera_samples": 4,
+                   "tensorboard": False}}
+    return deep_merge(raw, over)
+
+
+def tiny_sources(n_train=4, n_val=2, size=(64, 48)):
+    """(train, val) blank-court frame sources for :func:`tiny_raw` runs."""
+    return BlankCourtFrames(n_train, size, seed=1), BlankCourtFrames(n_val, size, seed=2)

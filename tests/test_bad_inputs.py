@@ -13,7 +13,8 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import BlankCourtFrames, write_kaggle_fixture, write_pickle_bomb, write_tiny_release
+from helpers import (tiny_raw, tiny_sources, write_kaggle_fixture, write_pickle_bomb,
+                     write_tiny_release)
 
 from kalicalib.camera import Camera
 from kalicalib.challenge import camera_to_entry, write_ground_truth, write_predictions
@@ -347,13 +348,6 @@ def test_a_killed_predict_leaves_its_finished_items_usable(tmp_path, tiny_weight
 
 
 # ---------------------------------------------------------------------------------- train
-TINY_TRAIN = {"seed": 3, "input_size": [64, 48], "net": {"width": 8},
-              "targets": {"radius_hm": 1.0}, "augment": {"color_jitter": False},
-              "optim": {"batch_size": 2, "epochs": 2, "lr": 1.0e-3},
-              "run": {"val_every": 1, "num_workers": 0, "mean_camera_samples": 4,
-                      "tensorboard": False}}
-
-
 @pytest.mark.parametrize("override, message", [                                    # 8
     ({"optim": {"lr": -0.1}}, "config optim: lr must be ≥ 0"),
     ({"optim": {"lr": "1e-4"}}, "lr must be float, got '1e-4' (YAML reads 1e-4 as text"),
@@ -366,10 +360,8 @@ TINY_TRAIN = {"seed": 3, "input_size": [64, 48], "net": {"width": 8},
 def test_train_config_values_are_checked(tmp_path, capsys, override, message):
     import yaml
 
-    from kalicalib.training.config import deep_merge
-
     config = tmp_path / "bad.yaml"
-    config.write_text(yaml.safe_dump(deep_merge(TINY_TRAIN, override)))
+    config.write_text(yaml.safe_dump(tiny_raw(**override)))
     code = main(["train", "--config", str(config), "--out", str(tmp_path / "run"),
                  "--synthetic", "--quiet"])
     one_line_error(capsys, code, message)
@@ -377,13 +369,13 @@ def test_train_config_values_are_checked(tmp_path, capsys, override, message):
 
 
 def _tiny_config(**over):
-    from kalicalib.training.config import config_from_dict, deep_merge
+    from kalicalib.training.config import config_from_dict
 
-    return config_from_dict(deep_merge(TINY_TRAIN, over))
+    return config_from_dict(tiny_raw(**over))
 
 
 def _sources():
-    return BlankCourtFrames(6, (64, 48), seed=1), BlankCourtFrames(2, (64, 48), seed=2)
+    return tiny_sources(6, 2)
 
 
 def test_resume_in_an_empty_folder_says_it_starts_afresh(tmp_path, capsys):  # 16

@@ -22,8 +22,6 @@ from kalicalib.network.weights import (
 TINY = NetConfig(n_channels=6, width=8)
 
 
-
-
 def torchvision_resnet18_state_dict() -> dict:
     """A state dict in torchvision's resnet18 layout, written from its documented names."""
     state = {}

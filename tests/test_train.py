@@ -5,31 +5,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from helpers import BlankCourtFrames
+from helpers import BlankCourtFrames, tiny_raw
+from helpers import tiny_sources as sources
 
 from kalicalib.errors import InputError
 from kalicalib.network.weights import load_checkpoint
 from kalicalib.registration import average_camera
 from kalicalib.training import train
-from kalicalib.training.config import config_from_dict, deep_merge, load_config
+from kalicalib.training.config import config_from_dict, load_config
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "kalicalib" / "configs"
-
-
-def tiny_raw(**over) -> dict:
-    raw = {"seed": 3, "input_size": [64, 48], "net": {"width": 8},
-           "targets": {"radius_hm": 1.0}, "augment": {"color_jitter": False},
-           "optim": {"batch_size": 2, "epochs": 2, "lr": 1e-3},
-           "run": {"val_every": 1, "num_workers": 0, "mean_camera_samples": 4,
-                   "tensorboard": False}}
-    return deep_merge(raw, over)
-
-
-
-
-def sources(n_train=4, n_val=2, size=(64, 48)):
-    return BlankCourtFrames(n_train, size, seed=1), BlankCourtFrames(n_val, size, seed=2)
 
 
 def test_paper_config_is_the_papers_recipe():

@@ -19,8 +19,6 @@ MICRO = {"seed": 7, "input_size": [64, 48], "net": {"width": 8, "pretrained": No
                  "tensorboard": False}}
 
 
-
-
 def test_default_rows_follow_the_papers_table():
     rows = load_rows(default_configs())
     flags = {r.name: r.flags() for r in rows}

@@ -24,6 +24,7 @@ from ..camera import Camera
 from ..court import FIBA, CourtSpec
 from ..errors import check_config, optional_import
 
+
 @dataclass(frozen=True)
 class AugmentConfig:
     """Training augmentations; ``AugmentConfig(False, False)`` gives clean frames."""

@@ -21,8 +21,8 @@ from ..errors import InputError
 from ..network.inputs import normalize_rgb
 from ..views import resize_frame
 from .augment import AugmentConfig, Augmenter
-from .targets import TargetConfig, frame_targets
 from .base import Frame, FrameSource
+from .targets import TargetConfig, frame_targets
 
 
 class TrainingDataset(Dataset):

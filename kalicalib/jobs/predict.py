@@ -33,6 +33,7 @@ from ..viz.overlay import overlay_image
 
 FLUSH_EVERY_S = 2.0  # how often a running batch rewrites predictions.json
 
+
 def collect_inputs(inputs: list[str], notes: list[str] | None = None) -> list[Path]:
     """Expand image files, folders (their images, natural order) and globs, in order.
 

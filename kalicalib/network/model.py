@@ -178,6 +178,4 @@ def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
-
-
 __all__ = ["NetConfig", "KaliCalibNet", "NonLocalBlock", "ResNet18Encoder", "count_parameters"]

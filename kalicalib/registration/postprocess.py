@@ -79,11 +79,15 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     threshold = config.ransac_threshold_px * w / CHALLENGE_SIZE[0]
     n_in, n_used = int(fit.inliers.sum()), int(used.sum())
     support = n_in / n_used * min(1.0, n_in / 8)
+
+    def from_evidence(alignment: float) -> float:  # line alignment, support, agreement
+        return float(np.clip(alignment * support * (0.5 + 0.5 * agreement), 0, 1))
+
     if evidence is None:  # the heuristic of the keypoints alone
         confidence = (float(kp.scores[fit.inliers].mean()) * support
                       * max(0.0, 1.0 - fit.rmse / threshold))
-    else:  # evidence: line alignment, inlier support, agreement between hypotheses
-        confidence = evidence * support * (0.5 + 0.5 * agreement)
+    else:
+        confidence = from_evidence(evidence)
     reg = Registration(
         status="ok", reason="", camera=fit.camera, homography_court_to_image=fit.H,
         homography_image_to_court=normalized_homography(np.linalg.inv(fit.H)),
@@ -91,8 +95,7 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     if config.refine_lines and image_bgr is not None:
         reg = refine_registration(image_bgr, reg, grid, config, refinement)
         if evidence is not None and reg.refinement["accepted"]:
-            reg.confidence = float(np.clip(
-                reg.refinement["score_after"] * support * (0.5 + 0.5 * agreement), 0, 1))
+            reg.confidence = from_evidence(reg.refinement["score_after"])
     return reg
 
 

@@ -230,7 +230,8 @@ def _point_jacobians(h: np.ndarray, X: np.ndarray):
 
 def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
                       keypoints_cm=None, keypoints_px=None,
-                      config: RefineConfig = RefineConfig()) -> Refinement:
+                      config: RefineConfig = RefineConfig(),
+                      search: LineSearch | None = None) -> Refinement:
     """Refine a court→image homography against the painted lines of ``image_bgr``.
 
     Args:
@@ -238,11 +239,13 @@ def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
         H: (3, 3) court cm → image px.
         keypoints_cm, keypoints_px: (K, 2) floor points and their detected pixels (e.g. the
             RANSAC inliers), a weak prior that keeps directions without lines in place.
+        search: a :class:`LineSearch` of this image, court and config already built (it
+            holds the image's channels as float), else one is made.
     Returns:
         a :class:`Refinement`; its ``H`` is the input when the result was not kept.
     """
     H0 = normalized_homography(np.asarray(H, float))
-    search = LineSearch(image_bgr, court, config)
+    search = search or LineSearch(image_bgr, court, config)
     before, n_visible = search.score(H0)
     result = Refinement(H0, False, "", before, before, n_visible)
     if n_visible < config.min_samples:

@@ -8,7 +8,6 @@ stage in ``Registration.timings_ms``.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -65,7 +64,7 @@ class Registrar:
         path = weights_path(path)
         if not path.is_file():
             raise InputError(f"{path}: weights not found")
-        network = load_backend(Path(path), backend, device)
+        network = load_backend(path, backend, device)
         return cls.from_meta(network, network.meta, config, str(path))
 
     def preprocess(self, images) -> np.ndarray:

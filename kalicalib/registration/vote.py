@@ -169,7 +169,7 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
             inl = np.flatnonzero(h.fit.inliers[: grid.n_grid])
             h.refinement = refine_homography(image_bgr, h.fit.H, grid.court,
                                              grid.grid_points_cm[inl], points_px[inl],
-                                             config.refine)
+                                             config.refine, search)
         # a fit one RANSAC pass would not make needs the lines to confirm it
         confirmed = [h for h in finalists if (h.primary and h.fit.distance_ok)
                      or h.refinement.accepted]

@@ -25,7 +25,6 @@ from ..views import crop_matrix, px_per_m_at, visible_sideline_x_range
 from .seeding import stream_rng
 
 
-
 @dataclass(frozen=True)
 class PoseConfig:
     """Ranges of the physical rig and of the challenge crops (real ranges by default).

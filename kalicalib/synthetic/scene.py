@@ -18,6 +18,7 @@ from .drawing import (Target, blend_plane, draw_polyline, draw_polylines, fill_p
 from .floor import FloorTexture, build_floor
 from .textures import SKINS_BGR, board_texture, crowd_texture, led_board_texture
 
+
 @dataclass
 class Arena:
     """Everything of an arena that does not change between frames."""

@@ -24,6 +24,7 @@ from ..registration import mean_camera
 from .config import CONFIG_DIR, TrainConfig, load_config, read_yaml
 from .data import constant_camera_error_cm
 from .loop import train
+
 HEADER = ("| Color jittering | Random flip | P.A. sampling | Basket local. | MSE (cm) |\n"
           "|:---:|:---:|:---:|:---:|---:|")
 

@@ -45,8 +45,8 @@ from .config import TrainConfig
 from .data import make_datasets, make_loader, sample_training_cameras
 from .env import (DistEnv, amp_dtype, autocast, broadcast_object, mean_across_ranks,
                   pick_device, rng_state, seed_everything, set_rng_state, setup_distributed)
-from .validate import evaluate
 from .log import MetricsLog, progress_bar
+from .validate import evaluate
 
 
 # ------------------------------------------------------------------------------ run state

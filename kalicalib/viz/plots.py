@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 
 from ..files import atomic_write_bytes
 
+
 def save_figure(fig: Figure, path, dpi: int = 100) -> None:
     """Lay out ``fig`` and write it to ``path`` as a PNG, atomically."""
     fig.tight_layout()
