@@ -95,64 +95,155 @@ def _iac_line(Hn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return p0, direction / np.linalg.norm(direction)
 
 
+class PlanarCameras:
+    """The cameras whose floor part equals a homography ``H`` up to scale (H&Z §8.8.1).
+
+    A square-pixel, zero-skew camera has 9 parameters and a floor homography fixes 8: the
+    principal point slides along a line of the image, the focal length and pose following.
+    ``camera(t)`` is the member at line parameter ``t`` (valid for ``lo < t < hi``, where
+    f² > 0); every member is metric-exact on the floor, so choosing among them — by a prior
+    principal point, or by points off the floor such as the rims — never moves the floor.
+
+    Args:
+        H: (3, 3) court cm → image px homography of the floor.
+        image_size: (width, height) px.
+        visible_px: (N, 2) pixels known to show the floor in front of the camera (e.g. the
+            RANSAC inliers); default: the bottom centre of the image.
+    Raises:
+        DegenerateGeometryError: H is singular, or the floor is seen fronto-parallel or
+            edge-on, or no camera with a real focal length fits it.
+    """
+
+    def __init__(self, H, image_size: tuple[int, int], visible_px=None):
+        H = as_array(H, (3, 3), "H")
+        if abs(np.linalg.det(H)) < 1e-12 * np.abs(H).max() ** 3:
+            raise DegenerateGeometryError("homography: H is singular")
+        self.H, self.image_size = H, (int(image_size[0]), int(image_size[1]))
+        w, h = self.image_size
+        self.visible_px = np.array([[w / 2, h]], float) if visible_px is None else as_array(
+            visible_px, (None, 2), "visible_px")
+        self._N = _image_normalizer(self.image_size, None)
+        Hn = self._N @ H
+        Hn = Hn / max(np.linalg.norm(Hn[:, 0]), np.linalg.norm(Hn[:, 1]))
+        self._p0, self._d = _iac_line(Hn)
+        self.lo, self.hi = _focal_interval(self._p0, self._d)
+
+    def principal_point(self, t: float) -> np.ndarray:
+        """(2,) principal point px of the member at ``t``."""
+        a, b, _ = self._p0 + t * self._d
+        return np.linalg.solve(self._N, [-a, -b, 1.0])[:2]
+
+    def nearest(self, principal_point=None) -> float:
+        """``t`` of the member whose principal point is nearest ``principal_point`` (px,
+        default the image centre), kept 5 % inside the valid interval."""
+        w, h = self.image_size
+        prior = np.array([(w - 1) / 2, (h - 1) / 2] if principal_point is None
+                         else as_array(principal_point, (2,), "principal_point"))
+        q = (self._N @ np.append(prior, 1.0))[:2]  # prior in normalised coordinates
+        dab = self._d[:2]
+        t = float(np.dot(-q - self._p0[:2], dab) / np.dot(dab, dab))
+        margin = 0.05 * (self.hi - self.lo)
+        return float(np.clip(t, self.lo + margin, self.hi - margin)) if not self.lo < t < self.hi \
+            else t
+
+    def camera(self, t: float) -> Camera:
+        """The member at ``t``; raises DegenerateGeometryError outside (lo, hi) or when the
+        camera would not be above the floor."""
+        if not self.lo < t < self.hi:
+            raise DegenerateGeometryError(f"homography: t = {t:g} gives no real focal length")
+        a, b, c = self._p0 + t * self._d
+        focal_n = np.sqrt(c - a * a - b * b)
+        Kn = np.array([[focal_n, 0, -a], [0, focal_n, -b], [0, 0, 1.0]])
+        K = np.linalg.solve(self._N, Kn)
+        return pose_from_homography(self.H, K / K[2, 2], self.image_size, self.visible_px)
+
+
 def homography_to_camera(H, image_size: tuple[int, int], principal_point=None,
                          visible_px=None) -> Camera:
     """A physical camera whose floor part equals ``H`` up to scale (metric-exact).
 
-    A planar view fixes 8 of the 9 parameters of a square-pixel, zero-skew camera: the
-    principal point can slide along a line. Among those cameras this returns, in closed
-    form, the one whose principal point is nearest to ``principal_point`` (default: the image
-    centre). It is what ``cv2.calibrateCamera`` with a fixed aspect ratio and a free principal
-    point converges to from a centred start, but exact: ``P[:, [0, 1, 3]] ∝ H``.
+    Among the :class:`PlanarCameras` of ``H`` this returns, in closed form, the one whose
+    principal point is nearest to ``principal_point`` (default: the image centre). It is what
+    ``cv2.calibrateCamera`` with a fixed aspect ratio and a free principal point converges to
+    from a centred start, but exact: ``P[:, [0, 1, 3]] ∝ H``.
 
     Args:
         H: (3, 3) court cm → image px homography of the floor.
         image_size: (width, height) px.
         principal_point: (cx, cy) prior, px.
-        visible_px: (N, 2) pixels known to show the floor in front of the camera (e.g. the
-            RANSAC inliers); default: the bottom centre of the image.
+        visible_px: (N, 2) pixels known to show the floor (default: the bottom centre).
     Raises:
         DegenerateGeometryError: no camera with positive focal length, in front of the floor
             points and above the floor, produces ``H``.
     """
+    family = PlanarCameras(H, image_size, visible_px)
+    return family.camera(family.nearest(principal_point))
+
+
+def focal_from_homography(H, principal_point) -> float:
+    """Focal length px of a square-pixel camera with a known principal point (H&Z §8.8.1).
+
+    With the principal point at the origin, ω = K⁻ᵀK⁻¹ ∝ diag(1, 1, f⁻²·s²) and the two
+    orthonormality constraints on the floor's axes h1, h2 are linear in c = f²; this solves
+    them in least squares (Zhang 2000, closed form for one view).
+
+    Args:
+        H: (3, 3) court cm → image px homography.
+        principal_point: (2,) px.
+    Raises:
+        DegenerateGeometryError: the constraints give no positive f² (a fronto-parallel floor,
+            or a principal point inconsistent with H).
+    """
     H = as_array(H, (3, 3), "H")
-    if abs(np.linalg.det(H)) < 1e-12 * np.abs(H).max() ** 3:
-        raise DegenerateGeometryError("homography: H is singular")
-    w, h = image_size
-    N = _image_normalizer(image_size, principal_point)
+    cx, cy = as_array(principal_point, (2,), "principal_point")
+    s = float(max(np.abs(H[:2, :2]).max(), 1.0))  # keeps the constraints near unit scale
+    N = np.array([[1 / s, 0, -cx / s], [0, 1 / s, -cy / s], [0, 0, 1.0]])
     Hn = N @ H
-    Hn = Hn / max(np.linalg.norm(Hn[:, 0]), np.linalg.norm(Hn[:, 1]))
-    p0, d = _iac_line(Hn)
-    t = _choose_on_line(p0, d)
-    a, b, c = p0 + t * d
-    focal_n = np.sqrt(c - a * a - b * b)
-    Kn = np.array([[focal_n, 0, -a], [0, focal_n, -b], [0, 0, 1.0]])
-    K = np.linalg.solve(N, Kn)
-    K /= K[2, 2]
-    M = np.linalg.solve(K, H)
-    scale = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
+    h1, h2 = Hn[:, 0] / np.linalg.norm(Hn[:, 0]), Hn[:, 1] / np.linalg.norm(Hn[:, 0])
+    # ω ∝ [[1, 0, 0], [0, 1, 0], [0, 0, c]]: h1ᵀωh2 = 0 and h1ᵀωh1 = h2ᵀωh2, linear in c
+    a = np.array([h1[2] * h2[2], h1[2] ** 2 - h2[2] ** 2])
+    r = np.array([h1[0] * h2[0] + h1[1] * h2[1], h1[0] ** 2 + h1[1] ** 2 - h2[0] ** 2 - h2[1] ** 2])
+    if a @ a < 1e-24:
+        raise DegenerateGeometryError("homography: the floor is seen fronto-parallel; the focal "
+                                      "length is not determined")
+    c = -(a @ r) / (a @ a)
+    if c <= 0:
+        raise DegenerateGeometryError(f"homography: no positive focal length fits the principal "
+                                      f"point ({cx:.1f}, {cy:.1f})")
+    return float(s * np.sqrt(c))
+
+
+def pose_from_homography(H, K, image_size, visible_px=None) -> Camera:
+    """R, T of the camera with intrinsics ``K`` (3, 3) whose floor part is nearest ``H``.
+
+    ``K⁻¹H ∝ [r1 r2 T]`` (H&Z §8.8.1, Zhang 2000): the scale is the mean length of the two
+    columns, its sign puts the ``visible_px`` floor points in front, and [r1 r2 r1×r2] is
+    projected onto the nearest rotation. Exact when K is one of :class:`PlanarCameras`.
+    Raises DegenerateGeometryError when the camera is not above the floor.
+    """
+    H, K = as_array(H, (3, 3), "H"), as_array(K, (3, 3), "K")
+    w, h = image_size
     probe = np.array([[w / 2, h]], float) if visible_px is None else as_array(
         visible_px, (None, 2), "visible_px")
+    M = np.linalg.solve(K, H)
+    scale = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
     floor = np.column_stack([probe, np.ones(len(probe))]) @ np.linalg.inv(H).T
     # depth of floor point X_h / X_h[2] is scale * H[2]·X / X_h[2] = scale / X_h[2]
     scale *= np.sign(np.median(np.sign(floor[:, 2]))) or 1.0
     r1, r2 = scale * M[:, 0], scale * M[:, 1]
     R = _nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)]))
-    T = scale * M[:, 2]
-    camera = Camera(K=K, R=R, T=T, image_size=(w, h))
+    camera = Camera(K=K, R=R, T=scale * M[:, 2], image_size=(w, h))
     if camera.C[2] >= 0:
         raise DegenerateGeometryError(
             f"homography: the implied camera is not above the floor (C_z = {camera.C[2]:.1f} cm)")
     return camera
 
 
-def _choose_on_line(p0: np.ndarray, d: np.ndarray) -> float:
-    """t whose principal point (−a, −b) is nearest the prior (0, 0), with f² = c − a² − b² > 0."""
+def _focal_interval(p0: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """(lo, hi): the line parameters where f² = c − a² − b² > 0 (a downward parabola)."""
     dab = d[:2]
     if np.dot(dab, dab) < 1e-18:
         raise DegenerateGeometryError("homography: the focal length is not determined")
-    t = -np.dot(p0[:2], dab) / np.dot(dab, dab)
-    # f²(t) = c(t) − |ab(t)|² is a downward parabola q2 t² + q1 t + q0
     q2 = -np.dot(dab, dab)
     q1 = d[2] - 2 * np.dot(p0[:2], dab)
     q0 = p0[2] - np.dot(p0[:2], p0[:2])
@@ -160,8 +251,7 @@ def _choose_on_line(p0: np.ndarray, d: np.ndarray) -> float:
     if disc <= 0:
         raise DegenerateGeometryError("homography: no camera with a real focal length fits it")
     lo, hi = sorted(((-q1 - np.sqrt(disc)) / (2 * q2), (-q1 + np.sqrt(disc)) / (2 * q2)))
-    margin = 0.05 * (hi - lo)
-    return float(np.clip(t, lo + margin, hi - margin)) if not lo < t < hi else float(t)
+    return float(lo), float(hi)
 
 
 def _nearest_rotation(M: np.ndarray) -> np.ndarray:
@@ -180,4 +270,5 @@ def camera_from_correspondences(court_cm, image_px, image_size, **ransac_kwargs)
 
 
 __all__ = ["estimate_homography", "apply_homography", "homography_to_camera",
-           "camera_from_correspondences"]
+           "camera_from_correspondences", "PlanarCameras", "focal_from_homography",
+           "pose_from_homography"]

@@ -20,6 +20,7 @@ from ..court import KeypointGrid
 from ..errors import KalicalibError, check_config
 from ..homography import (apply_homography, estimate_homography, homography_to_camera,
                           normalized_homography)
+from .calibrate import CameraConfig
 from .keypoints import DECODERS, Keypoints
 from .refine import RefineConfig
 
@@ -57,6 +58,8 @@ class RegistrationConfig:
             passes; a hypothesis failing only the floor-distance check needs an alignment
             ``min_evidence`` above that of the same fit moved off the lines (and, with
             ``refine_lines``, a refinement that raises it). Needs the image.
+        camera: how the full camera (focal length, principal point) is estimated beyond
+            the floor homography (:mod:`.calibrate`).
     """
 
     decoder: str = "argmax"
@@ -73,6 +76,7 @@ class RegistrationConfig:
     voting: bool = True
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
     min_evidence: float = 0.25
+    camera: CameraConfig = CameraConfig()
 
     def __post_init__(self):
         checks = [

@@ -5,7 +5,8 @@ keypoints (:mod:`.keypoints`), maps them to pixels of the original image, fits t
 homography and camera (:mod:`.fit`) and, when no fit is plausible, returns the fallback
 camera (:mod:`.fallback`) with status ``"fallback"`` and the reason, so that
 ``Registration.camera`` is never None. :func:`refine_registration` then aligns an ok fit
-with the painted lines of the image (:mod:`.refine`).
+with the painted lines of the image (:mod:`.refine`), and :func:`calibrate_registration`
+estimates the full camera — focal length, principal point — from it (:mod:`.calibrate`).
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ import numpy as np
 from ..camera import Camera, resize_points
 from ..challenge import CHALLENGE_SIZE
 from ..court import PAPER_GRID, KeypointGrid
-from ..errors import InputError, as_array
+from ..errors import DegenerateGeometryError, InputError, KalicalibError, as_array
 from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
 from ..homography import normalized_homography
 from .fallback import camera_at_size, mean_camera
+from .calibrate import Observations, estimate_camera
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
-from .refine import Refinement, refine_homography
+from .refine import LineSearch, Refinement, refine_homography
 from .result import Registration
 from .vote import vote
 
@@ -58,9 +60,10 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     kp = decode_keypoints(p, grid.n_keypoints, config.decoder, config.min_score)
     points_px = resize_points(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))
     t1 = time.perf_counter()
-    agreement, evidence, refinement = None, None, None
+    agreement, evidence, refinement, search = None, None, None, None
     if config.voting and image_bgr is not None:
         ballot = vote(image_bgr, points_px, kp, grid, config)
+        search = ballot.search
         if ballot.chosen is None:
             used, fit = np.zeros(len(kp.scores), bool), Fit(ballot.reason())
         else:
@@ -93,10 +96,19 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
         homography_image_to_court=normalized_homography(np.linalg.inv(fit.H)),
         inliers=fit.inliers, confidence=float(np.clip(confidence, 0, 1)), **common)
     if config.refine_lines and image_bgr is not None:
+        if refinement is None:
+            search = search or LineSearch(image_bgr, grid.court, config.refine)
+            inl = np.flatnonzero(reg.inliers[: grid.n_grid])
+            refinement = refine_homography(image_bgr, reg.homography_court_to_image, grid.court,
+                                           grid.grid_points_cm[inl], reg.keypoints_px[inl],
+                                           config.refine, search)
         reg = refine_registration(image_bgr, reg, grid, config, refinement)
         if evidence is not None and reg.refinement["accepted"]:
             reg.confidence = from_evidence(reg.refinement["score_after"])
-    return reg
+    if image_bgr is not None and search is None:
+        search = LineSearch(image_bgr, grid.court, config.refine)
+    matches = refinement.matches if refinement is not None and refinement.accepted else None
+    return calibrate_registration(reg, grid, config, search, matches)
 
 
 def _fallback(fit: Fit, common: dict, fallback_camera: Camera | None) -> Registration:
@@ -140,3 +152,36 @@ def refine_registration(image_bgr: np.ndarray, reg: Registration, grid: Keypoint
                            homography_image_to_court=normalized_homography(np.linalg.inv(result.H)))
     timings = {**reg.timings_ms, "refine": 1e3 * (time.perf_counter() - t0)}
     return dataclasses.replace(reg, refinement=result.as_dict(), timings_ms=timings, **changes)
+
+
+def calibrate_registration(reg: Registration, grid: KeypointGrid, config: RegistrationConfig,
+                           search: LineSearch | None = None, matches: tuple | None = None
+                           ) -> Registration:
+    """``reg`` with the full camera of ``config.camera`` (:func:`.calibrate.estimate_camera`)
+    and its provenance; the floor-exact camera is kept when the estimate fails the
+    plausibility checks. ``matches`` are the line refinement's (court cm, px, normals)."""
+    if not reg.ok:
+        return reg
+    t0 = time.perf_counter()
+    inl = np.flatnonzero(reg.inliers[: grid.n_grid])
+    rims = np.asarray(grid.rim_indices, int)
+    obs = Observations(grid.grid_points_cm[inl], reg.keypoints_px[inl],
+                       grid.points_cm[rims], reg.keypoints_px[rims], reg.scores[rims])
+    if matches is not None:
+        obs.lines_cm, obs.lines_px, obs.lines_normal = matches
+    changes = {}
+    try:
+        camera, provenance = estimate_camera(reg.homography_court_to_image, reg.image_size, obs,
+                                             config.camera, search)
+        box = config.camera_box_cm
+        if box is not None and not np.all((np.asarray(box)[:, 0] <= camera.C)
+                                          & (camera.C <= np.asarray(box)[:, 1])):
+            raise DegenerateGeometryError("its centre is outside camera_box_cm")
+        H = normalized_homography(camera.floor_homography)
+        changes = dict(camera=camera, homography_court_to_image=H,
+                       homography_image_to_court=normalized_homography(np.linalg.inv(H)))
+    except KalicalibError as exc:
+        provenance = {"error": f"camera estimate rejected ({exc}); the floor-exact camera "
+                               f"nearest the image centre is kept"}
+    timings = {**reg.timings_ms, "calibrate": 1e3 * (time.perf_counter() - t0)}
+    return dataclasses.replace(reg, camera_provenance=provenance, timings_ms=timings, **changes)

@@ -83,6 +83,8 @@ class Refinement:
     n_found: int = 0
     rms_px: float = float("nan")
     rounds: list[dict] = field(default_factory=list)
+    matches: tuple | None = field(default=None, repr=False)  # last round's line samples:
+    # (court cm (M, 2), ridge px (M, 2), unit image normals (M, 2)), for the camera fit
 
     def as_dict(self) -> dict:
         return {"accepted": self.accepted, "reason": self.reason,
@@ -261,6 +263,9 @@ def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
             result.reason = info["reason"]
             return result
     result.n_found, result.rms_px = result.rounds[-1]["found"], result.rounds[-1]["rms_px"]
+    result.matches = result.rounds[-1].get("matches")
+    for info in result.rounds:
+        info.pop("matches", None)
     after, _ = search.score(H1)
     result.score_after = after
     if after <= before + config.min_gain:
@@ -342,4 +347,5 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
         return None, info
     line_r = line_residuals(h)[keep]
     info["rms_px"] = float(np.sqrt(np.mean(np.minimum(line_r, 3 * cfg.soft_px) ** 2)))
+    info["matches"] = (X[keep], target[keep], n[keep])
     return H_new, info

@@ -34,6 +34,9 @@ class Registration:
         timings_ms: time spent per stage.
         refinement: what the line refinement did (:meth:`Refinement.as_dict`), or None when
             it did not run.
+        camera_provenance: where each camera parameter comes from —
+            ``{"focal_px", "principal_point_px", "camera_centre_cm"}``, each ``{"value",
+            "source", "std"}`` (:mod:`.calibrate`) — or None for a fallback.
     """
 
     status: str
@@ -51,6 +54,7 @@ class Registration:
     distance_cm: float = float("nan")
     timings_ms: dict = field(default_factory=dict)
     refinement: dict | None = None
+    camera_provenance: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -104,6 +108,7 @@ class Registration:
             "distance_cm": _num(self.distance_cm),
             "keypoints": keypoints,
             "refinement": self.refinement,
+            "camera_provenance": self.camera_provenance,
             "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
         }
 

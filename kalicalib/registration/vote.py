@@ -82,6 +82,7 @@ class Vote:
     chosen: Hypothesis | None
     hypotheses: list[Hypothesis]
     agreement: float = 0.0
+    search: LineSearch | None = None  # the image's ridge search, for the later stages
 
     def reason(self) -> str:
         """Why no hypothesis was chosen: how many were tried and what failed them."""
@@ -154,7 +155,7 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
         (h.fit.distance_ok and (h.primary or h.excess > MIN_EXCESS))
         or h.excess >= config.min_evidence)]
     if not eligible:
-        return Vote(None, hypotheses)
+        return Vote(None, hypotheses, search=search)
     ranked = sorted(eligible, key=lambda h: (-round(h.evidence, 3), -int(h.fit.inliers.sum())))
     chosen = ranked[0]
     if config.refine_lines:
@@ -174,9 +175,9 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
         confirmed = [h for h in finalists if (h.primary and h.fit.distance_ok)
                      or h.refinement.accepted]
         if not confirmed:
-            return Vote(None, hypotheses)
+            return Vote(None, hypotheses, search=search)
         chosen = max(confirmed, key=lambda h: h.final_evidence)
-    return Vote(chosen, hypotheses, _agreement(chosen, eligible, size))
+    return Vote(chosen, hypotheses, _agreement(chosen, eligible, size), search)
 
 
 def _distinct(ranked: list[Hypothesis], size) -> list[Hypothesis]:

@@ -1,0 +1,326 @@
+"""Floor homography + rims + painted lines → the full camera K, R, T with each parameter's provenance.
+
+A floor homography fixes 8 of a square-pixel camera's 9 parameters
+(:class:`~kalicalib.homography.PlanarCameras`); the ninth — where the principal point sits on
+its line — needs something else:
+
+- ``centre`` / a given point (full broadcast frames): the principal point is known; the focal
+  length follows in closed form (:func:`~kalicalib.homography.focal_from_homography`), then
+  f, R and C are refined jointly on the floor keypoints and the painted-line samples
+  (``scipy.optimize.least_squares``, soft-L1), so the camera is a true pinhole with that
+  principal point;
+- ``free`` (challenge-style crops, principal point anywhere): points off the floor choose the
+  member of the family, which leaves the floor — and so the official metric — untouched: the
+  rim keypoints (weighted by their scores), then the painted backboard frame and rim rings
+  of the image (:mod:`.offfloor`). Without them, or when they disagree, the documented
+  assumption: the principal point nearest the image centre.
+
+Every estimate records its source and, where the solver gives one, a standard error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..camera import Camera
+from ..challenge import CHALLENGE_SIZE
+from ..errors import DegenerateGeometryError, InputError, KalicalibError, check_config
+from ..homography import PlanarCameras, focal_from_homography, pose_from_homography
+from .offfloor import align_offfloor, offfloor_score
+from .refine import LineSearch
+
+PRINCIPAL_POINT_MODES = ("auto", "centre", "free")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """How the camera beyond the floor homography is estimated.
+
+    Attributes:
+        principal_point: ``"auto"`` (``free`` for 960×540 images — the challenge's crops,
+            whose principal points lie anywhere — ``centre`` for every other size, i.e. full
+            frames), ``"centre"``, ``"free"``, or ``(u, v)`` px of the original image.
+        rim_keypoints: in ``free`` mode, fit the principal point to the rim keypoints
+            (weighted by their scores). Off by default: the bundled model's rim keypoints
+            are 21 px (median, at 960 wide) from the true rims, and on 48 crops of real
+            poses they moved the principal point further from the truth than the centre
+            assumption (median 140 vs 90 px); exact rims bring it to 11.5 px.
+        backboards: in ``free`` mode, align the painted backboards and rims of the image
+            (:mod:`.offfloor`; 90 → 22.5 px median on those crops).
+        min_rim_score: rim keypoints below this peak probability are not used.
+        max_rim_residual_px: a rim keypoint further than this (at 960 wide) from every
+            camera of the family disagrees with the floor and is not used.
+        min_evidence_gain: the off-floor image evidence must beat the rim-keypoint (or
+            assumed) camera's by this share of aligned samples to replace it.
+        joint_refinement: with a known principal point, refine f, R, C jointly on the
+            floor keypoints and line samples after the closed form.
+    """
+
+    principal_point: str | tuple = "auto"
+    rim_keypoints: bool = False
+    backboards: bool = True
+    min_rim_score: float = 0.5
+    max_rim_residual_px: float = 12.0
+    min_evidence_gain: float = 0.1
+    joint_refinement: bool = True
+
+    def __post_init__(self):
+        pp = self.principal_point
+        fixed = not isinstance(pp, str) and np.shape(pp) == (2,) and np.all(np.isfinite(pp))
+        check_config([
+            (pp in PRINCIPAL_POINT_MODES or fixed,
+             f"principal_point must be one of {PRINCIPAL_POINT_MODES} or (u, v), got {pp!r}"),
+            (0 <= self.min_rim_score <= 1, f"min_rim_score must be in [0, 1], got "
+                                           f"{self.min_rim_score}"),
+            (self.max_rim_residual_px > 0, f"max_rim_residual_px must be positive, got "
+                                           f"{self.max_rim_residual_px}"),
+        ], "camera config")
+
+
+def parse_principal_point(text: str) -> str | tuple[float, float]:
+    """``"centre"``, ``"free"``, ``"auto"`` or ``"U,V"`` (px) → a ``principal_point`` value."""
+    if text in PRINCIPAL_POINT_MODES:
+        return text
+    try:
+        u, v = (float(s) for s in text.split(","))
+    except ValueError:
+        raise InputError(f"--principal-point: expected centre, free, auto or U,V in px, got "
+                         f"{text!r}") from None
+    if not (np.isfinite(u) and np.isfinite(v)):
+        raise InputError(f"--principal-point: U,V must be finite, got {text!r}")
+    return (u, v)
+
+
+def resolve_mode(principal_point, image_size) -> str | np.ndarray:
+    """``"free"`` or a (2,) fixed principal point px for an image of ``image_size``."""
+    if isinstance(principal_point, str):
+        if principal_point == "auto":
+            principal_point = "free" if tuple(image_size) == CHALLENGE_SIZE else "centre"
+        if principal_point == "free":
+            return "free"
+        w, h = image_size
+        return np.array([(w - 1) / 2, (h - 1) / 2])
+    return np.asarray(principal_point, float)
+
+
+@dataclass
+class Observations:
+    """What the camera is fitted to, in pixels of the original image.
+
+    ``floor_cm`` (N, 2) / ``floor_px`` (N, 2): the homography's inlier keypoints;
+    ``rims_cm`` (R, 3) / ``rims_px`` (R, 2) / ``rim_scores`` (R,): detected rim keypoints;
+    ``lines_cm`` (M, 2) / ``lines_px`` (M, 2) / ``lines_normal`` (M, 2): painted-line samples
+    and the ridge found for each along its unit image normal (from the line refinement).
+    """
+
+    floor_cm: np.ndarray
+    floor_px: np.ndarray
+    rims_cm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    rims_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    rim_scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lines_cm: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    lines_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    lines_normal: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+def _entry(value, source: str, std=None) -> dict:
+    as_list = (lambda x: np.asarray(x, float).round(6).tolist())
+    return {"value": as_list(value), "source": source,
+            "std": None if std is None else as_list(std)}
+
+
+def estimate_camera(H: np.ndarray, image_size, obs: Observations,
+                    config: CameraConfig = CameraConfig(),
+                    search: LineSearch | None = None) -> tuple[Camera, dict]:
+    """The camera of a floor homography, by ``config.principal_point`` → (camera, provenance).
+
+    Args:
+        H: (3, 3) court cm → image px floor homography (pinhole, distortion removed).
+        image_size: (W, H) px.
+        obs: the keypoints and line samples the homography was fitted to.
+        search: the ridge search of the image (:class:`.refine.LineSearch`); with it,
+            ``free`` mode also aligns the painted backboards and rims (:mod:`.offfloor`).
+    Returns:
+        the camera and a provenance mapping ``{"focal_px", "principal_point_px",
+        "camera_centre_cm"}``, each ``{"value", "source", "std"}``.
+    Raises:
+        DegenerateGeometryError: no camera above the floor fits ``H``.
+    """
+    mode = resolve_mode(config.principal_point, image_size)
+    family = PlanarCameras(H, image_size, obs.floor_px if len(obs.floor_px) else None)
+    if isinstance(mode, str):
+        return _free(family, obs, config, search)
+    return _fixed(family, mode, obs, config)
+
+
+def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: CameraConfig):
+    centred = np.allclose(pp, [(family.image_size[0] - 1) / 2, (family.image_size[1] - 1) / 2])
+    pp_source = "assumed: the image centre" if centred else "given by the user"
+    try:
+        f0 = focal_from_homography(family.H, pp)
+        K0 = np.array([[f0, 0, pp[0]], [0, f0, pp[1]], [0, 0, 1.0]])
+        camera = pose_from_homography(family.H, K0, family.image_size, family.visible_px)
+    except KalicalibError as exc:  # the floor does not fit this principal point at all
+        camera = family.camera(family.nearest(pp))
+        return camera, {
+            "focal_px": _entry(camera.K[0, 0], f"estimated: floor homography ({exc}; the "
+                                               f"principal point moved to fit it)"),
+            "principal_point_px": _entry(camera.K[:2, 2], "assumed: nearest the requested "
+                                                          "point that fits the floor"),
+            "camera_centre_cm": _entry(camera.C, "estimated: floor homography")}
+    std_f, std_C, how = None, None, "closed form"
+    if config.joint_refinement and len(obs.floor_px) + len(obs.lines_px) >= 6:
+        camera, std_f, std_C = _refine_fixed(camera, obs)
+        how = "closed form + joint refinement on the floor keypoints and line samples"
+    return camera, {
+        "focal_px": _entry(camera.K[0, 0], f"estimated: floor homography ({how})", std_f),
+        "principal_point_px": _entry(camera.K[:2, 2], pp_source),
+        "camera_centre_cm": _entry(camera.C, "estimated: floor homography", std_C)}
+
+
+def _project(params: np.ndarray, pp: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """(N, 2) px of world points (N, 3) for params (log f, rotation vector (3), centre (3))."""
+    R, _ = cv2.Rodrigues(params[1:4])
+    Xc = (X - params[4:7]) @ R.T
+    return np.exp(params[0]) * Xc[:, :2] / Xc[:, 2:3] + pp
+
+
+def _refine_fixed(camera: Camera, obs: Observations, soft_px: float = 1.0):
+    """Joint least squares of f, R, C with the principal point held → (camera, σ_f, σ_C)."""
+    scale = camera.image_size[0] / CHALLENGE_SIZE[0]
+    pp = camera.K[:2, 2]
+    floor = np.column_stack([obs.floor_cm, np.zeros(len(obs.floor_cm))])
+    lines = np.column_stack([obs.lines_cm, np.zeros(len(obs.lines_cm))])
+    # the line samples are the precise evidence; keypoints (8 px heatmap cells) a weak prior
+    w_kp = 1.0 if len(lines) == 0 else np.sqrt(0.05 * len(lines) / max(len(floor), 1))
+
+    def residuals(p):
+        r = [w_kp * (_project(p, pp, floor) - obs.floor_px).ravel() / scale]
+        if len(lines):
+            d = _project(p, pp, lines) - obs.lines_px
+            r.append(np.sum(d * obs.lines_normal, axis=1) / scale)
+        return np.concatenate(r)
+
+    p0 = np.concatenate([[np.log(camera.K[0, 0])], cv2.Rodrigues(camera.R)[0].ravel(), camera.C])
+    fit = least_squares(residuals, p0, loss="soft_l1", f_scale=soft_px, method="trf",
+                        x_scale=np.r_[1e-2, 1e-3, 1e-3, 1e-3, 10.0, 10.0, 10.0], max_nfev=50)
+    R, _ = cv2.Rodrigues(fit.x[1:4])
+    f = float(np.exp(fit.x[0]))
+    K = np.array([[f, 0, pp[0]], [0, f, pp[1]], [0, 0, 1.0]])
+    refined = Camera(K=K, R=R, T=-R @ fit.x[4:7], image_size=camera.image_size)
+    if refined.C[2] >= 0 or not np.isfinite(fit.cost):
+        return camera, None, None
+    cov = _covariance(fit.jac, fit.fun, len(p0))
+    if cov is None:
+        return refined, None, None
+    return refined, f * np.sqrt(cov[0, 0]), np.sqrt(np.diag(cov)[4:7])
+
+
+def _covariance(J: np.ndarray, r: np.ndarray, n: int) -> np.ndarray | None:
+    """Gauss–Newton covariance s² (JᵀJ)⁻¹ of a least-squares fit, or None if singular."""
+    dof = len(r) - n
+    if dof <= 0:
+        return None
+    try:
+        return np.linalg.inv(J.T @ J) * float(r @ r) / dof
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search):
+    t_centre = family.nearest()
+    assumption = "assumed: nearest the image centre on the floor's principal-point line"
+    t, source, std_t = t_centre, f"{assumption} (nothing off the floor used)", None
+    if config.rim_keypoints:
+        t, source, std_t = _from_rims(family, obs, config, t_centre, assumption)
+    if config.backboards and search is not None:
+        t, source, std_t = _from_evidence(family, search, t, source, std_t, config)
+        if std_t is None and source.startswith("assumed"):
+            source = f"{assumption} (no backboard or rim aligned in view)"
+    camera = family.camera(t)
+    std_pp = std_f = None
+    if std_t is not None:  # first-order propagation along the line
+        dt = 1e-4 * (family.hi - family.lo)
+        ta, tb = max(t - dt, family.lo + dt), min(t + dt, family.hi - dt)
+        a, b = family.camera(ta), family.camera(tb)
+        std_pp = np.abs(b.K[:2, 2] - a.K[:2, 2]) / (tb - ta) * std_t
+        std_f = abs(b.K[0, 0] - a.K[0, 0]) / (tb - ta) * std_t
+    return camera, {
+        "focal_px": _entry(camera.K[0, 0], "estimated: floor homography and " + (
+            "the principal point" if std_t is not None else "the assumed principal point"), std_f),
+        "principal_point_px": _entry(camera.K[:2, 2], source, std_pp),
+        "camera_centre_cm": _entry(camera.C, "estimated: floor homography and the principal "
+                                             "point")}
+
+
+def _rim_residuals(family: PlanarCameras, t: float, X: np.ndarray, px: np.ndarray,
+                   w: np.ndarray) -> np.ndarray:
+    try:
+        uv, ok = family.camera(t).world_to_image(X)
+    except DegenerateGeometryError:
+        return np.full(2 * len(X), 1e6)
+    d = np.where(ok[:, None], uv - px, 1e6)
+    return (w[:, None] * d).ravel()
+
+
+def _from_rims(family, obs, config, t_centre, assumption):
+    """t fitted to the rim keypoints (1-D least squares along the family), with its σ."""
+    use = np.isfinite(obs.rims_px).all(1) & (obs.rim_scores >= config.min_rim_score)
+    if not use.any():
+        return t_centre, f"{assumption} (no rim in view)", None
+    X, px, w = obs.rims_cm[use], obs.rims_px[use], np.sqrt(obs.rim_scores[use])
+    scale = family.image_size[0] / CHALLENGE_SIZE[0]
+    margin = 1e-3 * (family.hi - family.lo)
+    ts = np.linspace(family.lo + margin, family.hi - margin, 201)
+    costs = [np.sum(_rim_residuals(family, t, X, px, w) ** 2) for t in ts]
+    k = int(np.argmin(costs))
+    lo, hi = ts[max(k - 1, 0)], ts[min(k + 1, len(ts) - 1)]
+    fit = least_squares(lambda p: _rim_residuals(family, float(p[0]), X, px, w), [ts[k]],
+                        bounds=([lo], [hi + 1e-12]), method="trf")
+    t = float(fit.x[0])
+    worst = float(np.max(np.linalg.norm(fit.fun.reshape(-1, 2) / w[:, None], axis=1))) / scale
+    if worst > config.max_rim_residual_px:
+        return t_centre, (f"{assumption} (the rim keypoints disagree with the floor by "
+                          f"{worst:.0f} px)"), None
+    cov = _covariance(fit.jac, fit.fun, 1)
+    std = None if cov is None else float(np.sqrt(cov[0, 0]))
+    return t, f"estimated: {int(use.sum())} rim keypoint(s) off the floor", std
+
+
+def _from_evidence(family, search, t, source, std_t, config):
+    """t maximising the painted backboards' and rims' alignment, then aligned sub-pixel."""
+    def score(c: float) -> tuple[float, int]:
+        try:
+            return offfloor_score(search, family.camera(c))
+        except DegenerateGeometryError:
+            return -1.0, 0
+
+    base, n_in_view = score(t)
+    if n_in_view == 0:
+        return t, source, std_t
+    pp_t = family.principal_point(t)
+    span = family.hi - family.lo
+    # candidates within ±1500 px of principal point (the real range), coarse to fine
+    per_px = np.linalg.norm(family.principal_point(t + 1e-3 * span) - pp_t) / (1e-3 * span)
+    half = min(1500.0 / max(per_px, 1e-12), 0.49 * span)
+    best_t, best = t, base
+    for width, count in ((half, 61), (half / 15, 21), (half / 150, 11)):
+        for c in np.linspace(best_t - width, best_t + width, count):
+            if family.lo < c < family.hi and (s := score(c)[0]) > best:
+                best_t, best = float(c), s
+    if best < base + config.min_evidence_gain:
+        return t, source, std_t
+    try:
+        aligned, std = align_offfloor(search, family.camera, best_t)
+    except DegenerateGeometryError:
+        aligned, std = best_t, None
+    if score(aligned)[0] >= best - 0.02:
+        best_t, best = aligned, max(best, score(aligned)[0])
+    else:
+        std = None
+    return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
+                    f"{base:.2f} → {best:.2f})"), std
