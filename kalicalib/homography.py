@@ -146,6 +146,45 @@ class PlanarCameras:
         return float(np.clip(t, self.lo + margin, self.hi - margin)) if not self.lo < t < self.hi \
             else t
 
+    def intrinsics(self, ts) -> np.ndarray:
+        """(T, 3, 3) K of the members at ``ts`` (T,), vectorised."""
+        abc = self._p0[None] + np.asarray(ts, float)[:, None] * self._d[None]
+        focal_n = np.sqrt(np.maximum(abc[:, 2] - abc[:, 0] ** 2 - abc[:, 1] ** 2, 0.0))
+        Kn = np.zeros((len(abc), 3, 3))
+        Kn[:, 0, 0] = Kn[:, 1, 1] = focal_n
+        Kn[:, 0, 2], Kn[:, 1, 2], Kn[:, 2, 2] = -abc[:, 0], -abc[:, 1], 1.0
+        K = np.linalg.solve(self._N[None], Kn)
+        return K / K[:, 2:3, 2:3]
+
+    def z_columns(self, ts) -> np.ndarray:
+        """(T, 3) the z column q(t) of each member's P in the scale of ``H``, vectorised:
+        world (x, y, z) projects to ``H (x, y, 1)ᵀ + z q(t)`` (homogeneous).
+
+        ``H = μ K [r1 r2 T]`` with ``K⁻¹H = [m1 m2 m3]``, so ``q = μ K r3 = K (m1 × m2) / μ``;
+        the sign follows the one that puts the visible floor in front of the camera.
+        """
+        K = self.intrinsics(ts)
+        M = np.linalg.solve(K, self.H[None])
+        m1, m2 = M[:, :, 0], M[:, :, 1]
+        mu = 0.5 * (np.linalg.norm(m1, axis=1) + np.linalg.norm(m2, axis=1))
+        floor = np.column_stack([self.visible_px, np.ones(len(self.visible_px))]) @ np.linalg.inv(
+            self.H).T
+        sign = np.sign(np.median(np.sign(floor[:, 2]))) or 1.0
+        return sign * np.einsum("tij,tj->ti", K, np.cross(m1, m2)) / mu[:, None]
+
+    def centres(self, ts) -> np.ndarray:
+        """(T, 3) camera centres cm of the members at ``ts``, vectorised (C = −Rᵀ T)."""
+        K = self.intrinsics(ts)
+        M = np.linalg.solve(K, self.H[None])
+        mu = 0.5 * (np.linalg.norm(M[:, :, 0], axis=1) + np.linalg.norm(M[:, :, 1], axis=1))
+        floor = np.column_stack([self.visible_px, np.ones(len(self.visible_px))]) @ np.linalg.inv(
+            self.H).T
+        M = M * (np.sign(np.median(np.sign(floor[:, 2]))) or 1.0) / mu[:, None, None]
+        r3 = np.cross(M[:, :, 0], M[:, :, 1])
+        T = M[:, :, 2]
+        return -np.stack([np.sum(M[:, :, 0] * T, 1), np.sum(M[:, :, 1] * T, 1),
+                          np.sum(r3 * T, 1)], axis=1)
+
     def camera(self, t: float) -> Camera:
         """The member at ``t``; raises DegenerateGeometryError outside (lo, hi) or when the
         camera would not be above the floor."""

@@ -30,7 +30,7 @@ from ..camera import Camera
 from ..challenge import CHALLENGE_SIZE
 from ..errors import DegenerateGeometryError, InputError, KalicalibError, check_config
 from ..homography import PlanarCameras, focal_from_homography, pose_from_homography
-from .offfloor import align_offfloor, offfloor_score
+from .offfloor import OffFloor
 from .refine import LineSearch
 
 PRINCIPAL_POINT_MODES = ("auto", "centre", "free")
@@ -56,6 +56,8 @@ class CameraConfig:
             camera of the family disagrees with the floor and is not used.
         min_evidence_gain: the off-floor image evidence must beat the rim-keypoint (or
             assumed) camera's by this share of aligned samples to replace it.
+        prior_per_1000px: alignment docked per 1000 px of principal-point move (a weak
+            prior toward the starting point against chance alignments far away).
         joint_refinement: with a known principal point, refine f, R, C jointly on the
             floor keypoints and line samples after the closed form.
     """
@@ -66,6 +68,7 @@ class CameraConfig:
     min_rim_score: float = 0.5
     max_rim_residual_px: float = 12.0
     min_evidence_gain: float = 0.1
+    prior_per_1000px: float = 0.1
     joint_refinement: bool = True
 
     def __post_init__(self):
@@ -115,6 +118,8 @@ class Observations:
     ``rims_cm`` (R, 3) / ``rims_px`` (R, 2) / ``rim_scores`` (R,): detected rim keypoints;
     ``lines_cm`` (M, 2) / ``lines_px`` (M, 2) / ``lines_normal`` (M, 2): painted-line samples
     and the ridge found for each along its unit image normal (from the line refinement).
+    With lens distortion, floor and line pixels are undistorted (as the homography), rim
+    pixels are as detected.
     """
 
     floor_cm: np.ndarray
@@ -135,7 +140,8 @@ def _entry(value, source: str, std=None) -> dict:
 
 def estimate_camera(H: np.ndarray, image_size, obs: Observations,
                     config: CameraConfig = CameraConfig(),
-                    search: LineSearch | None = None) -> tuple[Camera, dict]:
+                    search: LineSearch | None = None, k1: float = 0.0,
+                    camera_box_cm=None) -> tuple[Camera, dict]:
     """The camera of a floor homography, by ``config.principal_point`` → (camera, provenance).
 
     Args:
@@ -144,6 +150,9 @@ def estimate_camera(H: np.ndarray, image_size, obs: Observations,
         obs: the keypoints and line samples the homography was fitted to.
         search: the ridge search of the image (:class:`.refine.LineSearch`); with it,
             ``free`` mode also aligns the painted backboards and rims (:mod:`.offfloor`).
+        k1: the lens's radial distortion (``H`` and ``obs`` are already undistorted); the
+            camera carries it, and the backboards are scored through it.
+        camera_box_cm: ((x0, x1), (y0, y1), (z0, z1)) the camera centre must lie in, or None.
     Returns:
         the camera and a provenance mapping ``{"focal_px", "principal_point_px",
         "camera_centre_cm"}``, each ``{"value", "source", "std"}``.
@@ -152,9 +161,34 @@ def estimate_camera(H: np.ndarray, image_size, obs: Observations,
     """
     mode = resolve_mode(config.principal_point, image_size)
     family = PlanarCameras(H, image_size, obs.floor_px if len(obs.floor_px) else None)
+    if k1:
+        family = _WithLens(family, k1)
     if isinstance(mode, str):
-        return _free(family, obs, config, search)
-    return _fixed(family, mode, obs, config)
+        camera, provenance = _free(family, obs, config, search, camera_box_cm)
+    else:
+        camera, provenance = _fixed(family, mode, obs, config)
+    return with_k1(camera, k1), provenance
+
+
+def with_k1(camera: Camera, k1: float) -> Camera:
+    """``camera`` with radial distortion k1 (the other coefficients zero)."""
+    if not k1:
+        return camera
+    return Camera(K=camera.K, R=camera.R, T=camera.T, kc=np.array([k1, 0, 0, 0, 0.0]),
+                  image_size=camera.image_size)
+
+
+class _WithLens:
+    """A :class:`PlanarCameras` whose members carry the lens (for the image evidence)."""
+
+    def __init__(self, family: PlanarCameras, k1: float):
+        self.family, self.k1 = family, k1
+
+    def __getattr__(self, name):
+        return getattr(self.family, name)
+
+    def camera(self, t: float) -> Camera:
+        return with_k1(self.family.camera(t), self.k1)
 
 
 def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: CameraConfig):
@@ -231,14 +265,14 @@ def _covariance(J: np.ndarray, r: np.ndarray, n: int) -> np.ndarray | None:
         return None
 
 
-def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search):
+def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search, box):
     t_centre = family.nearest()
     assumption = "assumed: nearest the image centre on the floor's principal-point line"
     t, source, std_t = t_centre, f"{assumption} (nothing off the floor used)", None
     if config.rim_keypoints:
         t, source, std_t = _from_rims(family, obs, config, t_centre, assumption)
     if config.backboards and search is not None:
-        t, source, std_t = _from_evidence(family, search, t, source, std_t, config)
+        t, source, std_t = _from_evidence(family, search, t, source, std_t, config, box)
         if std_t is None and source.startswith("assumed"):
             source = f"{assumption} (no backboard or rim aligned in view)"
     camera = family.camera(t)
@@ -291,36 +325,45 @@ def _from_rims(family, obs, config, t_centre, assumption):
     return t, f"estimated: {int(use.sum())} rim keypoint(s) off the floor", std
 
 
-def _from_evidence(family, search, t, source, std_t, config):
-    """t maximising the painted backboards' and rims' alignment, then aligned sub-pixel."""
-    def score(c: float) -> tuple[float, int]:
-        try:
-            return offfloor_score(search, family.camera(c))
-        except DegenerateGeometryError:
-            return -1.0, 0
+def _from_evidence(family, search, t, source, std_t, config, box):
+    """t maximising the painted backboards' and rims' alignment, then aligned sub-pixel.
 
-    base, n_in_view = score(t)
+    Members whose camera centre leaves ``box`` are not candidates, and each candidate's
+    alignment is docked ``prior_per_1000px`` per 1000 px its principal point lies from the
+    starting one, so that a chance alignment far away does not beat the lines near the prior.
+    """
+    evidence = OffFloor(search, getattr(family, "family", family), getattr(family, "k1", 0.0), t)
+    (base,), (n_in_view,) = evidence.scores([t])
     if n_in_view == 0:
         return t, source, std_t
-    pp_t = family.principal_point(t)
     span = family.hi - family.lo
-    # candidates within ±1500 px of principal point (the real range), coarse to fine
+    pp_t = family.principal_point(t)
     per_px = np.linalg.norm(family.principal_point(t + 1e-3 * span) - pp_t) / (1e-3 * span)
-    half = min(1500.0 / max(per_px, 1e-12), 0.49 * span)
-    best_t, best = t, base
-    for width, count in ((half, 61), (half / 15, 21), (half / 150, 11)):
-        for c in np.linspace(best_t - width, best_t + width, count):
-            if family.lo < c < family.hi and (s := score(c)[0]) > best:
-                best_t, best = float(c), s
+    half = min(1500.0 / max(per_px, 1e-12), 0.49 * span)  # ±1500 px: the real range
+
+    def objective(ts: np.ndarray, every: int) -> np.ndarray:
+        scores, _ = evidence.scores(ts, every)
+        scores = scores - config.prior_per_1000px * np.abs(ts - t) * per_px / 1000.0
+        if box is not None:
+            C = family.centres(ts)
+            b = np.asarray(box, float)
+            scores[~np.all((b[:, 0] <= C) & (C <= b[:, 1]), axis=1)] = -1.0
+        return scores
+
+    best_t, best = t, float(objective(np.array([t]), 1)[0])
+    for width, count, every in ((half, 61, 2), (half / 15, 21, 1), (half / 150, 11, 1)):
+        ts = np.linspace(best_t - width, best_t + width, count)
+        ts = ts[(ts > family.lo) & (ts < family.hi)]
+        scores = objective(ts, every)
+        if len(ts) and scores.max() > best:
+            best_t, best = float(ts[scores.argmax()]), float(scores.max())
     if best < base + config.min_evidence_gain:
         return t, source, std_t
-    try:
-        aligned, std = align_offfloor(search, family.camera, best_t)
-    except DegenerateGeometryError:
-        aligned, std = best_t, None
-    if score(aligned)[0] >= best - 0.02:
-        best_t, best = aligned, max(best, score(aligned)[0])
+    aligned, std = evidence.align(best_t)
+    if family.lo < aligned < family.hi and objective(np.array([aligned]), 1)[0] >= best - 0.02:
+        best_t = aligned
     else:
         std = None
+    (after,), _ = evidence.scores([best_t])
     return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
-                    f"{base:.2f} → {best:.2f})"), std
+                    f"{base:.2f} → {after:.2f})"), std

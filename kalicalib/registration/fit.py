@@ -21,6 +21,7 @@ from ..errors import KalicalibError, check_config
 from ..homography import (apply_homography, estimate_homography, homography_to_camera,
                           normalized_homography)
 from .calibrate import CameraConfig
+from .lens import LensConfig
 from .keypoints import DECODERS, Keypoints
 from .refine import RefineConfig
 
@@ -60,6 +61,7 @@ class RegistrationConfig:
             ``refine_lines``, a refinement that raises it). Needs the image.
         camera: how the full camera (focal length, principal point) is estimated beyond
             the floor homography (:mod:`.calibrate`).
+        lens: the radial distortion k1 from the painted straight lines (:mod:`.lens`).
     """
 
     decoder: str = "argmax"
@@ -77,6 +79,7 @@ class RegistrationConfig:
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
     min_evidence: float = 0.25
     camera: CameraConfig = CameraConfig()
+    lens: LensConfig = LensConfig()
 
     def __post_init__(self):
         checks = [

@@ -5,6 +5,7 @@ what is above the floor decides the last. The painted frame of each backboard (i
 and the target rectangle above the ring, 5 cm wide) and the orange ring are thin ridges like
 the court lines, so the same ridge search (:class:`~kalicalib.registration.refine.LineSearch`)
 scores them: the share of in-view samples with a ridge within ``score_radius_px``.
+:class:`OffFloor` scores many members of the family at once, then aligns the best one.
 """
 
 from __future__ import annotations
@@ -13,17 +14,17 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..camera import Camera
 from ..court import FIBA, CourtSpec, backboards_cm, densify, rims_cm
 from .refine import LineSearch
 
 TARGET_BOX_CM = (59.0, 45.0)  # FIBA inner rectangle: width, height; lower edge at the rim
 RIM_TUBE_CM = 2.0
 MIN_SAMPLES = 16
+STEP_CM = 4.0
 
 
 @lru_cache(maxsize=4)
-def offfloor_samples_cm(court: CourtSpec = FIBA, step_cm: float = 4.0
+def offfloor_samples_cm(court: CourtSpec = FIBA, step_cm: float = STEP_CM
                         ) -> tuple[tuple[np.ndarray, float], ...]:
     """((N, 3) world points, line width cm) of each backboard outline, target box and rim."""
     out = []
@@ -40,72 +41,120 @@ def offfloor_samples_cm(court: CourtSpec = FIBA, step_cm: float = 4.0
     return tuple(out)
 
 
-def _in_view(search: LineSearch, camera: Camera, margin_px: float):
-    """World samples in view → (world points (N, 3), px (N, 2), unit normals, half widths px)."""
-    wd, ht = search.size
-    worlds, points, normals, halves = [], [], [], []
-    for polyline, width_cm in offfloor_samples_cm(search.court):
-        uv, ok = camera.world_to_image(polyline)
-        depth = (polyline - camera.C) @ camera.R[2]
-        tangent = np.gradient(uv, axis=0)
-        length = np.linalg.norm(tangent, axis=1)
+class OffFloor:
+    """Scores and aligns the members of a camera family against the image's backboards.
+
+    ``family`` is a :class:`~kalicalib.homography.PlanarCameras`; every member shares the
+    floor, so a world point projects as ``H (x, y, 1) + z q(t)`` and many members are
+    scored in one vectorised pass. ``k1`` bends the projections as the lens does.
+    """
+
+    def __init__(self, search: LineSearch, family, k1: float = 0.0, near_t: float | None = None):
+        """``near_t``: keep only the structures within half an image of the view of that
+        member (the others stay out of view for every plausible member)."""
+        self.search, self.family, self.k1 = search, family, float(k1)
+        parts = offfloor_samples_cm(search.court)
+        if near_t is not None:
+            wd, ht = search.size
+            self.X = np.concatenate([p for p, _ in parts])
+            uv = self.project([near_t])[0]
+            pieces = np.split(uv, np.cumsum([len(p) for p, _ in parts])[:-1])
+            parts = [part for part, q in zip(parts, pieces) if np.any(
+                (q[:, 0] > -wd / 2) & (q[:, 0] < 1.5 * wd) & (q[:, 1] > -ht / 2)
+                & (q[:, 1] < 1.5 * ht))]
+        self.X = np.concatenate([p for p, _ in parts]) if parts else np.zeros((0, 3))
+        self.width_cm = np.concatenate([np.full(len(p), w) for p, w in parts]) if parts \
+            else np.zeros(0)
+        ends = np.cumsum([len(p) for p, _ in parts]).astype(int)
+        self.last = np.zeros(len(self.X), bool)  # a sample whose successor is another polyline
+        self.last[ends - 1] = True
+
+    def project(self, ts) -> np.ndarray:
+        """(T, N, 2) px of the samples for the members at ``ts``; NaN behind the camera."""
+        ts = np.asarray(ts, float)
+        base = np.column_stack([self.X[:, :2], np.ones(len(self.X))]) @ self.family.H.T
+        h = base[None] + self.X[None, :, 2:3] * self.family.z_columns(ts)[:, None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.where((h[..., 2:3] * np.sign(base[:, 2:3]).mean()) > 0,
+                          h[..., :2] / h[..., 2:3], np.nan)
+        if self.k1:
+            K = self.family.intrinsics(ts)
+            f, pp = K[:, 0, 0][:, None, None], K[:, None, :2, 2]
+            x = (uv - pp) / f
+            uv = f * x * (1 + self.k1 * np.sum(x * x, axis=2, keepdims=True)) + pp
+        return uv
+
+    def _samples(self, uv: np.ndarray, margin: float):
+        """In-view samples of members (T, N, 2) px → (mask (T, N), points (M, 2), unit
+        normals (M, 2), half widths (M,)) of the kept samples, member by member."""
+        step = np.diff(uv, axis=1, append=uv[:, -1:])
+        back = uv - np.roll(uv, 1, axis=1)
+        step[:, self.last] = back[:, self.last]  # at a polyline's end, look backward
+        length = np.linalg.norm(step, axis=2)
+        wd, ht = self.search.size
         with np.errstate(invalid="ignore", divide="ignore"):
-            half = 0.5 * width_cm * camera.K[0, 0] / depth
-            keep = ok & np.isfinite(length) & (length > 1e-6) & (half > 0.25) & (
-                half < 12 * search.scale)
-            keep &= (uv[:, 0] > margin_px) & (uv[:, 0] < wd - 1 - margin_px)
-            keep &= (uv[:, 1] > margin_px) & (uv[:, 1] < ht - 1 - margin_px)
-        t = tangent[keep] / length[keep, None]
-        worlds.append(polyline[keep])
-        points.append(uv[keep])
-        normals.append(np.column_stack([-t[:, 1], t[:, 0]]))
-        halves.append(half[keep])
-    return tuple(np.concatenate(a) for a in (worlds, points, normals, halves))
+            half = 0.5 * self.width_cm[None] * length / STEP_CM  # samples ≤ STEP_CM apart
+            keep = np.isfinite(length) & (length > 1e-6) & (half > 0.25) & (
+                half < 12 * self.search.scale)
+            keep &= (uv[..., 0] > margin) & (uv[..., 0] < wd - 1 - margin)
+            keep &= (uv[..., 1] > margin) & (uv[..., 1] < ht - 1 - margin)
+        t = step[keep] / length[keep][:, None]
+        return keep, uv[keep], np.column_stack([-t[:, 1], t[:, 0]]), half[keep]
 
+    def scores(self, ts, every: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(T,) share of in-view samples on a ridge and (T,) samples in view, per member;
+        ``every`` > 1 looks at every n-th sample only (a quicker coarse score). Fewer than
+        ``MIN_SAMPLES`` in view (of all samples) scores 0 with 0 samples."""
+        if len(self.X) == 0:
+            return np.zeros(len(ts)), np.zeros(len(ts), int)
+        radius = self.search.config.score_radius_px * self.search.scale
+        keep, points, normals, halves = self._samples(self.project(ts),
+                                                      radius + 20 * self.search.scale)
+        counts = keep.sum(axis=1)
+        enough = counts >= MIN_SAMPLES
+        score = np.zeros(len(counts))
+        sub = keep & enough[:, None]
+        sub[:, np.arange(keep.shape[1]) % every != 0] = False
+        if not sub.any():
+            return score, np.where(enough, counts, 0)
+        pick = sub[keep]
+        _, contrast = self.search.ridges(points[pick], normals[pick], halves[pick], radius)
+        member = np.nonzero(sub)[0]
+        on = np.bincount(member, contrast >= self.search.config.min_contrast, len(counts))
+        total = np.bincount(member, minlength=len(counts))
+        score[total > 0] = on[total > 0] / total[total > 0]
+        return score, np.where(enough, counts, 0)
 
-def offfloor_score(search: LineSearch, camera: Camera) -> tuple[float, int]:
-    """(share of in-view backboard/rim samples on a ridge, samples in view) for ``camera``.
+    def align(self, t: float, radius_px: float = 3.0, iterations: int = 3
+              ) -> tuple[float, float | None]:
+        """Sub-pixel ``t``: Gauss–Newton on the ridge offsets of the in-view samples.
 
-    Fewer than ``MIN_SAMPLES`` in view counts as none (score 0, 0 samples).
-    """
-    radius = search.config.score_radius_px * search.scale
-    _, points, normals, halves = _in_view(search, camera, radius + 20 * search.scale)
-    if len(points) < MIN_SAMPLES:
-        return 0.0, 0
-    _, contrast = search.ridges(points, normals, halves, radius)
-    return float(np.mean(contrast >= search.config.min_contrast)), len(points)
-
-
-def align_offfloor(search: LineSearch, camera_at, t: float, radius_px: float = 3.0,
-                   iterations: int = 3) -> tuple[float, float | None]:
-    """Sub-pixel ``t``: Gauss–Newton on the ridge offsets of the backboard/rim samples.
-
-    ``camera_at(t)`` is the one-parameter camera family (e.g. ``PlanarCameras.camera``);
-    each round finds the ridge within ±``radius_px`` (at 960 wide) of every in-view sample,
-    and moves ``t`` so the samples' projections slide onto them (Huber-weighted). Returns
-    the input ``t`` when too few samples find a ridge. → (t, its standard error or None)
-    """
-    radius = radius_px * search.scale
-    std = None
-    for _ in range(iterations):
-        camera = camera_at(t)
-        worlds, points, normals, halves = _in_view(search, camera, radius + 20 * search.scale)
-        if len(points) < MIN_SAMPLES:
-            return t, std
-        offsets, contrast = search.ridges(points, normals, halves, radius)
-        found = contrast >= search.config.min_contrast
-        if found.sum() < MIN_SAMPLES // 2:
-            return t, std
-        dt = 1e-6 * max(abs(t), 1.0)
-        moved, _ = camera_at(t + dt).world_to_image(worlds[found])
-        slope = np.sum((moved - points[found]) * normals[found], axis=1) / dt
-        o = offsets[found]
-        w = np.minimum(1.0, search.scale / np.maximum(np.abs(o - np.median(o)), 1e-9))  # Huber
-        denom = np.sum(w * slope * slope)
-        if not np.isfinite(denom) or denom <= 0:
-            return t, std
-        step = float(np.sum(w * slope * o) / denom)
-        residual = o - slope * step
-        std = float(np.sqrt(np.sum(w * residual ** 2) / max(len(o) - 1, 1) / denom))
-        t = t + step
-    return t, std
+        Each round finds the ridge within ±``radius_px`` (at 960 wide) of every sample and
+        moves ``t`` so the projections slide onto them (Huber-weighted). → (t, its standard
+        error or None); the input ``t`` when too few samples find a ridge.
+        """
+        search = self.search
+        radius = radius_px * search.scale
+        std = None
+        for _ in range(iterations):
+            dt = 1e-6 * max(abs(t), 1.0)
+            uv = self.project([t, t + dt])
+            keep, points, normals, halves = self._samples(uv[:1], radius + 20 * search.scale)
+            if len(points) < MIN_SAMPLES:
+                return t, std
+            offsets, contrast = search.ridges(points, normals, halves, radius)
+            found = contrast >= search.config.min_contrast
+            if found.sum() < MIN_SAMPLES // 2:
+                return t, std
+            moved = uv[1][keep[0]][found]
+            slope = np.sum((moved - points[found]) * normals[found], axis=1) / dt
+            o = offsets[found]
+            w = np.minimum(1.0, search.scale / np.maximum(np.abs(o - np.median(o)), 1e-9))
+            denom = np.sum(w * slope * slope)
+            if not np.isfinite(denom) or denom <= 0:
+                return t, std
+            step = float(np.sum(w * slope * o) / denom)
+            residual = o - slope * step
+            std = float(np.sqrt(np.sum(w * residual ** 2) / max(len(o) - 1, 1) / denom))
+            t = t + step
+        return t, std

@@ -26,7 +26,8 @@ from .fallback import camera_at_size, mean_camera
 from .calibrate import Observations, estimate_camera
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
-from .refine import LineSearch, Refinement, refine_homography
+from .lens import LensEstimate, estimate_k1, undistort_px
+from .refine import LineSearch, Refinement, fit_to_lines, refine_homography
 from .result import Registration
 from .vote import vote
 
@@ -157,9 +158,15 @@ def refine_registration(image_bgr: np.ndarray, reg: Registration, grid: Keypoint
 def calibrate_registration(reg: Registration, grid: KeypointGrid, config: RegistrationConfig,
                            search: LineSearch | None = None, matches: tuple | None = None
                            ) -> Registration:
-    """``reg`` with the full camera of ``config.camera`` (:func:`.calibrate.estimate_camera`)
-    and its provenance; the floor-exact camera is kept when the estimate fails the
-    plausibility checks. ``matches`` are the line refinement's (court cm, px, normals)."""
+    """``reg`` with the full camera: focal length and principal point by ``config.camera``
+    (:func:`.calibrate.estimate_camera`), radial distortion k1 from the straight lines by
+    ``config.lens`` (:func:`.lens.estimate_k1`, which needs ``search``), and their provenance.
+
+    With k1, the keypoints and line points are undistorted and the floor homography refitted
+    to them before the camera is estimated again. The floor-exact camera is kept when an
+    estimate fails the plausibility checks. ``matches``: the line refinement's (court cm,
+    px, normals).
+    """
     if not reg.ok:
         return reg
     t0 = time.perf_counter()
@@ -169,19 +176,45 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
                        grid.points_cm[rims], reg.keypoints_px[rims], reg.scores[rims])
     if matches is not None:
         obs.lines_cm, obs.lines_px, obs.lines_normal = matches
-    changes = {}
+    H = reg.homography_court_to_image
     try:
-        camera, provenance = estimate_camera(reg.homography_court_to_image, reg.image_size, obs,
-                                             config.camera, search)
-        box = config.camera_box_cm
-        if box is not None and not np.all((np.asarray(box)[:, 0] <= camera.C)
-                                          & (camera.C <= np.asarray(box)[:, 1])):
-            raise DegenerateGeometryError("its centre is outside camera_box_cm")
+        camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
+                                             camera_box_cm=config.camera_box_cm)
+        _check_box(camera, config)
+        lens = LensEstimate(0.0, None, 0, "assumed: 0 (lens estimation off)")
+        if config.lens.enabled and search is not None:
+            lens = estimate_k1(search, H, camera.K, config.lens)
+        if lens.k1:
+            H, obs = _undistorted(H, obs, lens, camera.K, config, reg.image_size)
+            camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
+                                                 lens.k1, config.camera_box_cm)
+            _check_box(camera, config)
+        provenance["k1"] = lens.as_dict()
         H = normalized_homography(camera.floor_homography)
         changes = dict(camera=camera, homography_court_to_image=H,
                        homography_image_to_court=normalized_homography(np.linalg.inv(H)))
     except KalicalibError as exc:
-        provenance = {"error": f"camera estimate rejected ({exc}); the floor-exact camera "
-                               f"nearest the image centre is kept"}
+        changes, provenance = {}, {"error": f"camera estimate rejected ({exc}); the floor-exact "
+                                            f"camera nearest the image centre is kept"}
     timings = {**reg.timings_ms, "calibrate": 1e3 * (time.perf_counter() - t0)}
     return dataclasses.replace(reg, camera_provenance=provenance, timings_ms=timings, **changes)
+
+
+def _check_box(camera: Camera, config: RegistrationConfig) -> None:
+    box = config.camera_box_cm
+    if box is not None and not np.all((np.asarray(box)[:, 0] <= camera.C)
+                                      & (camera.C <= np.asarray(box)[:, 1])):
+        raise DegenerateGeometryError("its centre is outside camera_box_cm")
+
+
+def _undistorted(H, obs: Observations, lens: LensEstimate, K, config, image_size):
+    """The floor homography refitted to undistorted line and keypoint pixels, and those."""
+    floor_px = undistort_px(obs.floor_px, K, lens.k1)
+    lines_px = undistort_px(lens.lines_px, K, lens.k1)
+    H_u, info = fit_to_lines(H, lens.lines_cm, lines_px, lens.lines_normal, obs.floor_cm,
+                             floor_px, config.refine, image_size[0] / CHALLENGE_SIZE[0])
+    if H_u is None:
+        raise DegenerateGeometryError(f"the undistorted refit failed ({info['reason']})")
+    return normalized_homography(H_u), dataclasses.replace(
+        obs, floor_px=floor_px, lines_cm=lens.lines_cm, lines_px=lines_px,
+        lines_normal=lens.lines_normal)

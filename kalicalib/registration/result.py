@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..ball import BALL_DIAMETER_CM, ball_position, rays
 from ..camera import Camera
 from ..challenge import camera_to_entry
 from ..court import FEET_CM
@@ -73,6 +74,24 @@ class Registration:
         xy, valid = self.camera.image_to_floor(as_array(points_px, (None, 2), "points_px"))
         xy[~valid] = np.nan
         return xy / scale
+
+    def ray(self, points_px) -> tuple[np.ndarray, np.ndarray]:
+        """Viewing rays → (camera centre (3,) cm, (N, 3) unit directions), court frame."""
+        return rays(self.camera, points_px)
+
+    def image_to_plane(self, points_px, z_cm: float, unit: str = "cm") -> np.ndarray:
+        """Points of the horizontal plane ``z = z_cm`` (negative above the floor) seen at
+        (N, 2) pixels → (N, 3) court (x, y, z) in ``unit``; NaN at or above its horizon."""
+        xyz, valid = self.camera.image_to_plane(as_array(points_px, (None, 2), "points_px"),
+                                                float(z_cm))
+        xyz[~valid] = np.nan
+        return xyz / unit_scale(unit)
+
+    def ball_position(self, centre_px, diameter_px, diameter_cm: float = BALL_DIAMETER_CM,
+                      unit: str = "cm") -> np.ndarray:
+        """3-D ball centre(s) from the image centre(s) (N, 2) and apparent diameter(s) px
+        (:func:`kalicalib.ball.ball_position`) → (N, 3) or (3,) court (x, y, z) in ``unit``."""
+        return ball_position(self.camera, centre_px, diameter_px, diameter_cm) / unit_scale(unit)
 
     def court_to_image(self, points, unit: str = "cm") -> np.ndarray:
         """Pixels of court points: (N, 2) floor (x, y) or (N, 3) (x, y, z) in ``unit``.
