@@ -127,6 +127,9 @@ class PlanarCameras:
         Hn = Hn / max(np.linalg.norm(Hn[:, 0]), np.linalg.norm(Hn[:, 1]))
         self._p0, self._d = _iac_line(Hn)
         self.lo, self.hi = _focal_interval(self._p0, self._d)
+        floor = np.column_stack([self.visible_px, np.ones(len(self.visible_px))]) @ np.linalg.inv(
+            H).T
+        self._sign = float(np.sign(np.median(np.sign(floor[:, 2]))) or 1.0)  # floor in front
 
     def principal_point(self, t: float) -> np.ndarray:
         """(2,) principal point px of the member at ``t``."""
@@ -153,33 +156,35 @@ class PlanarCameras:
         Kn = np.zeros((len(abc), 3, 3))
         Kn[:, 0, 0] = Kn[:, 1, 1] = focal_n
         Kn[:, 0, 2], Kn[:, 1, 2], Kn[:, 2, 2] = -abc[:, 0], -abc[:, 1], 1.0
-        K = np.linalg.solve(self._N[None], Kn)
+        K = np.linalg.inv(self._N)[None] @ Kn
         return K / K[:, 2:3, 2:3]
+
+    def _columns(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K (T, 3, 3), K⁻¹H scaled to [r1 r2 T] (T, 3, 3)) of the members at ``ts``."""
+        K = self.intrinsics(ts)
+        f, c = K[:, 0, 0], K[:, :2, 2]
+        Kinv = np.zeros_like(K)
+        Kinv[:, 0, 0] = Kinv[:, 1, 1] = 1.0 / f
+        Kinv[:, :2, 2] = -c / f[:, None]
+        Kinv[:, 2, 2] = 1.0
+        M = Kinv @ self.H[None]
+        mu = 0.5 * (np.linalg.norm(M[:, :, 0], axis=1) + np.linalg.norm(M[:, :, 1], axis=1))
+        return K, M * (self._sign / mu)[:, None, None], mu
 
     def z_columns(self, ts) -> np.ndarray:
         """(T, 3) the z column q(t) of each member's P in the scale of ``H``, vectorised:
         world (x, y, z) projects to ``H (x, y, 1)ᵀ + z q(t)`` (homogeneous).
 
-        ``H = μ K [r1 r2 T]`` with ``K⁻¹H = [m1 m2 m3]``, so ``q = μ K r3 = K (m1 × m2) / μ``;
-        the sign follows the one that puts the visible floor in front of the camera.
+        ``H = μ K [r1 r2 T]`` (μ's sign puts the visible floor in front of the camera), so
+        ``q = μ K r3`` with ``r3 = r1 × r2``.
         """
-        K = self.intrinsics(ts)
-        M = np.linalg.solve(K, self.H[None])
-        m1, m2 = M[:, :, 0], M[:, :, 1]
-        mu = 0.5 * (np.linalg.norm(m1, axis=1) + np.linalg.norm(m2, axis=1))
-        floor = np.column_stack([self.visible_px, np.ones(len(self.visible_px))]) @ np.linalg.inv(
-            self.H).T
-        sign = np.sign(np.median(np.sign(floor[:, 2]))) or 1.0
-        return sign * np.einsum("tij,tj->ti", K, np.cross(m1, m2)) / mu[:, None]
+        K, M, mu = self._columns(ts)
+        r3 = np.cross(M[:, :, 0], M[:, :, 1])
+        return (self._sign * mu)[:, None] * np.einsum("tij,tj->ti", K, r3)
 
     def centres(self, ts) -> np.ndarray:
         """(T, 3) camera centres cm of the members at ``ts``, vectorised (C = −Rᵀ T)."""
-        K = self.intrinsics(ts)
-        M = np.linalg.solve(K, self.H[None])
-        mu = 0.5 * (np.linalg.norm(M[:, :, 0], axis=1) + np.linalg.norm(M[:, :, 1], axis=1))
-        floor = np.column_stack([self.visible_px, np.ones(len(self.visible_px))]) @ np.linalg.inv(
-            self.H).T
-        M = M * (np.sign(np.median(np.sign(floor[:, 2]))) or 1.0) / mu[:, None, None]
+        _, M, _ = self._columns(ts)
         r3 = np.cross(M[:, :, 0], M[:, :, 1])
         T = M[:, :, 2]
         return -np.stack([np.sum(M[:, :, 0] * T, 1), np.sum(M[:, :, 1] * T, 1),

@@ -58,8 +58,13 @@ class CameraConfig:
             assumed) camera's by this share of aligned samples to replace it.
         prior_per_1000px: alignment docked per 1000 px of principal-point move (a weak
             prior toward the starting point against chance alignments far away).
-        joint_refinement: with a known principal point, refine f, R, C jointly on the
-            floor keypoints and line samples after the closed form.
+        search_px: how far from the centre assumption the principal point is searched; on
+            the 260 public real views the assumption is at most 429 px off (median 138).
+        joint_refinement: with a known principal point, hold it exactly and refine f, R, C
+            jointly on the floor keypoints and line samples after the closed form. Off by
+            default: on 30 hold-out full frames it moved the floor (official metric median
+            0.35 → 0.58 cm) and the camera centre (3.4 → 5.9 cm) away from the truth,
+            against the floor-exact camera whose principal point is nearest the given one.
     """
 
     principal_point: str | tuple = "auto"
@@ -69,7 +74,8 @@ class CameraConfig:
     max_rim_residual_px: float = 12.0
     min_evidence_gain: float = 0.1
     prior_per_1000px: float = 0.1
-    joint_refinement: bool = True
+    search_px: float = 500.0
+    joint_refinement: bool = False
 
     def __post_init__(self):
         pp = self.principal_point
@@ -192,22 +198,28 @@ class _WithLens:
 
 
 def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: CameraConfig):
+    """The principal point is known: by default the floor-exact member nearest it (the
+    official metric unchanged); with ``joint_refinement`` exactly it, f in closed form, then
+    f, R, C refined."""
     centred = np.allclose(pp, [(family.image_size[0] - 1) / 2, (family.image_size[1] - 1) / 2])
     pp_source = "assumed: the image centre" if centred else "given by the user"
+    nearest = family.camera(family.nearest(pp))
+    moved = float(np.linalg.norm(nearest.K[:2, 2] - pp))
+    floor_exact = (nearest, {
+        "focal_px": _entry(nearest.K[0, 0], "estimated: floor homography"),
+        "principal_point_px": _entry(nearest.K[:2, 2], f"{pp_source}, held at the floor-exact "
+                                                       f"camera nearest it ({moved:.1f} px away)"),
+        "camera_centre_cm": _entry(nearest.C, "estimated: floor homography")})
+    if not config.joint_refinement:
+        return floor_exact
     try:
         f0 = focal_from_homography(family.H, pp)
         K0 = np.array([[f0, 0, pp[0]], [0, f0, pp[1]], [0, 0, 1.0]])
         camera = pose_from_homography(family.H, K0, family.image_size, family.visible_px)
-    except KalicalibError as exc:  # the floor does not fit this principal point at all
-        camera = family.camera(family.nearest(pp))
-        return camera, {
-            "focal_px": _entry(camera.K[0, 0], f"estimated: floor homography ({exc}; the "
-                                               f"principal point moved to fit it)"),
-            "principal_point_px": _entry(camera.K[:2, 2], "assumed: nearest the requested "
-                                                          "point that fits the floor"),
-            "camera_centre_cm": _entry(camera.C, "estimated: floor homography")}
+    except KalicalibError:  # the floor does not fit this principal point at all
+        return floor_exact
     std_f, std_C, how = None, None, "closed form"
-    if config.joint_refinement and len(obs.floor_px) + len(obs.lines_px) >= 6:
+    if len(obs.floor_px) + len(obs.lines_px) >= 6:
         camera, std_f, std_C = _refine_fixed(camera, obs)
         how = "closed form + joint refinement on the floor keypoints and line samples"
     return camera, {
@@ -339,7 +351,7 @@ def _from_evidence(family, search, t, source, std_t, config, box):
     span = family.hi - family.lo
     pp_t = family.principal_point(t)
     per_px = np.linalg.norm(family.principal_point(t + 1e-3 * span) - pp_t) / (1e-3 * span)
-    half = min(1500.0 / max(per_px, 1e-12), 0.49 * span)  # ±1500 px: the real range
+    half = min(config.search_px / max(per_px, 1e-12), 0.49 * span)
 
     def objective(ts: np.ndarray, every: int) -> np.ndarray:
         scores, _ = evidence.scores(ts, every)
@@ -351,7 +363,7 @@ def _from_evidence(family, search, t, source, std_t, config, box):
         return scores
 
     best_t, best = t, float(objective(np.array([t]), 1)[0])
-    for width, count, every in ((half, 61, 2), (half / 15, 21, 1), (half / 150, 11, 1)):
+    for width, count, every in ((half, 21, 2), (half / 10, 21, 1)):  # align() finishes
         ts = np.linspace(best_t - width, best_t + width, count)
         ts = ts[(ts > family.lo) & (ts < family.hi)]
         scores = objective(ts, every)

@@ -74,6 +74,7 @@ class OffFloor:
         ts = np.asarray(ts, float)
         base = np.column_stack([self.X[:, :2], np.ones(len(self.X))]) @ self.family.H.T
         h = base[None] + self.X[None, :, 2:3] * self.family.z_columns(ts)[:, None, :]
+        # (the floor part ``base`` is the same for every member)
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = np.where((h[..., 2:3] * np.sign(base[:, 2:3]).mean()) > 0,
                           h[..., :2] / h[..., 2:3], np.nan)

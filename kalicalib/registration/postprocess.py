@@ -27,7 +27,7 @@ from .calibrate import Observations, estimate_camera
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
 from .lens import LensEstimate, estimate_k1, undistort_px
-from .refine import LineSearch, Refinement, fit_to_lines, refine_homography
+from .refine import LineSearch, Refinement, refine_homography
 from .result import Registration
 from .vote import vote
 
@@ -162,8 +162,8 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
     (:func:`.calibrate.estimate_camera`), radial distortion k1 from the straight lines by
     ``config.lens`` (:func:`.lens.estimate_k1`, which needs ``search``), and their provenance.
 
-    With k1, the keypoints and line points are undistorted and the floor homography refitted
-    to them before the camera is estimated again. The floor-exact camera is kept when an
+    With k1, the floor homography fitted together with it (undistorted pixels) replaces the
+    input one and the camera is estimated again. The floor-exact camera is kept when an
     estimate fails the plausibility checks. ``matches``: the line refinement's (court cm,
     px, normals).
     """
@@ -185,7 +185,7 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
         if config.lens.enabled and search is not None:
             lens = estimate_k1(search, H, camera.K, config.lens)
         if lens.k1:
-            H, obs = _undistorted(H, obs, lens, camera.K, config, reg.image_size)
+            H, obs = lens.H, _undistorted(obs, lens, camera.K)
             camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
                                                  lens.k1, config.camera_box_cm)
             _check_box(camera, config)
@@ -207,14 +207,9 @@ def _check_box(camera: Camera, config: RegistrationConfig) -> None:
         raise DegenerateGeometryError("its centre is outside camera_box_cm")
 
 
-def _undistorted(H, obs: Observations, lens: LensEstimate, K, config, image_size):
-    """The floor homography refitted to undistorted line and keypoint pixels, and those."""
-    floor_px = undistort_px(obs.floor_px, K, lens.k1)
-    lines_px = undistort_px(lens.lines_px, K, lens.k1)
-    H_u, info = fit_to_lines(H, lens.lines_cm, lines_px, lens.lines_normal, obs.floor_cm,
-                             floor_px, config.refine, image_size[0] / CHALLENGE_SIZE[0])
-    if H_u is None:
-        raise DegenerateGeometryError(f"the undistorted refit failed ({info['reason']})")
-    return normalized_homography(H_u), dataclasses.replace(
-        obs, floor_px=floor_px, lines_cm=lens.lines_cm, lines_px=lines_px,
-        lines_normal=lens.lines_normal)
+def _undistorted(obs: Observations, lens: LensEstimate, K) -> Observations:
+    """The observations in the pixels of the undistorted image (the line samples, found
+    in the distorted image, are dropped: k1's fit already used them)."""
+    return dataclasses.replace(obs, floor_px=undistort_px(obs.floor_px, K, lens.k1),
+                               lines_cm=np.zeros((0, 2)), lines_px=np.zeros((0, 2)),
+                               lines_normal=np.zeros((0, 2)))
