@@ -106,6 +106,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one RANSAC pass instead of hypotheses judged by the painted lines")
     p.add_argument("--no-refine", action="store_true",
                    help="no refinement of the fit against the painted lines")
+    p.add_argument("--principal-point", default="auto", metavar="MODE",
+                   help="centre (full frames: the image centre), free (crops: placed by the "
+                        "backboards and rims in view, else nearest the centre), U,V in px, or "
+                        "auto (default): free for 960x540 images — the challenge's crops — "
+                        "centre for every other size")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("predict:run"))
 

@@ -29,6 +29,7 @@ from ..files import (IMAGE_SUFFIXES, folder_lock, natural_key, read_image,
                      remove_stale_temporaries, write_image, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
+from ..registration.calibrate import CameraConfig, parse_principal_point
 from ..viz.overlay import overlay_image
 
 FLUSH_EVERY_S = 2.0  # how often a running batch rewrites predictions.json
@@ -163,12 +164,14 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             backend: str | None = None, device: str = "cpu", batch_size: int = 1,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
-            refine: bool = True) -> PredictSummary:
+            refine: bool = True, principal_point="auto") -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
     ``decoder``, ``voting`` and ``refine`` (:class:`~kalicalib.registration.RegistrationConfig`'s
-    ``voting`` and ``refine_lines``); it is loaded only when some item still needs work. ``predictions.json`` is
+    ``voting`` and ``refine_lines``; ``principal_point`` is
+    :class:`~kalicalib.registration.calibrate.CameraConfig`'s); it is loaded only when some
+    item still needs work. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
     """
@@ -181,7 +184,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     paths = collect_inputs(inputs, notes)
     with folder_lock(out_dir, "kalicalib predict"):
         remove_stale_temporaries(out_dir)  # of writes a killed run left; none can be ours
-        config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine)
+        config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
+                                    camera=CameraConfig(principal_point=principal_point))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
                            registrar, progress, config, flush_every_s)
     summary.notes = notes
@@ -193,8 +197,10 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
+    pp = config.camera.principal_point
     post = ", ".join([config.decoder] + [name for name, on in (
-        ("voting", config.voting), ("refine", config.refine_lines)) if on])
+        ("voting", config.voting), ("refine", config.refine_lines)) if on]
+        + [f"principal point {pp if isinstance(pp, str) else ','.join(map(str, pp))}"])
     weights_id = None if registrar is not None else weights_identity(weights, post)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
@@ -293,7 +299,8 @@ def run(args) -> int:
         summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
                           progress=not args.quiet, decoder=args.decoder,
-                          voting=not args.no_voting, refine=not args.no_refine)
+                          voting=not args.no_voting, refine=not args.no_refine,
+                          principal_point=parse_principal_point(args.principal_point))
     finally:
         signal.signal(signal.SIGTERM, previous)
     for line in summary.notes:
