@@ -9,9 +9,11 @@ the bundled model and by the oracle (ground-truth heatmaps):
 - ``crops``: the challenge views themselves (960×540, principal point anywhere), only those
   with a rim in view; the centre assumption against the estimate;
 - ``lens``: full frames with k1 in the real cameras' range (−0.12 … −0.05);
-- ``ball``: a ball 1–4 m above the floor, 8–20 m from the camera, in full frames; its
-  centre and diameter are measured from the rendered pixels (the render with the ball minus
-  the same render without it).
+- ``ball``: a ball 1–4 m above the floor, 8–20 m from the camera, in full frames at
+  2560×1440 (a 40–90 px ball: the diameter is measured to a fraction of a pixel); its
+  centre and diameter are measured from the rendered pixels (a crisp render with the ball
+  against the same render without it, :func:`kalicalib.synthetic.scene.measure_ball`); the
+  model registers the photometric render.
 
 Usage: python benchmarks/eval_camera.py [--limit N] [--out benchmarks/results/camera.json]
 """
@@ -38,7 +40,7 @@ from kalicalib.registration.calibrate import CameraConfig
 from kalicalib.registration.lens import LensConfig
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 from kalicalib.synthetic.render import render_frame
-from kalicalib.synthetic.scene import Ball
+from kalicalib.synthetic.scene import Ball, measure_ball
 from kalicalib.synthetic.seeding import stream_rng
 
 REPO = Path(__file__).resolve().parents[1]
@@ -138,21 +140,12 @@ def run_frames(kind: str, cameras, renderer, registrar, configs, limit, rng) -> 
             for name, rows in results.items()}
 
 
-def measure_ball(image_with: np.ndarray, image_without: np.ndarray):
-    """(centre px, diameter px) of the ball from the difference of two renders, or None."""
-    diff = np.abs(image_with.astype(int) - image_without.astype(int)).sum(axis=2) > 60
-    if diff.sum() < 12:
-        return None
-    v, u = np.nonzero(diff)
-    return np.array([u.mean(), v.mean()]), 2 * np.sqrt(diff.sum() / np.pi)
-
-
 def run_balls(cameras, renderer, registrar, limit, rng) -> dict:
     rows = []
     for i, pose in enumerate(tqdm(cameras, desc="ball", unit="view", leave=False)):
         if len(rows) >= limit:
             break
-        truth = full_frame_camera(pose, rng)
+        truth = full_frame_camera(pose, rng).scaled(2.0)  # 2560×1440: the ball ~40–90 px
         for _ in range(50):  # a ball 1–4 m up, 8–20 m away, in view
             floor = np.array([rng.uniform(0, 2800), rng.uniform(0, 1500)])
             centre = np.array([*floor, -rng.uniform(100, 400)])
@@ -162,14 +155,19 @@ def run_balls(cameras, renderer, registrar, limit, rng) -> dict:
         else:
             continue
         arena = renderer.arena(renderer.arena_key(i // 2))
-        appearance = dataclasses.replace(renderer.appearance, players=False)
-        images = [render_frame(truth, arena, items, stream_rng(SEED, "ball", i), appearance).image
-                  for items in ([Ball(centre)], [])]
-        measured = measure_ball(*images)
-        if measured is None:
-            continue
+        crisp = dataclasses.replace(renderer.appearance, players=False, motion_blur=False,
+                                    noise=False, jpeg=False, score_bar=False)
+        images = [render_frame(truth, arena, items, stream_rng(SEED, "ball", i), crisp).image
+                  for items in ([Ball(centre, colour_bgr=(255, 255, 255))],
+                                [Ball(centre, colour_bgr=(0, 0, 0))])]
+        measured = measure_ball(*images)  # what a good detector would report
+        projected = truth.world_to_image(centre[None])[0][0]
+        if measured is None or np.linalg.norm(measured[0] - projected) > 1.0:
+            continue  # hidden, or partly (behind a backboard or player): no clean outline
+        photo = render_frame(truth, arena, [Ball(centre)], stream_rng(SEED, "photo", i),
+                             renderer.appearance).image  # what the model registers
         row = {}
-        for source, camera in (("oracle", truth), ("model", registrar.register(images[0]).camera)):
+        for source, camera in (("oracle", truth), ("model", registrar.register(photo).camera)):
             est = ball_position(camera, *measured)
             row[source] = float(100 * abs(est[2] / centre[2] - 1))
         rows.append(row)
@@ -183,6 +181,8 @@ def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--limit", type=int, default=48, help="frames per set")
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "camera.json"))
+    parser.add_argument("--sets", nargs="+", default=["full", "crops", "lens", "ball"],
+                        choices=["full", "crops", "lens", "ball"])
     args = parser.parse_args()
     if not POSES.is_file():
         sys.exit(f"{POSES}: the held-out poses are not available")
@@ -191,16 +191,17 @@ def main() -> dict:
     registrar = Registrar.from_checkpoint()
     rng = np.random.default_rng(SEED)
     configs = {"previous": PREVIOUS, "default": DEFAULT}
+    runs = {
+        "full": lambda: run_frames("full", cameras, renderer, registrar, configs, args.limit, rng),
+        "crops": lambda: run_frames("crops", cameras, renderer, registrar, {
+            **configs, "rim keypoints": dataclasses.replace(
+                DEFAULT, camera=CameraConfig(rim_keypoints=True))}, args.limit, rng),
+        "lens": lambda: run_frames("lens", cameras, renderer, registrar, {
+            "no lens": dataclasses.replace(DEFAULT, lens=LensConfig(enabled=False)),
+            "default": DEFAULT}, args.limit, rng),
+        "ball": lambda: run_balls(cameras, renderer, registrar, args.limit, rng)}
     results = {"poses": POSES.name, "appearance": "holdout", "seed": SEED,
-               "full": run_frames("full", cameras, renderer, registrar, configs, args.limit, rng),
-               "crops": run_frames("crops", cameras, renderer, registrar,
-                                   {**configs, "rim keypoints": dataclasses.replace(
-                                       DEFAULT, camera=CameraConfig(rim_keypoints=True))},
-                                   args.limit, rng),
-               "lens": run_frames("lens", cameras, renderer, registrar,
-                                  {"no lens": dataclasses.replace(DEFAULT, lens=LensConfig(
-                                      enabled=False)), "default": DEFAULT}, args.limit, rng),
-               "ball": run_balls(cameras, renderer, registrar, args.limit, rng)}
+               **{name: runs[name]() for name in args.sets}}
     Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
     print(json.dumps(results, indent=1))
     return results

@@ -79,13 +79,15 @@ class Registration:
         """Viewing rays → (camera centre (3,) cm, (N, 3) unit directions), court frame."""
         return rays(self.camera, points_px)
 
-    def image_to_plane(self, points_px, z_cm: float, unit: str = "cm") -> np.ndarray:
-        """Points of the horizontal plane ``z = z_cm`` (negative above the floor) seen at
-        (N, 2) pixels → (N, 3) court (x, y, z) in ``unit``; NaN at or above its horizon."""
+    def image_to_plane(self, points_px, z: float, unit: str = "cm") -> np.ndarray:
+        """Points of the horizontal plane at height ``z`` (in ``unit``, negative above the
+        floor) seen at (N, 2) pixels → (N, 3) court (x, y, z) in ``unit``; NaN at or above
+        its horizon."""
+        scale = unit_scale(unit)
         xyz, valid = self.camera.image_to_plane(as_array(points_px, (None, 2), "points_px"),
-                                                float(z_cm))
+                                                float(z) * scale)
         xyz[~valid] = np.nan
-        return xyz / unit_scale(unit)
+        return xyz / scale
 
     def ball_position(self, centre_px, diameter_px, diameter_cm: float = BALL_DIAMETER_CM,
                       unit: str = "cm") -> np.ndarray:

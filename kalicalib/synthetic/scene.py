@@ -139,18 +139,19 @@ class Player:
 class Ball:
     centre_cm: np.ndarray  # (3,) world point, z < 0 above the floor
     radius_cm: float = 12.0
+    colour_bgr: tuple = (30, 110, 210)
 
     @property
     def anchor_cm(self) -> np.ndarray:
         return self.centre_cm
 
     def draw(self, target: Target) -> None:
-        t = np.linspace(0, 2 * np.pi, 20)
+        t = np.linspace(0, 2 * np.pi, 64, endpoint=False)  # round to a fraction of a pixel
         cam = target.camera
         right, down = cam.R[0], cam.R[1]  # a disc facing the camera
         ring = self.centre_cm + self.radius_cm * (np.cos(t)[:, None] * right
                                                   + np.sin(t)[:, None] * down)
-        fill_polygon(target, ring, (30, 110, 210))
+        fill_polygon(target, ring, self.colour_bgr)
 
 
 def sample_players(rng: np.random.Generator, arena: Arena, max_players: int
@@ -332,3 +333,26 @@ def draw_scene_objects(target: Target, arena: Arena, players: list) -> None:
         items.append((depth, lambda item=item: item.draw(target)))
     for _, draw in sorted(items, key=lambda it: -it[0]):
         draw()
+
+
+def measure_ball(image_white: np.ndarray, image_black: np.ndarray):
+    """(centre px, diameter px) of a rendered ball, as a detector would report them.
+
+    From two renders of one scene that differ only in the ball's colour (white, then black;
+    ``Ball.colour_bgr``), so every visible ball pixel differs whatever lies behind it: the
+    pixels that differ by more than half, less what cv2.fillPoly adds to a disc of that size
+    (it covers every pixel its outline touches; measured on a disc drawn the same way).
+    None when the ball is hidden.
+    """
+    diff = np.abs(image_white.astype(int) - image_black.astype(int)).sum(axis=2)
+    if (diff > 30).sum() < 12:
+        return None
+    v, u = np.nonzero(diff > 0.5 * np.median(diff[diff > 30]))
+    diameter = 2 * np.sqrt(len(u) / np.pi)
+    size = int(diameter) + 20
+    disc = np.zeros((size, size), np.uint8)
+    t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    outline = size / 2 + diameter / 2 * np.stack([np.cos(t), np.sin(t)], 1)
+    cv2.fillPoly(disc, [np.round(outline * 16).astype(np.int32)], 255, cv2.LINE_AA, 4)
+    growth = 2 * np.sqrt((disc > 127).sum() / np.pi) - diameter
+    return np.array([u.mean(), v.mean()]), diameter - growth
