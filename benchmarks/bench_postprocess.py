@@ -2,8 +2,9 @@
 hypothesis voting and line refinement, on frames of the held-out appearance families.
 
 The network runs once per frame (its time is reported apart); each post-processing
-configuration then registers the same cached heatmaps with the image. Target: voting +
-refinement ≤ 40 ms per frame.
+configuration then registers the same cached heatmaps with the image. Targets: voting +
+refinement ≤ 40 ms per frame; the full camera (principal point from the backboards, k1
+from the lines: :mod:`kalicalib.registration.calibrate`) ≤ 5 ms more.
 
 Usage: python benchmarks/bench_postprocess.py [--frames 40] [--seed 20]
 → prints the figures, writes results/postprocess.json.
@@ -22,14 +23,19 @@ import numpy as np
 import torch
 
 from kalicalib.registration import Registrar, RegistrationConfig, register_heatmaps
+from kalicalib.registration.calibrate import CameraConfig
 from kalicalib.registration.keypoints import softmax
+from kalicalib.registration.lens import LensConfig
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 
 CONFIGS = {
     "keypoints only (one RANSAC pass)": RegistrationConfig(voting=False, refine_lines=False),
     "refine": RegistrationConfig(voting=False, refine_lines=True),
     "vote": RegistrationConfig(voting=True, refine_lines=False),
-    "vote + refine (default)": RegistrationConfig(voting=True, refine_lines=True),
+    "vote + refine, floor-exact camera": RegistrationConfig(
+        voting=True, refine_lines=True, lens=LensConfig(enabled=False),
+        camera=CameraConfig(principal_point="free", backboards=False)),
+    "vote + refine + full camera (default)": RegistrationConfig(voting=True, refine_lines=True),
 }
 
 
@@ -66,6 +72,10 @@ def main() -> dict:
                                    "stages": {k: float(np.mean(v)) for k, v in stages.items()}}
         print(f"{name:34s} {np.mean(times):6.1f} ms (p90 {np.percentile(times, 90):5.1f})")
     print(f"{'network (480×272 input)':34s} {result['network_ms']:6.1f} ms")
+    post = result["post_ms"]
+    result["full_camera_added_ms"] = (post["vote + refine + full camera (default)"]["mean"]
+                                      - post["vote + refine, floor-exact camera"]["mean"])
+    print(f"{'added by the full camera':34s} {result['full_camera_added_ms']:6.1f} ms")
     out = Path(__file__).resolve().parent / "results" / "postprocess.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
     return result

@@ -41,7 +41,23 @@ def _check_training_item(ns):
     assert 10 <= int(item["visible"].sum()) <= 93
 
 
-CHECKS = {"recovered": _check_geometry, "reg": _check_registrar, "item": _check_training_item}
+def _check_camera_3d(ns):
+    """Rays, planes and the ball agree with each other and with the camera."""
+    reg = ns["reg3d"]
+    assert {"focal_px", "principal_point_px", "camera_centre_cm", "k1"} <= set(
+        reg.camera_provenance)
+    np.testing.assert_allclose(ns["centre_cm"], reg.camera.C)
+    np.testing.assert_allclose(np.linalg.norm(ns["directions"], axis=1), 1.0)
+    np.testing.assert_allclose(ns["heads_m"][:, 2], -1.9)
+    back = reg.court_to_image(ns["heads_m"], unit="m")
+    np.testing.assert_allclose(back, [[612.0, 380.0]], atol=1e-4)
+    ball = ns["ball_cm"]  # on the ray through its centre pixel
+    along = (ball - ns["centre_cm"]) / np.linalg.norm(ball - ns["centre_cm"])
+    np.testing.assert_allclose(along, ns["directions"][0], atol=1e-9)
+
+
+CHECKS = {"recovered": _check_geometry, "reg": _check_registrar, "item": _check_training_item,
+          "reg3d": _check_camera_3d}
 
 
 def _check_for(code):

@@ -25,7 +25,7 @@ from scipy.optimize import least_squares
 
 from ..errors import check_config
 from ..homography import normalized_homography
-from .refine import LineSearch, _normalizer, _project
+from .refine import LineSearch, _normalizer, _point_jacobians
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,9 @@ class LensConfig:
         min_samples: fewest line samples that must find a ridge.
         search_px: ridge search half-length around the pinhole projection.
         min_gain: k1 is kept when the robust cost falls below ``1 − min_gain`` of the
-            pinhole fit's.
+            pinhole fit's. On hold-out renders the undistorted challenge crops gained 0–10 %
+            (a k1 there only bends the metric), frames with the real cameras' k1 4–65 %.
+        max_samples: the fit uses at most this many line samples, evenly spread.
         k1_bounds: accepted range of the estimate.
     """
 
@@ -47,7 +49,8 @@ class LensConfig:
     min_corner_radius: float = 0.3
     min_samples: int = 60
     search_px: float = 8.0
-    min_gain: float = 0.05
+    min_gain: float = 0.15
+    max_samples: int = 300
     k1_bounds: tuple[float, float] = (-0.4, 0.2)
 
     def __post_init__(self):
@@ -112,33 +115,54 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
             f"assumed: 0 (a narrow view: the corners reach a normalised radius of {reach:.2f}, "
             f"below {config.min_corner_radius}; no real lens bends it measurably)"))
     idx, points, normals, half = search.visible(H, (config.search_px + 2) * scale)
+    spread = np.linspace(0, len(idx) - 1, min(len(idx), 2 * config.max_samples)).astype(int)
+    idx, points, normals, half = idx[spread], points[spread], normals[spread], half[spread]
     offsets, contrast = search.ridges(points, normals, half, config.search_px * scale)
     found = contrast >= search.config.min_contrast
     if found.sum() < config.min_samples:
         return LensEstimate(0.0, None, int(found.sum()), (
             f"assumed: 0 (only {int(found.sum())} line samples found a painted line; "
             f"{config.min_samples} needed)"))
-    X = search.X[idx[found]]
-    q = points[found] + offsets[found, None] * normals[found]
-    n = normals[found]
+    keep = np.flatnonzero(found)
+    keep = keep[np.linspace(0, len(keep) - 1, min(len(keep), config.max_samples)).astype(int)]
+    X = search.X[idx[keep]]
+    q = points[keep] + offsets[keep, None] * normals[keep]
+    n = normals[keep]
     Tc, Ti = _normalizer(X), _normalizer(q)
     Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
     Ti_inv = np.linalg.inv(Ti)
     Hn = Ti @ H @ np.linalg.inv(Tc)
     h0 = (Hn / Hn[2, 2]).ravel()[:8]
 
-    def residuals(params: np.ndarray) -> np.ndarray:
-        u, v, _ = _project(params[:8], Xn)
-        uv = np.column_stack([u, v]) @ Ti_inv[:2, :2].T + Ti_inv[:2, 2]
+    s_img = Ti_inv[0, 0]  # the image normaliser is a similarity: a scale and a shift
+
+    def distorted(params: np.ndarray):
+        u, v, du, dv = _point_jacobians(params[:8], Xn)
+        uv = s_img * np.column_stack([u, v]) + Ti_inv[:2, 2]
         x = (uv - pp) / f
-        uv = f * x * (1.0 + params[8] * np.sum(x * x, axis=1, keepdims=True)) + pp
-        return np.sum((uv - q) * n, axis=1) / scale
+        r2 = np.sum(x * x, axis=1, keepdims=True)
+        return uv, x, r2, du, dv
+
+    def residuals(params: np.ndarray) -> np.ndarray:
+        _, x, r2, _, _ = distorted(params)
+        return np.sum((f * x * (1.0 + params[8] * r2) + pp - q) * n, axis=1) / scale
+
+    def jacobian(params: np.ndarray) -> np.ndarray:
+        _, x, r2, du, dv = distorted(params)
+        k1 = params[8]
+        # d(distorted)/d(pinhole px) = (1 + k1 r²) I + 2 k1 x xᵀ; its normal component
+        m = (1.0 + k1 * r2) * n + 2.0 * k1 * x * np.sum(x * n, axis=1, keepdims=True)
+        J = np.empty((len(Xn), 9))
+        J[:, :8] = s_img * (m[:, :1] * du + m[:, 1:] * dv) / scale
+        J[:, 8] = f * r2[:, 0] * np.sum(x * n, axis=1) / scale
+        return J
 
     def fit(k1_free: bool):
         lo = np.r_[np.full(8, -np.inf), config.k1_bounds[0] if k1_free else -1e-12]
         hi = np.r_[np.full(8, np.inf), config.k1_bounds[1] if k1_free else 1e-12]
-        return least_squares(residuals, np.r_[h0, 0.0], bounds=(lo, hi), loss="soft_l1",
-                             f_scale=1.0, method="trf", x_scale="jac", max_nfev=60)
+        return least_squares(residuals, np.r_[h0, 0.0], jac=jacobian, bounds=(lo, hi),
+                             loss="soft_l1", f_scale=1.0, method="trf", x_scale="jac",
+                             max_nfev=30)
 
     pinhole, lens = fit(False), fit(True)
     k1 = float(lens.x[8])
