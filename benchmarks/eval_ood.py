@@ -25,6 +25,8 @@ from kalicalib.challenge import read_ground_truth_P
 from kalicalib.files import read_image
 from kalicalib.metric import per_image_errors_cm, summarize
 from kalicalib.registration import Registrar, RegistrationConfig
+from kalicalib.registration.calibrate import CameraConfig
+from kalicalib.registration.lens import LensConfig
 
 REPO = Path(__file__).resolve().parents[1]
 POSES = REPO.parent / "shared" / "data" / "poses" / "dsr_val.json"
@@ -35,6 +37,10 @@ CONFIGS = {
     "refine": RegistrationConfig(voting=False, refine_lines=True),
     "vote": RegistrationConfig(voting=True, refine_lines=False),
     "vote+refine": RegistrationConfig(voting=True, refine_lines=True),
+    # the camera before the full-camera stage: floor-exact, nearest the centre, no lens
+    "vote+refine, floor-exact camera": RegistrationConfig(
+        voting=True, refine_lines=True, lens=LensConfig(enabled=False),
+        camera=CameraConfig(principal_point="free", backboards=False)),
 }
 
 

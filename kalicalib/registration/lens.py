@@ -42,7 +42,10 @@ class LensConfig:
             pinhole fit's. On hold-out renders the undistorted challenge crops gained 0–10 %
             (a k1 there only bends the metric), frames with the real cameras' k1 4–65 %.
         max_samples: the fit uses at most this many line samples, evenly spread.
-        k1_bounds: accepted range of the estimate.
+        k1_bounds: accepted range of the estimate (a fit that runs to a bound is refused):
+            broadcast zooms at their wide end are barrel-distorted, the real cameras' k1 is
+            −0.05 … −0.12; a pincushion or a k1 beyond −0.25 was, on the hold-out renders,
+            a bad fit bending the lines to match.
     """
 
     enabled: bool = True
@@ -51,7 +54,7 @@ class LensConfig:
     search_px: float = 8.0
     min_gain: float = 0.15
     max_samples: int = 300
-    k1_bounds: tuple[float, float] = (-0.4, 0.2)
+    k1_bounds: tuple[float, float] = (-0.25, 0.05)
 
     def __post_init__(self):
         check_config([
