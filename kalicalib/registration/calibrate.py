@@ -285,7 +285,7 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
         t, source, std_t = _from_rims(family, obs, config, t_centre, assumption)
     if config.backboards and search is not None:
         t, source, std_t = _from_evidence(family, search, t, source, std_t, config, box)
-        if std_t is None and source.startswith("assumed"):
+        if source.endswith("(nothing off the floor used)"):
             source = f"{assumption} (no backboard or rim aligned in view)"
     camera = family.camera(t)
     std_pp = std_f = None
@@ -297,7 +297,8 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
         std_f = abs(b.K[0, 0] - a.K[0, 0]) / (tb - ta) * std_t
     return camera, {
         "focal_px": _entry(camera.K[0, 0], "estimated: floor homography and " + (
-            "the principal point" if std_t is not None else "the assumed principal point"), std_f),
+            "the assumed principal point" if source.startswith("assumed")
+            else "the principal point"), std_f),
         "principal_point_px": _entry(camera.K[:2, 2], source, std_pp),
         "camera_centre_cm": _entry(camera.C, "estimated: floor homography and the principal "
                                              "point")}
