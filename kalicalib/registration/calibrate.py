@@ -346,37 +346,44 @@ def _from_evidence(family, search, t, source, std_t, config, box):
     starting one, so that a chance alignment far away does not beat the lines near the prior.
     """
     evidence = OffFloor(search, getattr(family, "family", family), getattr(family, "k1", 0.0), t)
-    (base,), (n_in_view,) = evidence.scores([t])
-    if n_in_view == 0:
-        return t, source, std_t
     span = family.hi - family.lo
     pp_t = family.principal_point(t)
     per_px = np.linalg.norm(family.principal_point(t + 1e-3 * span) - pp_t) / (1e-3 * span)
     half = min(config.search_px / max(per_px, 1e-12), 0.49 * span)
 
-    def objective(ts: np.ndarray, every: int) -> np.ndarray:
-        scores, _ = evidence.scores(ts, every)
-        scores = scores - config.prior_per_1000px * np.abs(ts - t) * per_px / 1000.0
+    def objective(ts: np.ndarray, every: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(alignment, alignment less the prior and the box, samples in view) per member."""
+        raw, counts = evidence.scores(ts, every)
+        scores = raw - config.prior_per_1000px * np.abs(ts - t) * per_px / 1000.0
         if box is not None:
             C = family.centres(ts)
             b = np.asarray(box, float)
             scores[~np.all((b[:, 0] <= C) & (C <= b[:, 1]), axis=1)] = -1.0
-        return scores
+        return raw, scores, counts
 
-    best_t, best = t, float(objective(np.array([t]), 1)[0])
+    (base,), (best,), (n_in_view,) = objective(np.array([t]))
+    if n_in_view == 0:
+        return t, source, std_t
+    best_t = t
     for width, count, every in ((half, 21, 2), (half / 10, 21, 1)):  # align() finishes
         ts = np.linspace(best_t - width, best_t + width, count)
         ts = ts[(ts > family.lo) & (ts < family.hi)]
-        scores = objective(ts, every)
-        if len(ts) and scores.max() > best:
+        if len(ts) == 0:
+            continue
+        _, scores, _ = objective(ts, every)
+        if scores.max() > best:
             best_t, best = float(ts[scores.argmax()]), float(scores.max())
     if best < base + config.min_evidence_gain:
         return t, source, std_t
+    after = best + config.prior_per_1000px * abs(best_t - t) * per_px / 1000.0
     aligned, std = evidence.align(best_t)
-    if family.lo < aligned < family.hi and objective(np.array([aligned]), 1)[0] >= best - 0.02:
-        best_t = aligned
+    if family.lo < aligned < family.hi:
+        (raw,), (score,), _ = objective(np.array([aligned]))
+        if score >= best - 0.02:
+            best_t, after = aligned, float(raw)
+        else:
+            std = None
     else:
         std = None
-    (after,), _ = evidence.scores([best_t])
     return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
                     f"{base:.2f} → {after:.2f})"), std

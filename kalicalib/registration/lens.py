@@ -51,9 +51,9 @@ class LensConfig:
     enabled: bool = True
     min_corner_radius: float = 0.3
     min_samples: int = 60
-    search_px: float = 8.0
+    search_px: float = 6.0
     min_gain: float = 0.15
-    max_samples: int = 300
+    max_samples: int = 200
     k1_bounds: tuple[float, float] = (-0.25, 0.05)
 
     def __post_init__(self):
@@ -165,7 +165,7 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
         hi = np.r_[np.full(8, np.inf), config.k1_bounds[1] if k1_free else 1e-12]
         return least_squares(residuals, np.r_[h0, 0.0], jac=jacobian, bounds=(lo, hi),
                              loss="soft_l1", f_scale=1.0, method="trf", x_scale="jac",
-                             max_nfev=30)
+                             max_nfev=30 if k1_free else 10)  # the pinhole starts refined
 
     pinhole, lens = fit(False), fit(True)
     k1 = float(lens.x[8])
