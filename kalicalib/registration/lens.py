@@ -42,7 +42,7 @@ class LensConfig:
             pinhole fit's. On hold-out renders the undistorted challenge crops gained 0–10 %
             (a k1 there only bends the metric), frames with the real cameras' k1 4–65 %.
         max_samples: the fit uses at most this many line samples, evenly spread.
-        k1_bounds: accepted range of the estimate (a fit that runs to a bound is refused):
+        k1_bounds: accepted range of the estimate (a fit beyond it is refused):
             broadcast zooms at their wide end are barrel-distorted, the real cameras' k1 is
             −0.05 … −0.12; a pincushion or a k1 beyond −0.25 was, on the hold-out renders,
             a bad fit bending the lines to match.
@@ -161,20 +161,23 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
         return J
 
     def fit(k1_free: bool):
-        lo = np.r_[np.full(8, -np.inf), config.k1_bounds[0] if k1_free else -1e-12]
-        hi = np.r_[np.full(8, np.inf), config.k1_bounds[1] if k1_free else 1e-12]
-        return least_squares(residuals, np.r_[h0, 0.0], jac=jacobian, bounds=(lo, hi),
-                             loss="soft_l1", f_scale=1.0, method="trf", x_scale="jac",
-                             max_nfev=30 if k1_free else 10)  # the pinhole starts refined
+        if not k1_free:  # the pinhole: k1 held at 0, 8 unbounded parameters
+            return least_squares(lambda h: residuals(np.r_[h, 0.0]), h0,
+                                 jac=lambda h: jacobian(np.r_[h, 0.0])[:, :8], loss="soft_l1",
+                                 f_scale=1.0, method="trf", x_scale="jac", max_nfev=4)
+        # unbounded (quicker); a k1 outside ``k1_bounds`` is refused below
+        return least_squares(residuals, np.r_[h0, 0.0], jac=jacobian, loss="soft_l1",
+                             f_scale=1.0, method="trf", x_scale="jac", max_nfev=12)
 
     pinhole, lens = fit(False), fit(True)
     k1 = float(lens.x[8])
     gain = 1.0 - lens.cost / max(pinhole.cost, 1e-12)
-    at_bound = min(abs(k1 - b) for b in config.k1_bounds) < 1e-3
-    if gain < config.min_gain or at_bound:
+    outside = not config.k1_bounds[0] < k1 < config.k1_bounds[1]
+    if gain < config.min_gain or outside:
         return LensEstimate(0.0, None, int(found.sum()), (
             f"assumed: 0 (k1 = {k1:.3f} lowers the line misfit by only {100 * gain:.0f} %)"
-            if not at_bound else f"assumed: 0 (the fit ran to the bound k1 = {k1:.3f})"))
+            if not outside else f"assumed: 0 (the fit's k1 = {k1:.3f} is outside "
+                                f"{config.k1_bounds})"))
     J = lens.jac
     dof = max(len(lens.fun) - 9, 1)
     try:
