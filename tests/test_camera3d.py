@@ -242,3 +242,14 @@ def test_predict_rejects_a_bad_principal_point_on_one_line(tmp_path, capsys):
     assert main(["predict", "x.png", "--out", str(tmp_path), "--principal-point", "0,nan"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--principal-point" in err[0]
+
+
+def test_a_given_principal_point_is_held_and_said_so(val_cameras):
+    truth = full_frame(val_cameras[3])
+    image = RENDERER.render_camera(truth, 3).image
+    given = (truth.K[0, 2] + 0.4, truth.K[1, 2] - 0.3)
+    reg = oracle(truth, image, RegistrationConfig(camera=CameraConfig(principal_point=given)))
+    source = reg.camera_provenance["principal_point_px"]["source"]
+    assert source.startswith("given by the user"), source
+    assert np.linalg.norm(reg.camera.K[:2, 2] - np.array(given)) < 3.0
+    assert per_image_errors_cm(reg.camera.P[None], truth.P[None], *FULL)[0] < 2.0
