@@ -99,6 +99,21 @@ def undistort_px(points_px: np.ndarray, K: np.ndarray, k1: float) -> np.ndarray:
     return f * undistort_normalized((np.asarray(points_px, float) - pp) / f, k1) + pp
 
 
+def _soft_l1(r: np.ndarray) -> float:
+    return float(np.sum(2.0 * (np.sqrt(1.0 + r * r) - 1.0)))
+
+
+def _linearised_gain(r: np.ndarray, J: np.ndarray) -> float:
+    """The misfit gain of k1 predicted by one reweighted Gauss–Newton step from the pinhole
+    fit: the pinhole's 8 parameters alone against those and k1 (soft-L1 weights at ``r``)."""
+    w = 1.0 / np.sqrt(np.sqrt(1.0 + r * r))  # √ of soft-L1's IRLS weight
+    out = []
+    for cols in (slice(0, 8), slice(0, 9)):
+        step, *_ = np.linalg.lstsq(w[:, None] * J[:, cols], -w * r, rcond=None)
+        out.append(_soft_l1(r + J[:, cols] @ step))
+    return 1.0 - out[1] / max(out[0], 1e-12)
+
+
 def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
                 config: LensConfig = LensConfig()) -> LensEstimate:
     """k1 of the image ``search`` looks at, and the pinhole homography fitted with it.
@@ -169,6 +184,11 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
         return least_squares(residuals, np.r_[h0, 0.0], jac=jacobian, loss="soft_l1",
                              f_scale=1.0, method="trf", x_scale="jac", max_nfev=12)
 
+    predicted = _linearised_gain(residuals(np.r_[h0, 0.0]), jacobian(np.r_[h0, 0.0]))
+    if predicted < config.min_gain / 2:  # the two fits below cost ~10 ms: skip hopeless ones
+        return LensEstimate(0.0, None, int(found.sum()), (
+            f"assumed: 0 (a linearised fit says k1 would lower the line misfit by only "
+            f"{100 * max(predicted, 0.0):.0f} %)"))
     pinhole, lens = fit(False), fit(True)
     k1 = float(lens.x[8])
     gain = 1.0 - lens.cost / max(pinhole.cost, 1e-12)
