@@ -176,6 +176,15 @@ class Camera:
         rays_cam = np.column_stack([normalized, np.ones(len(uv))])
         return rays_cam @ self.R  # Rᵀ applied to each row
 
+    def undistort_px(self, points_px) -> np.ndarray:
+        """(N, 2) pixels of this (distorted) image → the pixels the same camera without lens
+        distortion would see (pinhole, same K)."""
+        uv = as_array(points_px, (None, 2), "points_px")
+        if not self.has_distortion or len(uv) == 0:
+            return uv.copy()
+        normalized = _undistort(uv.reshape(-1, 1, 2), self.K, self.kc).reshape(-1, 2)
+        return normalized @ self.K[:2, :2].T + self.K[:2, 2]
+
     def image_to_plane(self, points_px, z_cm: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Back-project pixels onto the horizontal plane ``z = z_cm``.
 

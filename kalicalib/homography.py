@@ -67,10 +67,10 @@ def normalized_homography(H: np.ndarray) -> np.ndarray:
     return H / (H[2, 2] if abs(H[2, 2]) > 1e-12 else np.abs(H).max())
 
 
-def _image_normalizer(image_size, principal_point) -> np.ndarray:
-    w, h = image_size
-    cx, cy = ((w - 1) / 2, (h - 1) / 2) if principal_point is None else principal_point
-    s = float(max(w, h))
+def _pixel_normalizer(centre_px, scale_px: float) -> np.ndarray:
+    """(3, 3) pixels → coordinates centred on ``centre_px`` (2,) in units of ``scale_px``."""
+    cx, cy = centre_px
+    s = float(scale_px)
     return np.array([[1 / s, 0, -cx / s], [0, 1 / s, -cy / s], [0, 0, 1.0]])
 
 
@@ -122,7 +122,7 @@ class PlanarCameras:
         w, h = self.image_size
         self.visible_px = np.array([[w / 2, h]], float) if visible_px is None else as_array(
             visible_px, (None, 2), "visible_px")
-        self._N = _image_normalizer(self.image_size, None)
+        self._N = _pixel_normalizer(((w - 1) / 2, (h - 1) / 2), max(w, h))
         Hn = self._N @ H
         Hn = Hn / max(np.linalg.norm(Hn[:, 0]), np.linalg.norm(Hn[:, 1]))
         self._p0, self._d = _iac_line(Hn)
@@ -241,8 +241,7 @@ def focal_from_homography(H, principal_point) -> float:
     H = as_array(H, (3, 3), "H")
     cx, cy = as_array(principal_point, (2,), "principal_point")
     s = float(max(np.abs(H[:2, :2]).max(), 1.0))  # keeps the constraints near unit scale
-    N = np.array([[1 / s, 0, -cx / s], [0, 1 / s, -cy / s], [0, 0, 1.0]])
-    Hn = N @ H
+    Hn = _pixel_normalizer((cx, cy), s) @ H
     h1, h2 = Hn[:, 0] / np.linalg.norm(Hn[:, 0]), Hn[:, 1] / np.linalg.norm(Hn[:, 0])
     # ω ∝ [[1, 0, 0], [0, 1, 0], [0, 0, c]]: h1ᵀωh2 = 0 and h1ᵀωh1 = h2ᵀωh2, linear in c
     a = np.array([h1[2] * h2[2], h1[2] ** 2 - h2[2] ** 2])

@@ -1,19 +1,17 @@
-"""Floor homography + rims + painted lines → the full camera K, R, T with each parameter's provenance.
+"""Floor homography + image evidence → the full camera K, R, T with each parameter's provenance.
 
 A floor homography fixes 8 of a square-pixel camera's 9 parameters
 (:class:`~kalicalib.homography.PlanarCameras`); the ninth — where the principal point sits on
 its line — needs something else:
 
-- ``centre`` / a given point (full broadcast frames): the principal point is known; the focal
-  length follows in closed form (:func:`~kalicalib.homography.focal_from_homography`), then
-  f, R and C are refined jointly on the floor keypoints and the painted-line samples
-  (``scipy.optimize.least_squares``, soft-L1), so the camera is a true pinhole with that
-  principal point;
+- ``centre`` / a given point (full broadcast frames): the floor-exact member whose principal
+  point is nearest it (optionally, ``joint_refinement``: the point held exactly, f in closed
+  form by :func:`~kalicalib.homography.focal_from_homography`, then f, R, C refined);
 - ``free`` (challenge-style crops, principal point anywhere): points off the floor choose the
-  member of the family, which leaves the floor — and so the official metric — untouched: the
-  rim keypoints (weighted by their scores), then the painted backboard frame and rim rings
-  of the image (:mod:`.offfloor`). Without them, or when they disagree, the documented
-  assumption: the principal point nearest the image centre.
+  member, which leaves the floor — and so the official metric — untouched: the rim keypoints
+  (optional, weighted by their scores), then the painted backboard frames and rims of the
+  image (:mod:`.offfloor`). Without them, or when they disagree, the documented assumption:
+  the principal point nearest the image centre.
 
 Every estimate records its source and, where the solver gives one, a standard error.
 """
@@ -167,13 +165,20 @@ def estimate_camera(H: np.ndarray, image_size, obs: Observations,
     """
     mode = resolve_mode(config.principal_point, image_size)
     family = PlanarCameras(H, image_size, obs.floor_px if len(obs.floor_px) else None)
-    if k1:
-        family = _WithLens(family, k1)
     if isinstance(mode, str):
-        camera, provenance = _free(family, obs, config, search, camera_box_cm)
+        camera, provenance = _free(family, obs, config, search, camera_box_cm, k1)
     else:
         camera, provenance = _fixed(family, mode, obs, config)
     return with_k1(camera, k1), provenance
+
+
+def centre_in_box(C: np.ndarray, box) -> np.ndarray:
+    """Whether camera centres C (3,) or (T, 3) cm lie in ``box`` ((x0, x1), (y0, y1), (z0, z1))
+    — always True for ``box`` None."""
+    if box is None:
+        return np.ones(np.shape(C)[:-1], bool)
+    b = np.asarray(box, float)
+    return np.all((b[:, 0] <= C) & (C <= b[:, 1]), axis=-1)
 
 
 def with_k1(camera: Camera, k1: float) -> Camera:
@@ -182,19 +187,6 @@ def with_k1(camera: Camera, k1: float) -> Camera:
         return camera
     return Camera(K=camera.K, R=camera.R, T=camera.T, kc=np.array([k1, 0, 0, 0, 0.0]),
                   image_size=camera.image_size)
-
-
-class _WithLens:
-    """A :class:`PlanarCameras` whose members carry the lens (for the image evidence)."""
-
-    def __init__(self, family: PlanarCameras, k1: float):
-        self.family, self.k1 = family, k1
-
-    def __getattr__(self, name):
-        return getattr(self.family, name)
-
-    def camera(self, t: float) -> Camera:
-        return with_k1(self.family.camera(t), self.k1)
 
 
 def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: CameraConfig):
@@ -277,14 +269,15 @@ def _covariance(J: np.ndarray, r: np.ndarray, n: int) -> np.ndarray | None:
         return None
 
 
-def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search, box):
+def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search, box,
+          k1: float):
     t_centre = family.nearest()
     assumption = "assumed: nearest the image centre on the floor's principal-point line"
     t, source, std_t = t_centre, f"{assumption} (nothing off the floor used)", None
     if config.rim_keypoints:
-        t, source, std_t = _from_rims(family, obs, config, t_centre, assumption)
+        t, source, std_t = _from_rims(family, obs, config, t_centre, assumption, k1)
     if config.backboards and search is not None:
-        t, source, std_t = _from_evidence(family, search, t, source, std_t, config, box)
+        t, source, std_t = _from_evidence(family, search, t, source, std_t, config, box, k1)
         if source.endswith("(nothing off the floor used)"):
             source = f"{assumption} (no backboard or rim aligned in view)"
     camera = family.camera(t)
@@ -305,16 +298,16 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
 
 
 def _rim_residuals(family: PlanarCameras, t: float, X: np.ndarray, px: np.ndarray,
-                   w: np.ndarray) -> np.ndarray:
+                   w: np.ndarray, k1: float) -> np.ndarray:
     try:
-        uv, ok = family.camera(t).world_to_image(X)
+        uv, ok = with_k1(family.camera(t), k1).world_to_image(X)  # rims are as detected
     except DegenerateGeometryError:
         return np.full(2 * len(X), 1e6)
     d = np.where(ok[:, None], uv - px, 1e6)
     return (w[:, None] * d).ravel()
 
 
-def _from_rims(family, obs, config, t_centre, assumption):
+def _from_rims(family, obs, config, t_centre, assumption, k1):
     """t fitted to the rim keypoints (1-D least squares along the family), with its σ."""
     use = np.isfinite(obs.rims_px).all(1) & (obs.rim_scores >= config.min_rim_score)
     if not use.any():
@@ -323,10 +316,10 @@ def _from_rims(family, obs, config, t_centre, assumption):
     scale = family.image_size[0] / CHALLENGE_SIZE[0]
     margin = 1e-3 * (family.hi - family.lo)
     ts = np.linspace(family.lo + margin, family.hi - margin, 201)
-    costs = [np.sum(_rim_residuals(family, t, X, px, w) ** 2) for t in ts]
+    costs = [np.sum(_rim_residuals(family, t, X, px, w, k1) ** 2) for t in ts]
     k = int(np.argmin(costs))
     lo, hi = ts[max(k - 1, 0)], ts[min(k + 1, len(ts) - 1)]
-    fit = least_squares(lambda p: _rim_residuals(family, float(p[0]), X, px, w), [ts[k]],
+    fit = least_squares(lambda p: _rim_residuals(family, float(p[0]), X, px, w, k1), [ts[k]],
                         bounds=([lo], [hi + 1e-12]), method="trf")
     t = float(fit.x[0])
     worst = float(np.max(np.linalg.norm(fit.fun.reshape(-1, 2) / w[:, None], axis=1))) / scale
@@ -338,14 +331,14 @@ def _from_rims(family, obs, config, t_centre, assumption):
     return t, f"estimated: {int(use.sum())} rim keypoint(s) off the floor", std
 
 
-def _from_evidence(family, search, t, source, std_t, config, box):
+def _from_evidence(family, search, t, source, std_t, config, box, k1):
     """t maximising the painted backboards' and rims' alignment, then aligned sub-pixel.
 
     Members whose camera centre leaves ``box`` are not candidates, and each candidate's
     alignment is docked ``prior_per_1000px`` per 1000 px its principal point lies from the
     starting one, so that a chance alignment far away does not beat the lines near the prior.
     """
-    evidence = OffFloor(search, getattr(family, "family", family), getattr(family, "k1", 0.0), t)
+    evidence = OffFloor(search, family, k1, t)
     span = family.hi - family.lo
     pp_t = family.principal_point(t)
     per_px = np.linalg.norm(family.principal_point(t + 1e-3 * span) - pp_t) / (1e-3 * span)
@@ -356,9 +349,7 @@ def _from_evidence(family, search, t, source, std_t, config, box):
         raw, counts = evidence.scores(ts, every)
         scores = raw - config.prior_per_1000px * np.abs(ts - t) * per_px / 1000.0
         if box is not None:
-            C = family.centres(ts)
-            b = np.asarray(box, float)
-            scores[~np.all((b[:, 0] <= C) & (C <= b[:, 1]), axis=1)] = -1.0
+            scores[~centre_in_box(family.centres(ts), box)] = -1.0
         return raw, scores, counts
 
     (base,), (best,), (n_in_view,) = objective(np.array([t]))

@@ -20,7 +20,7 @@ from ..court import KeypointGrid
 from ..errors import KalicalibError, check_config
 from ..homography import (apply_homography, estimate_homography, homography_to_camera,
                           normalized_homography)
-from .calibrate import CameraConfig
+from .calibrate import CameraConfig, centre_in_box
 from .lens import LensConfig
 from .keypoints import DECODERS, Keypoints
 from .refine import RefineConfig
@@ -236,10 +236,8 @@ def check_homography(H: np.ndarray, image_size, config: RegistrationConfig,
     except KalicalibError as exc:
         return f"camera: {exc}", None, distance, 0.0
     camera_ms = 1e3 * (time.perf_counter() - t0)
-    if config.camera_box_cm is not None:
-        box = np.asarray(config.camera_box_cm, float)
-        if not np.all((box[:, 0] <= camera.C) & (camera.C <= box[:, 1])):
-            x, y, z = camera.C
-            return (f"implausible camera: centre ({x:.0f}, {y:.0f}, {z:.0f}) cm outside "
-                    f"camera_box_cm", None, distance, camera_ms)
+    if not centre_in_box(camera.C, config.camera_box_cm):
+        x, y, z = camera.C
+        return (f"implausible camera: centre ({x:.0f}, {y:.0f}, {z:.0f}) cm outside "
+                f"camera_box_cm", None, distance, camera_ms)
     return "", camera, distance, camera_ms

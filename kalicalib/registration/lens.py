@@ -85,20 +85,6 @@ class LensEstimate:
                 "samples": int(self.n_samples)}
 
 
-def undistort_normalized(xd: np.ndarray, k1: float, iterations: int = 8) -> np.ndarray:
-    """(N, 2) distorted normalised coordinates → undistorted, for x_d = x_u (1 + k1 |x_u|²)."""
-    xu = xd.copy()
-    for _ in range(iterations):
-        xu = xd / (1.0 + k1 * np.sum(xu * xu, axis=1, keepdims=True))
-    return xu
-
-
-def undistort_px(points_px: np.ndarray, K: np.ndarray, k1: float) -> np.ndarray:
-    """(N, 2) distorted pixels → the pixels a pinhole with intrinsics ``K`` would see."""
-    f, pp = K[0, 0], K[:2, 2]
-    return f * undistort_normalized((np.asarray(points_px, float) - pp) / f, k1) + pp
-
-
 def _soft_l1(r: np.ndarray) -> float:
     return float(np.sum(2.0 * (np.sqrt(1.0 + r * r) - 1.0)))
 

@@ -4,8 +4,8 @@
 keypoints (:mod:`.keypoints`), maps them to pixels of the original image, fits the
 homography and camera (:mod:`.fit`) and, when no fit is plausible, returns the fallback
 camera (:mod:`.fallback`) with status ``"fallback"`` and the reason, so that
-``Registration.camera`` is never None. :func:`refine_registration` then aligns an ok fit
-with the painted lines of the image (:mod:`.refine`), and :func:`calibrate_registration`
+``Registration.camera`` is never None. :func:`refine_registration` then takes an ok fit's
+refinement against the painted lines of the image (:mod:`.refine`), and :func:`calibrate_registration`
 estimates the full camera — focal length, principal point — from it (:mod:`.calibrate`).
 """
 
@@ -23,10 +23,10 @@ from ..errors import DegenerateGeometryError, InputError, KalicalibError, as_arr
 from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
 from ..homography import normalized_homography
 from .fallback import camera_at_size, mean_camera
-from .calibrate import Observations, estimate_camera
+from .calibrate import Observations, centre_in_box, estimate_camera, resolve_mode, with_k1
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
-from .lens import LensEstimate, estimate_k1, undistort_px
+from .lens import LensEstimate, estimate_k1
 from .refine import LineSearch, Refinement, refine_homography
 from .result import Registration
 from .vote import vote
@@ -97,16 +97,20 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
         homography_image_to_court=normalized_homography(np.linalg.inv(fit.H)),
         inliers=fit.inliers, confidence=float(np.clip(confidence, 0, 1)), **common)
     if config.refine_lines and image_bgr is not None:
-        if refinement is None:
+        made_ms = 0.0
+        if refinement is None:  # voting refines its finalists; a single fit is refined here
+            t3 = time.perf_counter()
             search = search or LineSearch(image_bgr, grid.court, config.refine)
             inl = np.flatnonzero(reg.inliers[: grid.n_grid])
             refinement = refine_homography(image_bgr, reg.homography_court_to_image, grid.court,
                                            grid.grid_points_cm[inl], reg.keypoints_px[inl],
                                            config.refine, search)
-        reg = refine_registration(image_bgr, reg, grid, config, refinement)
+            made_ms = 1e3 * (time.perf_counter() - t3)
+        reg = refine_registration(reg, grid, config, refinement)
+        reg.timings_ms["refine"] += made_ms
         if evidence is not None and reg.refinement["accepted"]:
             reg.confidence = from_evidence(reg.refinement["score_after"])
-    if image_bgr is not None and search is None:
+    if image_bgr is not None and search is None and _needs_search(config, (w, h)):
         search = LineSearch(image_bgr, grid.court, config.refine)
     matches = refinement.matches if refinement is not None and refinement.accepted else None
     return calibrate_registration(reg, grid, config, search, matches)
@@ -124,11 +128,10 @@ def _fallback(fit: Fit, common: dict, fallback_camera: Camera | None) -> Registr
         confidence=0.0, **common)
 
 
-def refine_registration(image_bgr: np.ndarray, reg: Registration, grid: KeypointGrid,
-                        config: RegistrationConfig, result: Refinement | None = None
-                        ) -> Registration:
-    """``reg`` with its homography refined against the painted lines of ``image_bgr``
-    (or with ``result``, a refinement of it already made).
+def refine_registration(reg: Registration, grid: KeypointGrid, config: RegistrationConfig,
+                        result: Refinement) -> Registration:
+    """``reg`` with its homography replaced by ``result``, a refinement of it against the
+    painted lines of its image (:func:`.refine.refine_homography`).
 
     Only an ok registration is refined; the refined fit must pass the same plausibility
     checks, else the input fit is kept. ``reg.refinement`` records what happened.
@@ -137,10 +140,6 @@ def refine_registration(image_bgr: np.ndarray, reg: Registration, grid: Keypoint
         return reg
     t0 = time.perf_counter()
     inliers = np.flatnonzero(reg.inliers[: grid.n_grid])
-    if result is None:
-        result = refine_homography(image_bgr, reg.homography_court_to_image, grid.court,
-                                   grid.grid_points_cm[inliers], reg.keypoints_px[inliers],
-                                   config.refine)
     changes = {}
     if result.accepted:
         reason, camera, distance, _ = check_homography(result.H, reg.image_size, config,
@@ -180,15 +179,15 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
     try:
         camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
                                              camera_box_cm=config.camera_box_cm)
-        _check_box(camera, config)
+        _check_box(camera, config.camera_box_cm)
         lens = LensEstimate(0.0, None, 0, "assumed: 0 (lens estimation off)")
         if config.lens.enabled and search is not None:
             lens = estimate_k1(search, H, camera.K, config.lens)
         if lens.k1:
-            H, obs = lens.H, _undistorted(obs, lens, camera.K)
+            H, obs = lens.H, _undistorted(obs, with_k1(camera, lens.k1))
             camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
                                                  lens.k1, config.camera_box_cm)
-            _check_box(camera, config)
+            _check_box(camera, config.camera_box_cm)
         provenance["k1"] = lens.as_dict()
         H = normalized_homography(camera.floor_homography)
         changes = dict(camera=camera, homography_court_to_image=H,
@@ -200,16 +199,20 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
     return dataclasses.replace(reg, camera_provenance=provenance, timings_ms=timings, **changes)
 
 
-def _check_box(camera: Camera, config: RegistrationConfig) -> None:
-    box = config.camera_box_cm
-    if box is not None and not np.all((np.asarray(box)[:, 0] <= camera.C)
-                                      & (camera.C <= np.asarray(box)[:, 1])):
+def _needs_search(config: RegistrationConfig, image_size) -> bool:
+    """Whether the camera stage reads the image (the lens, or the backboards in free mode)."""
+    free = isinstance(resolve_mode(config.camera.principal_point, image_size), str)
+    return config.lens.enabled or (free and config.camera.backboards)
+
+
+def _check_box(camera: Camera, box) -> None:
+    if not centre_in_box(camera.C, box):
         raise DegenerateGeometryError("its centre is outside camera_box_cm")
 
 
-def _undistorted(obs: Observations, lens: LensEstimate, K) -> Observations:
+def _undistorted(obs: Observations, lens_camera: Camera) -> Observations:
     """The observations in the pixels of the undistorted image (the line samples, found
     in the distorted image, are dropped: k1's fit already used them)."""
-    return dataclasses.replace(obs, floor_px=undistort_px(obs.floor_px, K, lens.k1),
+    return dataclasses.replace(obs, floor_px=lens_camera.undistort_px(obs.floor_px),
                                lines_cm=np.zeros((0, 2)), lines_px=np.zeros((0, 2)),
                                lines_normal=np.zeros((0, 2)))

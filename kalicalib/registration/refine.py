@@ -290,24 +290,7 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
         return None, info
     X = search.X[idx[found]]
     target = points[found] + offsets[found, None] * normals[found]
-    return fit_to_lines(H, X, target, normals[found], kp_cm, kp_px, cfg, search.scale, info)
-
-
-def fit_to_lines(H: np.ndarray, X: np.ndarray, target: np.ndarray, n: np.ndarray, kp_cm, kp_px,
-                 cfg: RefineConfig, scale: float, info: dict | None = None):
-    """Robust fit of a homography to painted-line points → (refined H or None, info).
-
-    Args:
-        H: (3, 3) the starting court → image homography.
-        X: (M, 2) court cm of line samples; target: (M, 2) the ridge found for each, px;
-            n: (M, 2) unit image normals of the line there.
-        kp_cm, kp_px: (K, 2) keypoints, a weak prior (or None).
-        scale: image width / 960 (pixel lengths of ``cfg`` are at 960 wide).
-    The point-to-line distances are fitted (soft-L1), then refitted on the samples within
-    ``GATE_PX`` of the first fit.
-    """
-    info = info if info is not None else {"found": int(len(X)), "rms_px": float("nan"),
-                                          "reason": ""}
+    n = normals[found]
     # fit in normalised coordinates (H&Z §4.4): court and image points near unit scale
     Tc, Ti = _normalizer(X), _normalizer(target)
     s_img = 1.0 / Ti[0, 0]
@@ -318,7 +301,7 @@ def fit_to_lines(H: np.ndarray, X: np.ndarray, target: np.ndarray, n: np.ndarray
         info["reason"] = "refinement: the fitted homography sends the lines to infinity"
         return None, info
     h0 = (Hn / Hn[2, 2]).ravel()[:8]
-    unit = s_img / scale  # normalised image units → px at 960 wide
+    unit = s_img / search.scale  # normalised image units → px at 960 wide
     use_kp = kp_cm is not None and kp_px is not None and len(kp_cm) > 0
     if use_kp:
         Kn = kp_cm @ Tc[:2, :2].T + Tc[:2, 2]
