@@ -1,0 +1,298 @@
+"""Video → one registration per frame: cuts, keyframes, tracking, one camera per shot.
+
+Per frame: detect a cut (:mod:`.cuts`), track the view from the previous frame
+(:mod:`.tracking`), and register it with the network when it starts a shot, when tracking
+lost it, or every ``keyframe_every`` frames. A shot's frames are then solved together:
+keyframes carried through the tracking chain and fused (:mod:`.anchor`), one camera centre
+for the shot, per frame rotation and focal length smoothed (:mod:`.shot`). ``offline``
+emits a shot when it ends (two-pass smoothing), ``online`` emits each frame ``lag_frames``
+after it arrived (causal filter). Only per-frame numbers are kept, never images: memory does
+not grow with the video.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from ..camera import Camera
+from ..challenge import camera_to_entry
+from ..errors import InputError, KalicalibError, check_config
+from ..homography import homography_to_camera
+from ..registration.fallback import camera_at_size, mean_camera
+from .anchor import AnchorConfig, Keyframe, chain_transforms, fuse
+from .cuts import CutConfig, CutDetector
+from .io import Frame
+from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
+                   rotation_and_focal, shot_camera, smooth, to_parameters)
+from .tracking import PlaneTracker, TrackingConfig
+
+MODES = ("offline", "online")
+SOURCES = ("keyframe", "tracked", "fallback")
+
+
+@dataclass(frozen=True)
+class VideoConfig:
+    """How :class:`VideoRegistrar` works; ``keyframe_every`` in frames."""
+
+    mode: str = "offline"
+    keyframe_every: int = 25
+    player_box_px: tuple[int, int] = (60, 200)  # masked above each given foot point
+    cuts: CutConfig = CutConfig()
+    tracking: TrackingConfig = TrackingConfig()
+    anchor: AnchorConfig = AnchorConfig()
+    shot: ShotConfig = ShotConfig()
+
+    def __post_init__(self):
+        check_config([(self.mode in MODES, f"mode must be one of {MODES}, got {self.mode!r}"),
+                      (self.keyframe_every >= 1,
+                       f"keyframe_every must be ≥ 1, got {self.keyframe_every}")], "VideoConfig")
+
+
+@dataclass
+class FrameRegistration:
+    """The camera of one video frame.
+
+    ``source``: ``"keyframe"`` (registered by the network and kept), ``"tracked"`` (carried
+    from keyframes by tracking) or ``"fallback"`` (no estimate: the mean camera).
+    ``homography_court_to_image``: court (x, y, 1) cm → image px of ``camera``.
+    """
+
+    frame: int
+    time_s: float
+    shot: int
+    cut: bool
+    source: str
+    confidence: float
+    camera: Camera
+    keyframes: list[int] = field(default_factory=list)  # frames whose registration it uses
+    registration: object | None = None  # the network's Registration on keyframes
+
+    @property
+    def status(self) -> str:
+        return "fallback" if self.source == "fallback" else "ok"
+
+    @property
+    def homography_court_to_image(self) -> np.ndarray:
+        H = self.camera.floor_homography
+        return H / H[2, 2]
+
+    def image_to_court(self, points_px, unit: str = "cm") -> np.ndarray:
+        """(N, 2) court (x, y) of image points in cm (``unit="m"``: metres); NaN above the
+        horizon."""
+        xy, valid = self.camera.image_to_floor(np.asarray(points_px, float).reshape(-1, 2))
+        xy[~valid] = np.nan
+        return xy / {"cm": 1.0, "m": 100.0}[unit]
+
+    def to_dict(self) -> dict:
+        return {"frame": self.frame, "time_s": round(self.time_s, 6), "shot": self.shot,
+                      "cut": self.cut, "source": self.source,
+                      "confidence": round(float(self.confidence), 4), "keyframes": self.keyframes,
+                      "homography_court_to_image": self.homography_court_to_image.tolist(),
+                      "camera": camera_to_entry(self.camera)}
+
+
+@dataclass
+class _Raw:
+    frame: Frame
+    step: np.ndarray | None  # previous frame px → this frame px (None: chain starts)
+    cut: bool
+    registration: object | None = None
+    position: int = 0  # index within the shot
+
+    def kept_self(self, kept: list[int]) -> bool:
+        return self.position in kept
+
+
+class VideoRegistrar:
+    """Streaming video registration with a single-image :class:`~kalicalib.Registrar`.
+
+    ``for reg in VideoRegistrar(registrar).run(frames): ...`` — ``frames`` any iterable of
+    :class:`~kalicalib.video.io.Frame` (e.g. ``FrameSource(path).frames()``); registrations
+    come out in frame order, one per frame.
+    """
+
+    def __init__(self, registrar, config: VideoConfig = VideoConfig()):
+        self.registrar = registrar
+        self.config = config
+        self.stats = {"keyframes": 0, "tracking_lost": 0, "cuts": 0}
+
+    def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0
+            ) -> Iterator[FrameRegistration]:
+        """Registrations of ``frames`` in order. ``points``: frame → (N, 2) foot pixels of
+        players, masked out of tracking. ``first_shot``: the id of the first shot."""
+        c = self.config
+        tracker, cuts = PlaneTracker(c.tracking), CutDetector(c.cuts)
+        shot, buffer, since_key, emitted = first_shot, [], 0, 0
+        online = None
+        size = None
+        for frame in frames:
+            if size is None:
+                size = tuple(frame.image.shape[1::-1])
+            elif tuple(frame.image.shape[1::-1]) != size:
+                raise InputError(f"frame {frame.index}: size {frame.image.shape[1::-1]} differs "
+                                 f"from the first frame's {size}")
+            mask = self._mask(frame, points)
+            step = tracker.step(frame.image, mask) if buffer else None
+            lost = bool(buffer) and not step.ok
+            cut = bool(buffer) and cuts.update(frame.image, tracking_lost=lost)
+            if not buffer:
+                cuts.update(frame.image)
+                tracker.reset(frame.image, mask)
+            if cut:
+                yield from self._finish(buffer, shot, online, emitted)
+                shot, buffer, emitted, online = shot + 1, [], 0, None
+                self.stats["cuts"] += 1
+                tracker.reset(frame.image, mask)
+                step = None
+            if buffer and step is not None and not step.ok:
+                self.stats["tracking_lost"] += 1
+            raw = _Raw(frame, step.homography if step is not None else None, cut,
+                       position=len(buffer))
+            since_key += 1
+            if not buffer or raw.step is None or since_key >= c.keyframe_every:
+                raw.registration = self.registrar.register(frame.image)
+                self.stats["keyframes"] += 1
+                since_key = 0
+            buffer.append(raw)
+            if c.mode == "online":
+                if online is None:
+                    online = _Online(c.shot)
+                while emitted < len(buffer) - c.shot.lag_frames:
+                    yield self._solve_online(buffer, emitted, shot, online)
+                    emitted += 1
+        yield from self._finish(buffer, shot, online, emitted)
+
+    def _mask(self, frame: Frame, points: dict | None) -> np.ndarray | None:
+        if not points or frame.index not in points:
+            return None
+        h, w = frame.image.shape[:2]
+        mask = np.full((h, w), 255, np.uint8)
+        bw, bh = self.config.player_box_px
+        for u, v in np.asarray(points[frame.index], float).reshape(-1, 2):
+            if np.isfinite(u) and np.isfinite(v):
+                mask[max(0, int(v - bh)):max(0, int(v + 10)),
+                     max(0, int(u - bw / 2)):max(0, int(u + bw / 2))] = 0
+        return mask
+
+    # ------------------------------------------------------------------ solving a shot
+    def _finish(self, buffer, shot, online, emitted) -> Iterator[FrameRegistration]:
+        if not buffer:
+            return
+        if self.config.mode == "online":
+            for t in range(emitted, len(buffer)):
+                yield self._solve_online(buffer, t, shot, online)
+        else:
+            yield from self._solve_offline(buffer, shot)
+
+    def _keyframes(self, buffer) -> list[Keyframe]:
+        return [Keyframe(t, r.registration.homography_court_to_image,
+                         float(r.registration.confidence))
+                for t, r in enumerate(buffer)
+                if r.registration is not None and r.registration.ok]
+
+    def _solve_offline(self, buffer, shot) -> Iterator[FrameRegistration]:
+        size = tuple(buffer[0].frame.image.shape[1::-1])
+        chains = chain_transforms([r.step for r in buffer])
+        keys = self._keyframes(buffer)
+        fused = [fuse(t, chains, keys, size, self.config.anchor) for t in range(len(buffer))]
+        cameras = _shot_cameras([f[0] for f in fused], keys, size, self.config.shot,
+                                [c[0] for c in chains])
+        for t, (r, (_, kept), cam) in enumerate(zip(buffer, fused, cameras)):
+            yield self._record(r, shot, cam, kept, keys, size)
+
+    def _solve_online(self, buffer, t, shot, online: "_Online") -> FrameRegistration:
+        size = tuple(buffer[0].frame.image.shape[1::-1])
+        chains = online.chains(buffer)
+        keys = self._keyframes(buffer)
+        H, kept = fuse(t, chains, keys, size, self.config.anchor,
+                       available=len(buffer) - 1)
+        camera = online.camera(H, keys, size, chains[t][0])
+        return self._record(buffer[t], shot, camera, kept, keys, size)
+
+    def _record(self, raw: _Raw, shot, camera, kept, keys, size) -> FrameRegistration:
+        t = raw.frame.index
+        if camera is None:
+            fallback = self.registrar.fallback_camera
+            camera = camera_at_size(fallback, size) if fallback is not None else mean_camera(size)
+            source, confidence = "fallback", 0.0
+        else:
+            own = raw.registration is not None and raw.registration.ok
+            source = "keyframe" if own and raw.kept_self(kept) else "tracked"
+            conf = {k.frame: k.confidence for k in keys}
+            # the kept keyframes' confidence, times the share of keyframes that agreed
+            confidence = float(np.mean([conf[k] for k in kept])) * len(kept) / len(keys)
+        return FrameRegistration(t, raw.frame.time_s, shot, raw.cut, source, confidence,
+                                 camera, [int(k) for k in kept], raw.registration)
+
+
+def _frame_camera(H: np.ndarray | None, size) -> Camera | None:
+    if H is None:
+        return None
+    try:
+        return homography_to_camera(H, size)
+    except KalicalibError:
+        return None
+
+
+def _shot_cameras(Hs: list, keys: list[Keyframe], size, config: ShotConfig, chain_ids
+                  ) -> list[Camera | None]:
+    """Cameras of a shot's fused homographies: one centre, smoothed rotation and focal."""
+    try:
+        C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
+    except KalicalibError:
+        return [_frame_camera(H, size) for H in Hs]
+    out: list[Camera | None] = [None] * len(Hs)
+    for chain in sorted(set(chain_ids)):
+        idx = [t for t in range(len(Hs)) if chain_ids[t] == chain and Hs[t] is not None]
+        if not idx:
+            continue
+        Rs, fs = zip(*(rotation_and_focal(Hs[t], C, size) for t in idx))
+        params = to_parameters(list(Rs), fs, Rs[0])
+        Rs_s, fs_s = from_parameters(smooth(params, config), Rs[0])
+        for t, R, f in zip(idx, Rs_s, fs_s):
+            out[t] = shot_camera(R, f, C, size)
+    return out
+
+
+class _Online:
+    """The causal state of the current shot: chain, centre (refitted as keyframes arrive)
+    and one forward filter per chain."""
+
+    def __init__(self, config: ShotConfig):
+        self.config = config
+        self._chains: list = []
+        self._n_keys, self.C = 0, None
+        self._filter, self._chain_id, self._R_ref = None, None, None
+
+    def chains(self, buffer):
+        """The chain transforms of ``buffer``, extended by the frames added since last call."""
+        for r in buffer[len(self._chains):]:
+            if not self._chains or r.step is None:
+                chain = self._chains[-1][0] + 1 if self._chains else 0
+                self._chains.append((chain, np.eye(3)))
+            else:
+                F = r.step @ self._chains[-1][1]
+                self._chains.append((self._chains[-1][0], F / F[2, 2]))
+        return self._chains
+
+    def camera(self, H, keys, size, chain_id) -> Camera | None:
+        if H is None:
+            return None
+        if len(keys) != self._n_keys:
+            try:
+                self.C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
+            except KalicalibError:
+                self.C = None
+            self._n_keys = len(keys)
+        if self.C is None:
+            return _frame_camera(H, size)
+        R, f = rotation_and_focal(H, self.C, size)
+        if self._filter is None or chain_id != self._chain_id:
+            self._filter = ConstantVelocityFilter(*_noise(self.config))
+            self._chain_id, self._R_ref = chain_id, R
+        params = self._filter.update(to_parameters([R], [f], self._R_ref)[0])
+        Rs, fs = from_parameters(params[None], self._R_ref)
+        return shot_camera(Rs[0], fs[0], self.C, size)
