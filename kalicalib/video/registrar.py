@@ -281,7 +281,7 @@ class _Online:
     def camera(self, H, keys, size, chain_id) -> Camera | None:
         if H is None:
             return None
-        if len(keys) != self._n_keys:
+        if len(keys) != self._n_keys and self._n_keys < self.config.freeze_after_keyframes:
             try:
                 self.C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
             except KalicalibError:

@@ -19,7 +19,7 @@ from ..errors import check_config
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    scale: float = 0.5  # tracking resolution / frame resolution
+    width_px: int = 640  # frames wider than this are tracked downscaled to it
     max_corners: int = 400
     quality: float = 0.005
     min_distance_px: int = 7  # at tracking resolution
@@ -32,7 +32,7 @@ class TrackingConfig:
     redetect_below: int = 200  # re-detect corners when fewer tracks survive
 
     def __post_init__(self):
-        check_config([(0 < self.scale <= 1, f"scale must be in (0, 1], got {self.scale}"),
+        check_config([(self.width_px >= 64, f"width_px must be ≥ 64, got {self.width_px}"),
                       (self.min_inliers >= 4, f"min_inliers must be ≥ 4, got {self.min_inliers}")],
                      "TrackingConfig")
 
@@ -56,14 +56,16 @@ class PlaneTracker:
 
     def __init__(self, config: TrackingConfig = TrackingConfig()):
         self.config = config
+        self.scale = 1.0
         self._grey = None
         self._points = None
 
     def _prepare(self, image_bgr: np.ndarray) -> np.ndarray:
-        c = self.config
         grey = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
-        if c.scale != 1:
-            grey = cv2.resize(grey, None, fx=c.scale, fy=c.scale, interpolation=cv2.INTER_AREA)
+        self.scale = min(1.0, self.config.width_px / grey.shape[1])
+        if self.scale != 1:
+            grey = cv2.resize(grey, None, fx=self.scale, fy=self.scale,
+                              interpolation=cv2.INTER_AREA)
         return grey
 
     def _detect(self, grey: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
@@ -109,7 +111,7 @@ class PlaneTracker:
         c = self.config
         if len(a) < c.min_inliers:
             return TrackStep(None, len(a), 0, float("nan"))
-        s = 1.0 / c.scale
+        s = 1.0 / self.scale
         H, inl = cv2.findHomography(a * s, b * s, cv2.RANSAC, c.ransac_px, maxIters=500,
                                     confidence=0.995)
         if H is None:
