@@ -105,6 +105,8 @@ def fit_centre(homographies: list[np.ndarray], weights, image_size,
     keyframe's rotation and focal length are fitted to the keyframes' floor pixels (soft-L1).
     Raises KalicalibError when no keyframe gives a camera.
     """
+    if not homographies:
+        raise DegenerateGeometryError("shot: no keyframe")
     starts = []
     for H in homographies:
         try:
