@@ -124,15 +124,25 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--poses", metavar="FILE", help="challenge ground-truth JSON of real poses")
     src.add_argument("--random", type=_count, metavar="N", help="N frames of sampled poses")
+    src.add_argument("--sequence", type=_count, metavar="N",
+                     help="N broadcast video sequences (OUT/seq_000/ …, seeds SEED+k): "
+                          "sequence.mp4 + ground_truth.json + sequence.json")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--seed", type=_natural, default=0, help="random seed (default 0)")
     p.add_argument("--size", default="960x540", help="frame size WxH (default 960x540)")
     p.add_argument("--write-instants", action="store_true",
                    help="also write the Kaggle basketball-instants layout under OUT/instants/")
     p.add_argument("--no-distortion", action="store_true", help="no radial lens distortion")
-    p.add_argument("--appearance", choices=("train", "holdout", "harsh"), default="train",
-                   help="appearance families: what training draws (default), the held-out "
-                        "families training never draws, or those beyond the training ranges")
+    p.add_argument("--appearance", choices=("train", "holdout", "harsh"),
+                   help="appearance families: what training draws (the default for frames), "
+                        "the held-out families training never draws (the default for "
+                        "--sequence), or those beyond the training ranges")
+    p.add_argument("--frames", type=_count, metavar="F",
+                   help="with --sequence: frames per sequence (default 200)")
+    p.add_argument("--shots", type=_count, metavar="S",
+                   help="with --sequence: camera shots per sequence, S-1 cuts (default 3)")
+    p.add_argument("--fps", type=_count, metavar="R",
+                   help="with --sequence: frames per second of the video (default 25)")
     p.add_argument("--repeat", type=_count, default=1, metavar="K",
                    help="with --poses: render each pose K times (default 1)")
     p.add_argument("--flip", action="store_true", help="with --poses: mirror half the views")
@@ -140,6 +150,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --poses: re-crop at LO–HI × the px/m of each view, e.g. 0.8,1.25")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("render:run"))
+
+    p = sub.add_parser("video", help="register every frame of a video (cuts, tracking, one "
+                       "camera per shot)")
+    p.add_argument("input", help="video file (mp4, mov, mkv, avi …) or a folder of frames")
+    p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
+    p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
+    p.add_argument("--court", default="fiba", choices=["fiba", "nba", "ncaa"],
+                   help="court drawn in overlays and minimaps (default fiba)")
+    p.add_argument("--start", type=float, metavar="T", help="first second to process")
+    p.add_argument("--end", type=float, metavar="T", help="stop at this second")
+    p.add_argument("--mode", default="offline", choices=["offline", "online"],
+                   help="offline: each shot smoothed as a whole (default); online: causal, "
+                        "each frame out 8 frames after it came in")
+    p.add_argument("--keyframe-every", type=_count, default=25, metavar="N",
+                   help="register with the network at least every N frames (default 25)")
+    p.add_argument("--overlay", action="store_true", help="write OUT/overlay.mp4")
+    p.add_argument("--minimap", action="store_true",
+                   help="minimap inset in the overlay (alone: OUT/minimap.mp4)")
+    p.add_argument("--points", metavar="DETECTIONS.json",
+                   help='per-frame image points for the minimap, [{"frame": i, "points": '
+                        '[[u, v], …], "ids": […]}] (e.g. players\' feet); masked from tracking')
+    p.add_argument("--fps", type=float, default=25.0,
+                   help="frame rate of a folder of frames (default 25)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(job=_job("video:run"))
 
     p = sub.add_parser("train", help="train the network (resume, DDP via torchrun, AMP)")
     p.add_argument("--config", required=True, help="training config: a YAML file or a bundled config's name "

@@ -5,6 +5,12 @@
     <out>/frames.json                  per image: source index, instant, camera, raw→view map
     <out>/failures.json                frames / instants that could not be rendered (if any)
     <out>/instants/                    with ``write_instants``: the Kaggle layout
+
+With ``--sequence N``: broadcast videos instead (:mod:`kalicalib.synthetic.sequence`),
+
+    <out>/seq_000/sequence.mp4         H.264 video, one shot after another
+    <out>/seq_000/ground_truth.json    challenge format, one camera per frame
+    <out>/seq_000/sequence.json        fps, size, cuts, per-frame time, shot and camera
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from ..errors import InputError, KalicalibError
 from ..files import write_image, write_json
 from ..synthetic import AppearanceConfig, PoseConfig, PosePool, SyntheticRenderer
 from ..synthetic.instants import crop_entry, write_instants
+from ..synthetic.sequence import SequenceConfig, write_sequence
 
 
 def _zoom_range(text: str | None) -> tuple[float, float] | None:
@@ -103,12 +110,51 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def sequence_config(frames: int | None = None, shots: int | None = None,
+                    fps: int | None = None, size: tuple[int, int] = CHALLENGE_SIZE,
+                    families: str | None = None) -> SequenceConfig:
+    """The :class:`SequenceConfig` of ``kalicalib render --sequence``'s options (None: the
+    default); shots are ≥ 30 frames, or an equal share of ``frames`` when that is less."""
+    frames, shots, fps = frames or 200, shots or 3, fps or 25
+    if frames < 2 * shots:
+        raise InputError(f"--frames {frames}: need at least 2 frames per shot (--shots {shots})")
+    if size[0] % 2 or size[1] % 2:
+        raise InputError(f"--size: a video needs an even width and height, got "
+                         f"{size[0]}x{size[1]}")
+    return SequenceConfig(n_frames=frames, fps=float(fps), size=size, n_shots=shots,
+                          min_shot_frames=min(30, frames // shots),
+                          families=families or "holdout")
+
+
+def run_sequences(args) -> int:
+    """``kalicalib render --sequence N``: sequences ``seq_000`` … with seeds seed + k."""
+    if args.write_instants or args.flip or args.rezoom or args.repeat != 1:
+        raise InputError("--write-instants, --flip, --rezoom and --repeat do not apply to "
+                         "--sequence")
+    config = sequence_config(args.frames, args.shots, args.fps, parse_size(args.size),
+                             args.appearance)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    for k in range(args.sequence):
+        summary = write_sequence(out / f"seq_{k:03d}", args.seed + k, config,
+                                 progress=not args.quiet)
+        print(f"{summary['frames']} frames, cuts at {summary['cuts']}, written to "
+              f"{summary['out']}/")
+    return 0
+
+
 def run(args) -> int:
     """``kalicalib render``."""
+    if args.sequence:
+        return run_sequences(args)
+    if args.frames or args.shots or args.fps:
+        raise InputError("--frames, --shots and --fps apply to --sequence only")
     renderer, n = renderer_for(poses_path=args.poses, random_frames=args.random,
                                seed=args.seed, size=parse_size(args.size),
                                distortion=not args.no_distortion, repeat=args.repeat,
-                               flip=args.flip, rezoom=args.rezoom, families=args.appearance)
+                               flip=args.flip, rezoom=args.rezoom,
+                               families=args.appearance or "train")
     summary = render_dataset(args.out, renderer, n, instants=args.write_instants,
                              progress=not args.quiet)
     print(f"{summary['frames']} frames written to {args.out}/ "

@@ -2,11 +2,14 @@
 
 Lighting (low-frequency gain and highlights) and vignetting act as one gain field built at
 1/8 resolution; then motion blur, sensor noise, an optional score bar and JPEG artefacts.
+Video shots hold every choice but the noise pattern (:class:`HeldPhotometry`), so they do
+not flicker.
 Lens distortion is geometric and lives in :mod:`kalicalib.synthetic.lens`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
@@ -72,6 +75,29 @@ def _noise_tiles(w: int, h: int, sigma: int) -> tuple[np.ndarray, np.ndarray]:
     return cv2.merge([pos] * 3), cv2.merge([neg] * 3)
 
 
+def _gain(image: np.ndarray, fields) -> np.ndarray:
+    """``image`` through the (gain ×128, highlights) fields of :func:`gain_and_offset`."""
+    if fields is None:
+        return image
+    gain3, add3 = fields
+    image = cv2.multiply(image, gain3, scale=1.0 / 128.0)
+    return cv2.add(image, add3) if add3 is not None else image
+
+
+def _noise(image: np.ndarray, dx: int, dy: int, sigma: int) -> np.ndarray:
+    """Luma noise of ``sigma``: the window at (dx, dy) of the fixed field."""
+    h, w = image.shape[:2]
+    pos, neg = _noise_tiles(w, h, sigma)
+    window = np.s_[dy:dy + h, dx:dx + w]
+    return cv2.subtract(cv2.add(image, pos[window]), neg[window])
+
+
+def _cast(image: np.ndarray, gains) -> np.ndarray:
+    """A colour cast: per-channel gains (B, G, R)."""
+    return cv2.merge([cv2.convertScaleAbs(c, alpha=float(g))
+                      for c, g in zip(cv2.split(image), gains)])
+
+
 def apply_photometry(image: np.ndarray, rng: np.random.Generator,
                      appearance: AppearanceConfig) -> tuple[np.ndarray, int]:
     """Lighting, vignetting, motion blur, noise; returns (image, blur length in px).
@@ -87,21 +113,48 @@ def apply_photometry(image: np.ndarray, rng: np.random.Generator,
         length = rng.uniform(6, 14) if harsh else rng.uniform(2, 7)
         blur = max(2, int(round(length * w / 960)))  # the same smear at any size
         image = cv2.blur(image, (blur, 1 + int(rng.uniform() < 0.3)))
-    if fields is not None:
-        gain3, add3 = fields
-        image = cv2.multiply(image, gain3, scale=1.0 / 128.0)
-        if add3 is not None:
-            image = cv2.add(image, add3)
+    image = _gain(image, fields)
     if appearance.noise:
         dx, dy = (int(v) for v in rng.integers(0, _NOISE_PAD, 2))
-        pos, neg = _noise_tiles(w, h, int(rng.integers(6, 13) if harsh else rng.integers(1, 6)))
-        window = np.s_[dy:dy + h, dx:dx + w]
-        image = cv2.subtract(cv2.add(image, pos[window]), neg[window])
-    if harsh:  # a colour cast: per-channel gains
-        cast = rng.uniform(0.7, 1.3, 3)
-        image = cv2.merge([cv2.convertScaleAbs(c, alpha=float(g))
-                           for c, g in zip(cv2.split(image), cast)])
+        image = _noise(image, dx, dy, int(rng.integers(6, 13) if harsh else rng.integers(1, 6)))
+    if harsh:
+        image = _cast(image, rng.uniform(0.7, 1.3, 3))
     return image, blur
+
+
+@dataclass(frozen=True, eq=False)
+class HeldPhotometry:
+    """Photometry held constant over many frames (a video shot): lighting and vignetting
+    fields (:func:`gain_and_offset`), the noise level (σ in grey levels, 0 = none) and the
+    colour cast (``harsh``); only the noise pattern is redrawn per frame."""
+
+    fields: tuple | None
+    noise_sigma: int
+    cast: tuple[float, float, float] | None
+
+
+def sample_held_photometry(rng: np.random.Generator, size: tuple[int, int],
+                           appearance: AppearanceConfig) -> HeldPhotometry:
+    """The held photometry of one shot at ``size`` (W, H), drawn as :func:`apply_photometry`
+    draws its per-frame choices (motion blur is left to the caller: it follows the motion)."""
+    harsh = appearance.harsh
+    fields = gain_and_offset(rng, size, appearance)
+    sigma = int(rng.integers(6, 13) if harsh else rng.integers(1, 6)) if appearance.noise else 0
+    cast = tuple(float(g) for g in rng.uniform(0.7, 1.3, 3)) if harsh else None
+    return HeldPhotometry(fields, sigma, cast)
+
+
+def apply_held_photometry(image: np.ndarray, rng: np.random.Generator, held: HeldPhotometry,
+                          blur_px: int = 0) -> np.ndarray:
+    """``held`` applied to one frame: a horizontal motion blur of ``blur_px`` px (≥ 2 to
+    blur), the held gain, a fresh noise window drawn from ``rng``, the held cast."""
+    if blur_px >= 2:
+        image = cv2.blur(image, (int(blur_px), 1))
+    image = _gain(image, held.fields)
+    if held.noise_sigma:
+        dx, dy = (int(v) for v in rng.integers(0, _NOISE_PAD, 2))
+        image = _noise(image, dx, dy, held.noise_sigma)
+    return _cast(image, held.cast) if held.cast is not None else image
 
 
 def draw_score_bar(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,

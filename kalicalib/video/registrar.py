@@ -26,7 +26,8 @@ from .anchor import AnchorConfig, Keyframe, chain_transforms, fuse
 from .cuts import CutConfig, CutDetector
 from .io import Frame
 from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
-                   rotation_and_focal, shot_camera, smooth, to_parameters)
+                   rotation_and_focal, shot_camera, smooth, smooth_homographies,
+                   to_parameters)
 from .tracking import PlaneTracker, TrackingConfig
 
 MODES = ("offline", "online")
@@ -44,6 +45,7 @@ class VideoConfig:
     tracking: TrackingConfig = TrackingConfig()
     anchor: AnchorConfig = AnchorConfig()
     shot: ShotConfig = ShotConfig()
+    shot_camera: bool = True  # False: smooth the fused homographies directly (the baseline)
 
     def __post_init__(self):
         check_config([(self.mode in MODES, f"mode must be one of {MODES}, got {self.mode!r}"),
@@ -198,8 +200,11 @@ class VideoRegistrar:
         chains = chain_transforms([r.step for r in buffer])
         keys = self._keyframes(buffer)
         fused = [fuse(t, chains, keys, size, self.config.anchor) for t in range(len(buffer))]
-        cameras = _shot_cameras([f[0] for f in fused], keys, size, self.config.shot,
-                                [c[0] for c in chains])
+        Hs, chain_ids = [f[0] for f in fused], [c[0] for c in chains]
+        if self.config.shot_camera:
+            cameras = _shot_cameras(Hs, keys, size, self.config.shot, chain_ids)
+        else:
+            cameras = _smoothed_homography_cameras(Hs, size, chain_ids)
         for t, (r, (_, kept), cam) in enumerate(zip(buffer, fused, cameras)):
             yield self._record(r, shot, cam, kept, keys, size)
 
@@ -235,6 +240,16 @@ def _frame_camera(H: np.ndarray | None, size) -> Camera | None:
         return homography_to_camera(H, size)
     except KalicalibError:
         return None
+
+
+def _smoothed_homography_cameras(Hs: list, size, chain_ids) -> list[Camera | None]:
+    out: list[Camera | None] = [None] * len(Hs)
+    for chain in sorted(set(chain_ids)):
+        idx = [t for t in range(len(Hs)) if chain_ids[t] == chain and Hs[t] is not None]
+        if idx:
+            for t, H in zip(idx, smooth_homographies([Hs[t] for t in idx], size)):
+                out[t] = _frame_camera(H, size)
+    return out
 
 
 def _shot_cameras(Hs: list, keys: list[Keyframe], size, config: ShotConfig, chain_ids

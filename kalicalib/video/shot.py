@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
@@ -211,7 +212,11 @@ class ConstantVelocityFilter:
 def smooth(params: np.ndarray, config: ShotConfig = ShotConfig()) -> np.ndarray:
     """Offline two-pass (Rauch–Tung–Striebel) smoothing of (n, D) parameters; NaN rows are
     gaps filled by the model."""
-    kf = ConstantVelocityFilter(*_noise(config), keep_history=True)
+    return _smooth_with(params, *_noise(config))
+
+
+def _smooth_with(params: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    kf = ConstantVelocityFilter(q, r, keep_history=True)
     for z in params:
         kf.update(z)
     xs = [h[0] for h in kf.history]
@@ -226,3 +231,19 @@ def smooth(params: np.ndarray, config: ShotConfig = ShotConfig()) -> np.ndarray:
         out.append(x_s)
         x_next, P_next = x_s, P_s
     return np.stack(out[::-1])[:, :, 0]
+
+
+def smooth_homographies(Hs: list[np.ndarray], image_size, measurement_cm: float = 20.0,
+                        acceleration_cm: float = 2.0) -> list[np.ndarray]:
+    """The baseline the shot camera is measured against: smooth homographies directly.
+
+    Each H is represented by the court positions (cm) of four image points (the corners of
+    the lower 60 % of the image); those 8 numbers are smoothed with the same two-pass
+    constant-velocity smoother and H is rebuilt from them.
+    """
+    px = frame_grid_px(image_size, (2, 2)).astype(np.float32)
+    corners = np.stack([_to_court(H, px).ravel() for H in Hs])
+    q, r = np.full(8, acceleration_cm ** 2), np.full(8, measurement_cm ** 2)
+    smoothed = _smooth_with(corners, q, r) if np.isfinite(corners).all() else corners
+    return [cv2.getPerspectiveTransform(c.reshape(4, 2).astype(np.float32), px)
+            for c in smoothed]
