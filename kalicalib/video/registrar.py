@@ -18,6 +18,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from ..camera import Camera
+from ..court import FIBA, CourtSpec
 from ..challenge import camera_to_entry
 from ..errors import InputError, KalicalibError, check_config
 from ..homography import homography_to_camera
@@ -28,7 +29,9 @@ from .io import Frame
 from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
                    rotation_and_focal, shot_camera, smooth, smooth_homographies,
                    to_parameters)
-from .tracking import PlaneTracker, TrackingConfig
+from .follow import CourtFollower
+from .lines import LineTrackConfig
+from .tracking import TrackingConfig
 
 MODES = ("offline", "online")
 SOURCES = ("keyframe", "tracked", "fallback")
@@ -41,7 +44,9 @@ class VideoConfig:
     mode: str = "offline"
     keyframe_every: int = 25
     player_box_px: tuple[int, int] = (60, 200)  # masked above each given foot point
+    court: CourtSpec = FIBA
     cuts: CutConfig = CutConfig()
+    lines: LineTrackConfig = LineTrackConfig()
     tracking: TrackingConfig = TrackingConfig()
     anchor: AnchorConfig = AnchorConfig()
     shot: ShotConfig = ShotConfig()
@@ -119,45 +124,47 @@ class VideoRegistrar:
     def __init__(self, registrar, config: VideoConfig = VideoConfig()):
         self.registrar = registrar
         self.config = config
-        self.stats = {"keyframes": 0, "tracking_lost": 0, "cuts": 0}
+        self.stats = {"keyframes": 0, "tracking_lost": 0, "alignment_drops": 0, "cuts": 0}
 
     def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0
             ) -> Iterator[FrameRegistration]:
         """Registrations of ``frames`` in order. ``points``: frame → (N, 2) foot pixels of
         players, masked out of tracking. ``first_shot``: the id of the first shot."""
         c = self.config
-        tracker, cuts = PlaneTracker(c.tracking), CutDetector(c.cuts)
+        follower, cuts = CourtFollower(c.court, c.lines, c.tracking), CutDetector(c.cuts)
         shot, buffer, since_key, emitted = first_shot, [], 0, 0
-        online = None
-        size = None
+        online, size = None, None
         for frame in frames:
             if size is None:
                 size = tuple(frame.image.shape[1::-1])
             elif tuple(frame.image.shape[1::-1]) != size:
                 raise InputError(f"frame {frame.index}: size {frame.image.shape[1::-1]} differs "
                                  f"from the first frame's {size}")
-            mask = self._mask(frame, points)
-            step = tracker.step(frame.image, mask) if buffer else None
-            lost = bool(buffer) and not step.ok
-            cut = bool(buffer) and cuts.update(frame.image, tracking_lost=lost)
-            if not buffer:
+            step, cut = None, False
+            if buffer:
+                step = follower.step(frame.image, self._mask(frame, points))
+                cut = cuts.update(frame.image, tracking_lost=step.motion is None)
+                if cut:
+                    yield from self._finish(buffer, shot, online, emitted)
+                    shot, buffer, emitted, online, step = shot + 1, [], 0, None, None
+                    self.stats["cuts"] += 1
+            else:
                 cuts.update(frame.image)
-                tracker.reset(frame.image, mask)
-            if cut:
-                yield from self._finish(buffer, shot, online, emitted)
-                shot, buffer, emitted, online = shot + 1, [], 0, None
-                self.stats["cuts"] += 1
-                tracker.reset(frame.image, mask)
-                step = None
-            if buffer and step is not None and not step.ok:
+            if step is None:
+                follower.start(frame.image)
+            elif step.motion is None:
                 self.stats["tracking_lost"] += 1
-            raw = _Raw(frame, step.homography if step is not None else None, cut,
-                       position=len(buffer))
+            raw = _Raw(frame, None if step is None else step.motion, cut, position=len(buffer))
+            drop = step is not None and step.motion is not None and step.alignment < \
+                c.lines.min_alignment  # NaN (no court homography yet) compares False
+            self.stats["alignment_drops"] += int(drop)
             since_key += 1
-            if not buffer or raw.step is None or since_key >= c.keyframe_every:
+            if not buffer or raw.step is None or since_key >= c.keyframe_every or drop:
                 raw.registration = self.registrar.register(frame.image)
                 self.stats["keyframes"] += 1
                 since_key = 0
+                if raw.registration.ok:
+                    follower.anchor(frame.image, raw.registration.homography_court_to_image)
             buffer.append(raw)
             if c.mode == "online":
                 if online is None:

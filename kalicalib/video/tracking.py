@@ -19,8 +19,8 @@ from ..errors import check_config
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    width_px: int = 640  # frames wider than this are tracked downscaled to it
-    max_corners: int = 400
+    width_px: int = 480  # frames wider than this are tracked downscaled to it
+    max_corners: int = 200
     quality: float = 0.005
     min_distance_px: int = 7  # at tracking resolution
     window_px: int = 15
@@ -29,7 +29,7 @@ class TrackingConfig:
     ransac_px: float = 1.5  # at full resolution
     min_inliers: int = 25  # fewer: the view is lost
     min_inlier_ratio: float = 0.4
-    redetect_below: int = 200  # re-detect corners when fewer tracks survive
+    redetect_below: int = 100  # re-detect corners when fewer tracks survive
 
     def __post_init__(self):
         check_config([(self.width_px >= 64, f"width_px must be ≥ 64, got {self.width_px}"),

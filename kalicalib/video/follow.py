@@ -1,0 +1,98 @@
+"""Following the court from frame to frame within a shot.
+
+With a court homography ``T`` of the previous frame, the next one is predicted at constant
+image velocity (a broadcast head accelerates slowly: at 25 frames/s the prediction is off by
+a few px) and locked onto the painted lines (:mod:`.lines`); when that fails the feature
+tracker's motion (:mod:`.tracking`) is tried instead. Without a court homography yet (no
+keyframe registered in this chain) only the feature tracker runs. Each step returns the
+image motion ``G`` (previous frame px → this frame px) that the keyframe fusion chains.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..court import FIBA, CourtSpec
+from .lines import LineFit, LineTrackConfig, LineTracker
+from .tracking import PlaneTracker, TrackingConfig
+
+
+@dataclass
+class FollowStep:
+    motion: np.ndarray | None  # previous frame px → this frame px; None: the view was lost
+    alignment: float  # line alignment of the court homography (NaN without one)
+    how: str  # "lines", "features+lines", "features" or "lost"
+
+
+class CourtFollower:
+    """Streaming: :meth:`start` on a shot's first frame, :meth:`step` on each next one,
+    :meth:`anchor` when a keyframe gives a court homography."""
+
+    def __init__(self, court: CourtSpec = FIBA, lines: LineTrackConfig = LineTrackConfig(),
+                 tracking: TrackingConfig = TrackingConfig()):
+        self.lines = LineTracker(court, lines)
+        self.features = PlaneTracker(tracking)
+        self.T = self._T_prev = None
+        self._previous_image = None
+        self._features_on = False  # whether the feature tracker stands on the last frame
+        self._mask = None
+
+    def start(self, image_bgr: np.ndarray) -> None:
+        self.T = self._T_prev = None
+        self._previous_image = image_bgr
+        self.features.reset(image_bgr)
+        self._features_on = True
+
+    def anchor(self, image_bgr: np.ndarray, H: np.ndarray) -> bool:
+        """Offer a keyframe's court homography; taken when it aligns with the lines at least
+        as well as the followed one (or there is none). Returns whether it was taken."""
+        H = H / H[2, 2]
+        if self.T is not None:
+            search = self.lines.search(image_bgr)
+            if search.score(H)[0] < search.score(self.T)[0]:
+                return False
+        self.T = H
+        self._T_prev = None  # no velocity across a jump
+        return True
+
+    def step(self, image_bgr: np.ndarray, mask: np.ndarray | None = None) -> FollowStep:
+        """Follow into the next frame; ``mask`` (H, W) zero over players (optional)."""
+        self._mask = mask
+        if self.T is None:
+            return self._features_only(image_bgr)
+        velocity = np.eye(3) if self._T_prev is None else self.T @ np.linalg.inv(self._T_prev)
+        search = self.lines.search(image_bgr)
+        fit = self.lines.correct(image_bgr, velocity @ self.T, search, mask)
+        how, features_used = "lines", False
+        if not self._good(fit):
+            features_used = True
+            motion = self._feature_motion(image_bgr)
+            if motion is not None:
+                other = self.lines.correct(image_bgr, motion @ self.T, search, mask)
+                if other.ok and other.alignment > fit.alignment:
+                    fit, how = other, "features+lines"
+        self._previous_image = image_bgr
+        self._features_on = features_used  # else the feature tracker is a frame behind
+        if not fit.ok or fit.alignment < 0.5 * self.lines.config.min_alignment:
+            self.T = self._T_prev = None
+            return FollowStep(None, fit.alignment if fit.ok else 0.0, "lost")
+        G = fit.H @ np.linalg.inv(self.T)
+        self._T_prev, self.T = self.T, fit.H
+        return FollowStep(G / G[2, 2], fit.alignment, how)
+
+    def _good(self, fit: LineFit) -> bool:
+        return fit.ok and fit.alignment >= self.lines.config.min_alignment
+
+    def _feature_motion(self, image_bgr: np.ndarray) -> np.ndarray | None:
+        if not self._features_on:
+            self.features.reset(self._previous_image, self._mask)
+        step = self.features.step(image_bgr, self._mask)
+        self._features_on = True
+        return step.homography
+
+    def _features_only(self, image_bgr: np.ndarray) -> FollowStep:
+        motion = self._feature_motion(image_bgr)
+        self._previous_image = image_bgr
+        return FollowStep(motion, float("nan"), "features" if motion is not None else "lost")
