@@ -157,7 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
     p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
     p.add_argument("--court", default="fiba", choices=["fiba", "nba", "ncaa"],
-                   help="court drawn in overlays and minimaps (default fiba)")
+                   help="the venue's court (default fiba): followed, drawn in overlays and "
+                        "minimaps; the weights must be trained for it")
     p.add_argument("--start", type=float, metavar="T", help="first second to process")
     p.add_argument("--end", type=float, metavar="T", help="stop at this second")
     p.add_argument("--mode", default="offline", choices=["offline", "online"],

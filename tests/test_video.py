@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from kalicalib import Camera
+from kalicalib import PAPER_GRID, Camera
 from kalicalib.errors import InputError
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
@@ -45,6 +45,7 @@ class ExactRegistrar:
         self.rng = np.random.default_rng(seed)
         self.noise_px, self.wrong, self.calls, self.fallback_camera = noise_px, set(wrong), 0, None
         self.index = {_key(f): i for i, f in enumerate(frames)}
+        self.grid = PAPER_GRID
 
     def register(self, image):
         cam = self.truth[_key(image)]

@@ -90,6 +90,16 @@ def test_not_a_video_and_no_video_stream_are_one_line_errors(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "has no video stream" in err
     assert not (tmp_path / "o" / "cameras.jsonl").exists()
+    good = tmp_path / "good.mp4"
+    _clip(good, n=3)
+    assert main(["video", str(good), "--out", str(tmp_path / "o3"), "--court", "nba"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "trained for the fiba court" in err
+    points = tmp_path / "points.json"
+    points.write_text(json.dumps([{"frame": 0, "points": [[1, 2, 3]]}]))
+    assert main(["video", str(good), "--out", str(tmp_path / "o4"), "--points", str(points)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "points.json[0].points" in err
 
 
 def test_truncated_tail_processes_every_decodable_frame(tmp_path, clip, tiny_weights, capsys):

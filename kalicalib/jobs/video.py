@@ -24,20 +24,14 @@ import numpy as np
 from tqdm import tqdm
 
 from ..challenge import camera_from_entry, write_predictions
-from ..court import FIBA, NBA, NCAA
+from ..court import COURTS
 from ..errors import InputError, as_array
 from ..files import folder_lock, load_json, remove_stale_temporaries, write_json
-from ..registration import Registrar, RegistrationConfig
-from ..registration.calibrate import CameraConfig
-from ..registration.lens import LensConfig
 from ..video.io import FrameSource, VideoWriter
 from ..video.registrar import SOURCES, VideoConfig, VideoRegistrar
 from ..viz.minimap import MinimapAnnotator, minimap_size
 from ..viz.overlay import draw_caption, draw_court
 from .predict import weights_identity
-
-COURTS = {"fiba": FIBA, "nba": NBA, "ncaa": NCAA}
-
 
 def read_points(path) -> dict[int, tuple[np.ndarray, np.ndarray | None]]:
     """``--points`` file → frame → ((N, 2) image px, (N,) ids or None)."""
@@ -49,8 +43,7 @@ def read_points(path) -> dict[int, tuple[np.ndarray, np.ndarray | None]]:
         where = f"{path}[{i}]"
         if not isinstance(item, dict) or not isinstance(item.get("frame"), int):
             raise InputError(f"{where}: expected an object with an integer \"frame\"")
-        pts = np.asarray(item.get("points", []), float).reshape(-1, 2) if item.get(
-            "points") else np.zeros((0, 2))
+        pts = item.get("points") or np.zeros((0, 2))
         pts = as_array(pts, (None, 2), f"{where}.points")
         ids = item.get("ids")
         if ids is not None and (len(ids) != len(pts) or not all(isinstance(v, int) for v in ids)):
@@ -90,11 +83,14 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
     """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary."""
     if court not in COURTS:
         raise InputError(f"--court: one of {sorted(COURTS)}, got {court!r}")
-    config = VideoConfig(mode=mode, keyframe_every=keyframe_every)
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
-    registrar = Registrar.from_checkpoint(weights, config=RegistrationConfig(
-        camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
+    config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=COURTS[court])
+    try:
+        registrations = VideoRegistrar.from_checkpoint(weights, config)
+    except InputError as exc:
+        raise InputError(f"--court {court}: {exc}; pass --weights trained for {court}"
+                         if "trained for" in str(exc) else str(exc)) from None
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")
@@ -112,7 +108,6 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         write_json(run_file, identity)
         kept, next_shot, next_frame = _resume_point(cameras, mode == "offline")
         t0 = time.perf_counter()
-        registrations = VideoRegistrar(registrar, config)
         total = source.expected_frames
         bar = tqdm(total=total, initial=kept if total else 0, unit="frame", desc="video",
                    disable=not progress, dynamic_ncols=True)

@@ -22,7 +22,10 @@ from ..court import FIBA, CourtSpec
 from ..challenge import camera_to_entry
 from ..errors import InputError, KalicalibError, check_config
 from ..homography import homography_to_camera
+from ..registration import Registrar, RegistrationConfig
+from ..registration.calibrate import CameraConfig
 from ..registration.fallback import camera_at_size, mean_camera
+from ..registration.lens import LensConfig
 from .anchor import AnchorConfig, Keyframe, chain_transforms, fuse
 from .cuts import CutConfig, CutDetector
 from .io import Frame
@@ -124,7 +127,20 @@ class VideoRegistrar:
     def __init__(self, registrar, config: VideoConfig = VideoConfig()):
         self.registrar = registrar
         self.config = config
+        if registrar.grid.court != config.court:
+            raise InputError(f"video: the weights are trained for the {registrar.grid.court.name}"
+                             f" court, the video is set to {config.court.name}")
         self.stats = {"keyframes": 0, "tracking_lost": 0, "alignment_drops": 0, "cuts": 0}
+
+    @classmethod
+    def from_checkpoint(cls, path=None, config: VideoConfig = VideoConfig(), device: str = "cpu",
+                        backend: str | None = None) -> "VideoRegistrar":
+        """With a checkpoint or ``.onnx`` file (default: the bundled model). Keyframes are
+        registered with the principal point at the image centre (a broadcast frame's) and
+        without the lens fit: the shot camera replaces that stage."""
+        registrar = Registrar.from_checkpoint(path, device, backend, RegistrationConfig(
+            camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
+        return cls(registrar, config)
 
     def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0
             ) -> Iterator[FrameRegistration]:
