@@ -45,17 +45,21 @@ class CourtFollower:
         self.features.reset(image_bgr)
         self._features_on = True
 
-    def anchor(self, image_bgr: np.ndarray, H: np.ndarray) -> bool:
-        """Offer a keyframe's court homography; taken when it aligns with the lines at least
-        as well as the followed one (or there is none). Returns whether it was taken."""
+    def anchor(self, image_bgr: np.ndarray, H: np.ndarray) -> tuple[float, float]:
+        """Offer a keyframe's court homography; it is followed from now on when it aligns
+        with the painted lines at least as well as the followed one (or there is none).
+
+        Returns the line alignment of the keyframe's H and of the followed one (NaN when
+        nothing was followed): the evidence that judges a keyframe.
+        """
         H = H / H[2, 2]
-        if self.T is not None:
-            search = self.lines.search(image_bgr)
-            if search.score(H)[0] < search.score(self.T)[0]:
-                return False
-        self.T = H
-        self._T_prev = None  # no velocity across a jump
-        return True
+        search = self.lines.search(image_bgr)
+        score_H = search.score(H, every=2)[0]
+        score_T = float("nan") if self.T is None else search.score(self.T, every=2)[0]
+        if self.T is None or score_H >= score_T:
+            self.T = H
+            self._T_prev = None  # no velocity across a jump
+        return score_H, score_T
 
     def step(self, image_bgr: np.ndarray, mask: np.ndarray | None = None) -> FollowStep:
         """Follow into the next frame; ``mask`` (H, W) zero over players (optional)."""

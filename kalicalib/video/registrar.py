@@ -46,6 +46,8 @@ class VideoConfig:
 
     mode: str = "offline"
     keyframe_every: int = 25
+    keyframe_margin: float = 0.1  # a keyframe this much less line-aligned than the followed
+    # view is not used
     player_box_px: tuple[int, int] = (60, 200)  # masked above each given foot point
     court: CourtSpec = FIBA
     cuts: CutConfig = CutConfig()
@@ -111,6 +113,7 @@ class _Raw:
     cut: bool
     registration: object | None = None
     position: int = 0  # index within the shot
+    line_scores: tuple[float, float] = (float("nan"), float("nan"))  # keyframe's, followed
 
     def kept_self(self, kept: list[int]) -> bool:
         return self.position in kept
@@ -180,7 +183,8 @@ class VideoRegistrar:
                 self.stats["keyframes"] += 1
                 since_key = 0
                 if raw.registration.ok:
-                    follower.anchor(frame.image, raw.registration.homography_court_to_image)
+                    raw.line_scores = follower.anchor(
+                        frame.image, raw.registration.homography_court_to_image)
             buffer.append(raw)
             if c.mode == "online":
                 if online is None:
@@ -213,10 +217,18 @@ class VideoRegistrar:
             yield from self._solve_offline(buffer, shot)
 
     def _keyframes(self, buffer) -> list[Keyframe]:
-        return [Keyframe(t, r.registration.homography_court_to_image,
-                         float(r.registration.confidence))
-                for t, r in enumerate(buffer)
-                if r.registration is not None and r.registration.ok]
+        """The shot's usable keyframes: registered, and not clearly worse aligned with the
+        painted lines than the view followed into that frame; weighted by both."""
+        keys = []
+        for t, r in enumerate(buffer):
+            if r.registration is None or not r.registration.ok:
+                continue
+            own, followed = r.line_scores
+            if followed - own > self.config.keyframe_margin:  # NaN: nothing followed, keep
+                continue
+            keys.append(Keyframe(t, r.registration.homography_court_to_image,
+                                 float(r.registration.confidence) * max(own, 0.05)))
+        return keys
 
     def _solve_offline(self, buffer, shot) -> Iterator[FrameRegistration]:
         size = tuple(buffer[0].frame.image.shape[1::-1])
