@@ -56,7 +56,14 @@ def _check_camera_3d(ns):
     np.testing.assert_allclose(along, ns["directions"][0], atol=1e-9)
 
 
-CHECKS = {"recovered": _check_geometry, "reg": _check_registrar, "item": _check_training_item,
+def _check_video(ns):
+    """One registration per frame, in order, most of them tracked between keyframes."""
+    reg, video = ns["reg"], ns["video"]
+    assert reg.frame == 39 and reg.shot >= 0 and reg.source in ("keyframe", "tracked", "fallback")
+    assert video.stats["keyframes"] < 20 and ns["feet_m"].shape == (1, 2)
+
+
+CHECKS = {"recovered": _check_geometry, "video": _check_video, "reg": _check_registrar, "item": _check_training_item,
           "reg3d": _check_camera_3d}
 
 
@@ -79,6 +86,12 @@ def test_readme_example_runs(code, tmp_path, monkeypatch):
         from kalicalib.synthetic import SyntheticFrames
 
         write_image(tmp_path / "frame.png", SyntheticFrames(1, seed=5)[0].image)
+    if "game.mp4" in code:  # a short rendered broadcast clip
+        from kalicalib.synthetic.sequence import SequenceConfig, write_sequence
+        write_sequence(tmp_path / "seq", 7, SequenceConfig(n_frames=40, n_shots=2,
+                                                           min_shot_frames=15, players=4),
+                       progress=False)
+        (tmp_path / "seq" / "sequence.mp4").rename(tmp_path / "game.mp4")
     namespace = {}
     exec(compile(code, str(README), "exec"), namespace)
     _check_for(code)(namespace)
