@@ -11,7 +11,7 @@ from kalicalib.errors import InputError
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 from kalicalib.video.anchor import Keyframe, chain_transforms, fuse
-from kalicalib.video.cuts import CutDetector
+from kalicalib.video.cuts import CutConfig, CutDetector
 from kalicalib.video.io import Frame, FrameSource, VideoWriter
 from kalicalib.video.registrar import VideoConfig, VideoRegistrar
 from kalicalib.video.shot import fit_centre, rotation_and_focal, shot_camera, smooth
@@ -218,3 +218,19 @@ def test_video_registrar_beats_per_frame_and_finds_the_cut(clip, mode):
     else:  # causal: refined at each keyframe until five agree, then fixed
         late = [r for r in regs if r.shot == 0 and r.frame >= 28]
         assert all(np.allclose(r.camera.C, late[0].camera.C) for r in late)
+
+
+def test_streaming_keeps_no_frames_in_memory(clip):
+    """A long shot must not hold its images: memory stays flat however long the shot."""
+    import tracemalloc
+    frames, cams = clip
+    long_shot = frames[:30] * 4  # 120 frames of one shot (the pan, replayed)
+    stub = ExactRegistrar(frames, cams)
+    no_cuts = CutConfig(ratio=1e9, lost_ratio=1e8, min_difference=1e9)  # one 120-frame shot
+    video = VideoRegistrar(stub, VideoConfig(keyframe_every=1000, cuts=no_cuts))
+    tracemalloc.start()
+    regs = video.run(Frame(i, i / 25, f.copy()) for i, f in enumerate(long_shot))
+    assert next(regs).frame == 0  # offline: it comes after the whole shot was read
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 25 * frames[0].nbytes, peak / frames[0].nbytes  # 120 frames would be 120×

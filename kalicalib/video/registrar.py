@@ -108,7 +108,11 @@ class FrameRegistration:
 
 @dataclass
 class _Raw:
-    frame: Frame
+    """What a shot keeps of a frame until it is solved: numbers, never the image."""
+
+    index: int
+    time_s: float
+    size: tuple[int, int]
     step: np.ndarray | None  # previous frame px → this frame px (None: chain starts)
     cut: bool
     registration: object | None = None
@@ -173,7 +177,8 @@ class VideoRegistrar:
                 follower.start(frame.image)
             elif step.motion is None:
                 self.stats["tracking_lost"] += 1
-            raw = _Raw(frame, None if step is None else step.motion, cut, position=len(buffer))
+            raw = _Raw(frame.index, frame.time_s, size, None if step is None else step.motion, cut,
+                       position=len(buffer))
             drop = step is not None and step.motion is not None and step.alignment < \
                 c.lines.min_alignment  # NaN (no court homography yet) compares False
             self.stats["alignment_drops"] += int(drop)
@@ -231,7 +236,7 @@ class VideoRegistrar:
         return keys
 
     def _solve_offline(self, buffer, shot) -> Iterator[FrameRegistration]:
-        size = tuple(buffer[0].frame.image.shape[1::-1])
+        size = buffer[0].size
         chains = chain_transforms([r.step for r in buffer])
         keys = self._keyframes(buffer)
         fused = [fuse(t, chains, keys, size, self.config.anchor) for t in range(len(buffer))]
@@ -244,7 +249,7 @@ class VideoRegistrar:
             yield self._record(r, shot, cam, kept, keys, size)
 
     def _solve_online(self, buffer, t, shot, online: "_Online") -> FrameRegistration:
-        size = tuple(buffer[0].frame.image.shape[1::-1])
+        size = buffer[0].size
         chains = online.chains(buffer)
         keys = self._keyframes(buffer)
         H, kept = fuse(t, chains, keys, size, self.config.anchor,
@@ -253,7 +258,7 @@ class VideoRegistrar:
         return self._record(buffer[t], shot, camera, kept, keys, size)
 
     def _record(self, raw: _Raw, shot, camera, kept, keys, size) -> FrameRegistration:
-        t = raw.frame.index
+        t = raw.index
         if camera is None:
             fallback = self.registrar.fallback_camera
             camera = camera_at_size(fallback, size) if fallback is not None else mean_camera(size)
@@ -264,7 +269,7 @@ class VideoRegistrar:
             conf = {k.frame: k.confidence for k in keys}
             # the kept keyframes' confidence, times the share of keyframes that agreed
             confidence = float(np.mean([conf[k] for k in kept])) * len(kept) / len(keys)
-        return FrameRegistration(t, raw.frame.time_s, shot, raw.cut, source, confidence,
+        return FrameRegistration(t, raw.time_s, shot, raw.cut, source, confidence,
                                  camera, [int(k) for k in kept], raw.registration)
 
 
