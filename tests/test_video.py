@@ -210,7 +210,7 @@ def test_video_registrar_beats_per_frame_and_finds_the_cut(clip, mode):
     single = [_P_of(per_frame.register(f).homography_court_to_image) for f in frames]
     e_video, e_single = _errors([r.camera for r in regs], cams), _errors(single, cams)
     assert e_video.mean() < 0.8 * e_single.mean(), (e_video.mean(), e_single.mean())
-    assert regs[10].source == "tracked" and 10 not in regs[12].keyframes  # the wrong one, outvoted
+    assert regs[10].source == "tracked" and e_video[10] < 0.5 * e_single[10]  # not used
     centres = {r.shot: r.camera.C for r in regs}
     assert np.linalg.norm(centres[0] - cams[0].C) < 150
     if mode == "offline":  # one centre per shot

@@ -69,6 +69,7 @@ class Keyframe:
     frame: int  # index within the shot
     H: np.ndarray  # court → image px of the keyframe
     confidence: float
+    network: bool = True  # False: the followed view stood in for a worse registration
 
 
 def fuse(t: int, chains: list[tuple[int, np.ndarray]], keyframes: list[Keyframe],

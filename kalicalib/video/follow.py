@@ -23,7 +23,7 @@ from .tracking import PlaneTracker, TrackingConfig
 class FollowStep:
     motion: np.ndarray | None  # previous frame px → this frame px; None: the view was lost
     alignment: float  # line alignment of the court homography (NaN without one)
-    how: str  # "lines", "features+lines", "features" or "lost"
+    how: str  # "lines", "features+lines", "features", "locked" (chain restarts) or "lost"
 
 
 class CourtFollower:
@@ -38,9 +38,12 @@ class CourtFollower:
         self._previous_image = None
         self._features_on = False  # whether the feature tracker stands on the last frame
         self._mask = None
+        self._locked = False  # the followed view sits on the painted lines
+        self.followed = None  # the followed court homography a keyframe was judged against
 
     def start(self, image_bgr: np.ndarray) -> None:
         self.T = self._T_prev = None
+        self._locked = False
         self._previous_image = image_bgr
         self.features.reset(image_bgr)
         self._features_on = True
@@ -56,9 +59,11 @@ class CourtFollower:
         search = self.lines.search(image_bgr)
         score_H = search.score(H, every=2)[0]
         score_T = float("nan") if self.T is None else search.score(self.T, every=2)[0]
+        self.followed = self.T  # what the keyframe is judged against
         if self.T is None or score_H >= score_T:
             self.T = H
             self._T_prev = None  # no velocity across a jump
+            self._locked = score_H >= self.lines.config.min_alignment
         return score_H, score_T
 
     def step(self, image_bgr: np.ndarray, mask: np.ndarray | None = None) -> FollowStep:
@@ -81,9 +86,17 @@ class CourtFollower:
         self._features_on = features_used  # else the feature tracker is a frame behind
         if not fit.ok or fit.alignment < 0.5 * self.lines.config.min_alignment:
             self.T = self._T_prev = None
+            self._locked = False
             return FollowStep(None, fit.alignment if fit.ok else 0.0, "lost")
         G = fit.H @ np.linalg.inv(self.T)
         self._T_prev, self.T = self.T, fit.H
+        locked = fit.alignment >= self.lines.config.min_alignment
+        if locked and not self._locked:
+            # the view was just pulled onto the lines from a poor anchor: that correction is
+            # no image motion, so the chain restarts here (with T as its first evidence)
+            self._locked = True
+            return FollowStep(None, fit.alignment, "locked")
+        self._locked = locked
         return FollowStep(G / G[2, 2], fit.alignment, how)
 
     def _good(self, fit: LineFit) -> bool:

@@ -26,7 +26,7 @@ from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig
 from ..registration.fallback import camera_at_size, mean_camera
 from ..registration.lens import LensConfig
-from .anchor import AnchorConfig, Keyframe, chain_transforms, fuse
+from .anchor import AnchorConfig, Keyframe, _to_court, chain_transforms, frame_grid_px, fuse
 from .cuts import CutConfig, CutDetector
 from .io import Frame
 from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
@@ -47,7 +47,8 @@ class VideoConfig:
     mode: str = "offline"
     keyframe_every: int = 25
     keyframe_margin: float = 0.1  # a keyframe this much less line-aligned than the followed
-    # view is not used
+    # view is replaced by it
+    alignment_scale: float = 0.03  # keyframe weight × exp((alignment − best) / this)
     player_box_px: tuple[int, int] = (60, 200)  # masked above each given foot point
     court: CourtSpec = FIBA
     cuts: CutConfig = CutConfig()
@@ -118,6 +119,7 @@ class _Raw:
     registration: object | None = None
     position: int = 0  # index within the shot
     line_scores: tuple[float, float] = (float("nan"), float("nan"))  # keyframe's, followed
+    followed: np.ndarray | None = None  # the followed court homography at a keyframe
 
     def kept_self(self, kept: list[int]) -> bool:
         return self.position in kept
@@ -190,6 +192,7 @@ class VideoRegistrar:
                 if raw.registration.ok:
                     raw.line_scores = follower.anchor(
                         frame.image, raw.registration.homography_court_to_image)
+                    raw.followed = follower.followed
             buffer.append(raw)
             if c.mode == "online":
                 if online is None:
@@ -222,17 +225,26 @@ class VideoRegistrar:
             yield from self._solve_offline(buffer, shot)
 
     def _keyframes(self, buffer) -> list[Keyframe]:
-        """The shot's usable keyframes: registered, and not clearly worse aligned with the
-        painted lines than the view followed into that frame; weighted by both."""
-        keys = []
+        """The shot's evidence, one per keyframe: the network's registration or, when that
+        aligns with the painted lines clearly worse, the view followed into that frame.
+        Weighted by confidence and by line alignment against the shot's best (a keyframe
+        that sits worse on the lines than the others is outweighed)."""
+        keys, scores = [], []
         for t, r in enumerate(buffer):
             if r.registration is None or not r.registration.ok:
                 continue
             own, followed = r.line_scores
-            if followed - own > self.config.keyframe_margin:  # NaN: nothing followed, keep
-                continue
-            keys.append(Keyframe(t, r.registration.homography_court_to_image,
-                                 float(r.registration.confidence) * max(own, 0.05)))
+            conf = float(r.registration.confidence)
+            if followed - own > self.config.keyframe_margin:  # NaN: nothing followed
+                keys.append(Keyframe(t, r.followed, conf, network=False))
+                scores.append(followed)
+            else:
+                keys.append(Keyframe(t, r.registration.homography_court_to_image, conf))
+                scores.append(own)
+        if keys:
+            best = max(scores)
+            for k, s in zip(keys, scores):
+                k.confidence *= float(np.exp((s - best) / self.config.alignment_scale))
         return keys
 
     def _solve_offline(self, buffer, shot) -> Iterator[FrameRegistration]:
@@ -264,7 +276,7 @@ class VideoRegistrar:
             camera = camera_at_size(fallback, size) if fallback is not None else mean_camera(size)
             source, confidence = "fallback", 0.0
         else:
-            own = raw.registration is not None and raw.registration.ok
+            own = any(k.frame == raw.position and k.network for k in keys)
             source = "keyframe" if own and raw.kept_self(kept) else "tracked"
             conf = {k.frame: k.confidence for k in keys}
             # the kept keyframes' confidence, times the share of keyframes that agreed
@@ -308,8 +320,18 @@ def _shot_cameras(Hs: list, keys: list[Keyframe], size, config: ShotConfig, chai
         params = to_parameters(list(Rs), fs, Rs[0])
         Rs_s, fs_s = from_parameters(smooth(params, config), Rs[0])
         for t, R, f in zip(idx, Rs_s, fs_s):
-            out[t] = shot_camera(R, f, C, size)
+            out[t] = _within(shot_camera(R, f, C, size), Hs[t], size, config)
     return out
+
+
+def _within(camera: Camera, H: np.ndarray, size, config: ShotConfig) -> Camera | None:
+    """``camera`` when it reproduces the frame's fused homography H on the floor within
+    ``config.tolerance_cm``; else the frame's own floor-exact camera (the shot's centre does
+    not explain this frame, e.g. a lone wrong keyframe of its own chain)."""
+    px = frame_grid_px(size, (4, 3))
+    a, b = _to_court(camera.floor_homography, px), _to_court(H, px)
+    gap = np.nanmean(np.linalg.norm(a - b, axis=1))
+    return camera if gap <= config.tolerance_cm else _frame_camera(H, size)
 
 
 class _Online:
@@ -350,4 +372,4 @@ class _Online:
             self._chain_id, self._R_ref = chain_id, R
         params = self._filter.update(to_parameters([R], [f], self._R_ref)[0])
         Rs, fs = from_parameters(params[None], self._R_ref)
-        return shot_camera(Rs[0], fs[0], self.C, size)
+        return _within(shot_camera(Rs[0], fs[0], self.C, size), H, size, self.config)

@@ -33,6 +33,7 @@ class ShotConfig:
     acceleration_log_focal: float = 0.0008  # zoom acceleration per frame² (1 σ)
     lag_frames: int = 8  # online mode: frames of look-ahead before a frame is output
     freeze_after_keyframes: int = 5  # online mode: the centre stops moving once this many agree
+    tolerance_cm: float = 25.0  # a frame the shot camera misses by more keeps its own camera
 
     def __post_init__(self):
         check_config([(self.measurement_deg > 0 and self.acceleration_deg > 0,
