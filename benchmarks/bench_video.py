@@ -7,7 +7,9 @@ the CLI runs (decoding, network on keyframes, tracking, shot solve, writing came
 - frames/s without overlay, on the first ``--speed-frames`` frames;
 - frames/s with ``--overlay --minimap`` (both passes: registration, then drawing + H.264);
 - resident memory of a ``kalicalib video`` process over the whole ``--minutes`` video,
-  sampled every second: it must stay flat.
+  sampled every second: it must stay flat;
+- over that whole video, the cuts found against the true ones (each sequence's cuts and
+  every seam between sequences).
 
 Usage: python benchmarks/bench_video.py [--minutes 10] [--speed-frames 1500] [--work DIR]
 Writes benchmarks/results/video_speed.json.
@@ -31,18 +33,26 @@ from kalicalib.video.io import FrameSource, VideoWriter
 REPO = Path(__file__).resolve().parents[1]
 
 
-def long_video(work: Path, minutes: float, fps: int = 25) -> Path:
-    """``minutes`` of video from rendered 200-frame sequences (seeds 3000 + k) played in turn."""
+def long_video(work: Path, minutes: float, fps: int = 25) -> tuple[Path, list[int]]:
+    """``minutes`` of video from rendered 200-frame sequences (seeds 3000 + k) played in
+    turn, and its true cuts (each sequence's own, and every seam)."""
     path = work / f"long_{minutes:g}min.mp4"
-    if path.exists():
-        return path
     n_total = int(minutes * 60 * fps)
-    parts = []
+    parts, part_cuts = [], []
     for k in range(4):
         folder = work / f"seq_{3000 + k}"
         if not (folder / "sequence.mp4").exists():
             write_sequence(folder, 3000 + k, SequenceConfig(n_frames=200, n_shots=3))
         parts.append(folder / "sequence.mp4")
+        part_cuts.append(json.loads((folder / "sequence.json").read_text())["cuts"])
+    cuts, start = [], 0
+    while start < n_total:
+        for k in range(len(parts)):
+            cuts += ([start] if start else []) + [start + c for c in part_cuts[k]]
+            start += 200
+    cuts = [c for c in cuts if c < n_total]
+    if path.exists():
+        return path, cuts
     written = 0
     with VideoWriter(path, fps, (960, 540)) as out, tqdm(total=n_total, desc="long video") as bar:
         while written < n_total:
@@ -53,7 +63,7 @@ def long_video(work: Path, minutes: float, fps: int = 25) -> Path:
                     out.write(frame.image)
                     written += 1
                     bar.update(1)
-    return path
+    return path, cuts
 
 
 def _rss_mb(pid: int) -> float | None:
@@ -102,7 +112,7 @@ def main() -> None:
     args = parser.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    video = long_video(work, args.minutes)
+    video, true_cuts = long_video(work, args.minutes)
     end_s = args.speed_frames / 25
     results = {"machine_cores": os.cpu_count(), "size": [960, 540],
                "video_minutes": args.minutes}
@@ -117,6 +127,15 @@ def main() -> None:
     print("memory", json.dumps({k: v for k, v in results["whole video, memory"].items()
                                 if k != "rss_mb"}), results["whole video, memory"]["rss_mb"]
           ["at_10%"], results["whole video, memory"]["rss_mb"]["at_90%"])
+    found = [json.loads(line)["frame"] for line in (out / "cameras.jsonl").read_text()
+             .splitlines() if json.loads(line)["cut"]]
+    hits = sum(any(abs(f - t) <= 1 for f in found) for t in true_cuts)
+    false = [f for f in found if not any(abs(f - t) <= 1 for t in true_cuts)]
+    n = results["whole video, memory"]["frames"]
+    results["cuts over the whole video"] = {
+        "true": len(true_cuts), "found_within_1": hits, "false": len(false),
+        "false_per_1000_frames": round(1000 * len(false) / n, 3), "false_at": false[:50]}
+    print("cuts", json.dumps(results["cuts over the whole video"]))
     path = REPO / "benchmarks" / "results" / "video_speed.json"
     path.write_text(json.dumps(results, indent=1))
     print(f"wrote {path}")

@@ -2,8 +2,10 @@
 
 Sequences come from ``kalicalib render --sequence`` (a fixed head panning, tilting and
 zooming after the play, players moving, cuts between cameras, appearance hold-out families:
-the bundled model never saw their look). The evaluation seeds (1000 + k) are never used for
-tuning; ``--tuning`` runs the tuning seeds (2000 + k) instead.
+the bundled model never saw their look). The evaluation seeds (1100 + k) were never used for
+tuning, nor looked at (the tuning seeds are 2000 + k, ``--tuning``; a first evaluation on
+1000 + k, ``--seed-base 1000``, is reported in docs/VIDEO.md as it was, before the last
+changes).
 
 Per sequence the decoded MP4 frames are registered (1) one by one as ``kalicalib predict``
 does, (2) the same, then smoothed as homographies directly (court positions of the lower
@@ -143,8 +145,9 @@ def main() -> None:
     parser.add_argument("--weights")
     parser.add_argument("--work", default="/tmp/kalicalib-video-eval")
     parser.add_argument("--tuning", action="store_true", help="the tuning seeds (2000 + k)")
+    parser.add_argument("--seed-base", type=int, default=1100, help="evaluation seeds base")
     args = parser.parse_args()
-    base = 2000 if args.tuning else 1000
+    base = 2000 if args.tuning else args.seed_base
     work = Path(args.work)
     registrar = Registrar.from_checkpoint(args.weights)  # exactly what `kalicalib predict` runs
     video_registrar = Registrar.from_checkpoint(args.weights, config=RegistrationConfig(
@@ -164,7 +167,8 @@ def main() -> None:
               "shots_per_sequence": args.shots, "seeds": [base + k for k in range(args.sequences)],
               "keyframe_every": args.keyframe_every, "appearance": "holdout",
               "aggregate": total, "per_sequence": per_sequence}
-    name = "video_tuning.json" if args.tuning else "video.json"
+    name = "video_tuning.json" if args.tuning else (
+        "video.json" if base == 1100 else f"video_seeds{base}.json")
     path = REPO / "benchmarks" / "results" / name
     path.write_text(json.dumps(result, indent=1))
     base_row = total["predict, per frame"]
