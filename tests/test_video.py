@@ -115,10 +115,12 @@ def test_folder_of_frames(tmp_path, clip):
     from kalicalib.files import write_image
     for i in (0, 1, 2, 10):
         write_image(tmp_path / f"f{i}.png", clip[0][i])
+    (tmp_path / "f11.png").write_bytes(b"not a png")
     source = FrameSource(tmp_path, fps=10)
     got = list(source.frames())
     assert [f.index for f in got] == [0, 1, 2, 3] and got[3].time_s == pytest.approx(0.3)
     assert np.array_equal(got[3].image, clip[0][10])  # natural order: f10 after f2
+    assert [s["frame"] for s in source.skipped] == [4] and "f11.png" in source.skipped[0]["error"]
 
 
 # ---------------------------------------------------------------- cuts and tracking

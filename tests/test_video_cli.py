@@ -169,3 +169,23 @@ def _lines_tolerant(path: Path) -> list[dict]:
         except ValueError:
             break
     return out
+
+
+def test_a_folder_with_an_unreadable_frame_records_it_and_goes_on(tmp_path, clip, tiny_weights,
+                                                                   capsys):
+    from kalicalib.files import write_image
+    from kalicalib.video.io import FrameSource
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for f in FrameSource(clip, end_s=0.4).frames():
+        write_image(folder / f"{f.index:03d}.png", f.image)
+    (folder / "004.png").write_bytes(b"broken")
+    out = tmp_path / "out"
+    assert main(["video", str(folder), "--out", str(out), "--weights", str(tiny_weights),
+                 "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "error: frame 4:" in err and "004.png" in err
+    assert [r["frame"] for r in _lines(out)] == [0, 1, 2, 3, 5, 6, 7, 8, 9]
+    entries = json.loads((out / "predictions.json").read_text())
+    assert len(entries) == 10 and entries[4] == {} and "P" in entries[5]
+    assert json.loads((out / "summary.json").read_text())["unreadable_frames"][0]["frame"] == 4

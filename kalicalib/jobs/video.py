@@ -130,8 +130,11 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         if not records:
             raise InputError(f"{input_path}: no frame could be decoded"
                              + (f" ({source.stopped})" if source.stopped else ""))
-        write_predictions(out_dir / "predictions.json",
-                          [camera_from_entry(r["camera"], f"frame {r['frame']}") for r in records])
+        by_frame = {r["frame"]: camera_from_entry(r["camera"], f"frame {r['frame']}")
+                    for r in records}
+        first = min(by_frame) if source.start_s else 0
+        write_predictions(out_dir / "predictions.json",  # {} for a frame that was not read
+                          [by_frame.get(i) for i in range(first, max(by_frame) + 1)])
         if overlay or minimap:
             _write_videos(source, records, out_dir, overlay, minimap, points, COURTS[court],
                           progress)
@@ -143,7 +146,7 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
             "tracking_lost_this_run": registrations.stats["tracking_lost"],
             "frames_this_run": done, "resumed_from_frame": next_frame if kept else None,
             "fps_this_run": round(done / elapsed, 2) if elapsed > 0 else None,
-            "stopped": source.stopped, "mode": mode,
+            "stopped": source.stopped, "unreadable_frames": source.skipped, "mode": mode,
         }
         write_json(out_dir / "summary.json", summary)
     return summary
@@ -225,6 +228,8 @@ def run(args) -> int:
                     start_s=args.start, end_s=args.end, overlay=args.overlay,
                     minimap=args.minimap, points_path=args.points, court=args.court,
                     keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet)
+    for item in summary["unreadable_frames"]:
+        print(f"error: frame {item['frame']}: {item['error']}", file=sys.stderr)
     if summary["stopped"]:
         print(f"note: {args.input}: {summary['stopped']}; every decodable frame was processed",
               file=sys.stderr)

@@ -50,6 +50,7 @@ class FrameSource:
         if self.end_s <= self.start_s:
             raise InputError(f"--end {end_s} must be after --start {self.start_s:g}")
         self.stopped: str | None = None  # why decoding ended early, if it did
+        self.skipped: list[dict] = []  # frames of an image folder that could not be read
         if not self.path.exists():
             raise InputError(f"{self.path}: not found")
         if self.path.is_dir():
@@ -106,7 +107,12 @@ class FrameSource:
             t = i / self.fps
             if t >= self.end_s:
                 return
-            yield Frame(i, t, read_image(self._images[i]))  # a bad image is an InputError
+            try:
+                image = read_image(self._images[i])
+            except InputError as exc:  # one unreadable frame: recorded, the stream goes on
+                self.skipped.append({"frame": i, "error": str(exc)})
+                continue
+            yield Frame(i, t, image)
 
     def _video_frames(self, first: int) -> Iterator[Frame]:
         container = self._open()
