@@ -167,8 +167,10 @@ def main() -> None:
               "shots_per_sequence": args.shots, "seeds": [base + k for k in range(args.sequences)],
               "keyframe_every": args.keyframe_every, "appearance": "holdout",
               "aggregate": total, "per_sequence": per_sequence}
-    name = "video_tuning.json" if args.tuning else (
-        "video.json" if base == 1100 else f"video_seeds{base}.json")
+    name = "video_tuning" if args.tuning else (
+        "video" if base == 1100 else f"video_seeds{base}")
+    name += "" if args.keyframe_every == 25 else f"_k{args.keyframe_every}"
+    name += ".json"
     path = REPO / "benchmarks" / "results" / name
     path.write_text(json.dumps(result, indent=1))
     base_row = total["predict, per frame"]

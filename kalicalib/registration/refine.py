@@ -124,8 +124,11 @@ class LineSearch:
     """Ridge search along the normals of projected line samples in one image."""
 
     def __init__(self, image_bgr: np.ndarray, court: CourtSpec = FIBA,
-                 config: RefineConfig = RefineConfig()):
-        self.channels = [c.astype(np.float32) for c in cv2.split(image_bgr)]
+                 config: RefineConfig = RefineConfig(), exact: bool = True):
+        """``exact`` False keeps the channels as uint8 (remapped values rounded to whole
+        grey levels): cheaper to build, for the frame-to-frame line lock of video."""
+        split = cv2.split(image_bgr)
+        self.channels = [c.astype(np.float32) for c in split] if exact else list(split)
         self.size = (image_bgr.shape[1], image_bgr.shape[0])
         self.scale = self.size[0] / CHALLENGE_SIZE[0]
         self.court, self.config = court, config
@@ -169,7 +172,8 @@ class LineSearch:
         best = np.full(base.shape[:2], -np.inf, np.float32)
         for channel in self.channels:
             centre, left, right = (cv2.remap(channel, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
-                                             borderMode=cv2.BORDER_REPLICATE) for m in maps)
+                                             borderMode=cv2.BORDER_REPLICATE).astype(
+                                                 np.float32, copy=False) for m in maps)
             # symmetric: the two sides alike (a player or a board edge on one side is not)
             asymmetry = 0.5 * np.abs(left - right)
             bright = np.minimum(centre - left, centre - right) - asymmetry

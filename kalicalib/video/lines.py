@@ -58,7 +58,7 @@ class LineTracker:
                                     min_samples=config.min_found)
 
     def search(self, image_bgr: np.ndarray) -> LineSearch:
-        return LineSearch(image_bgr, self.court, self._refine)
+        return LineSearch(image_bgr, self.court, self._refine, exact=False)
 
     def correct(self, image_bgr: np.ndarray, H: np.ndarray, search: LineSearch | None = None,
                 mask: np.ndarray | None = None) -> LineFit:

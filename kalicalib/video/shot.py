@@ -80,16 +80,18 @@ def _align(H, C, image_size, R0, f0, iterations: int = 3) -> tuple[np.ndarray, f
     X, uv, pp = np.column_stack([court[ok], np.zeros(ok.sum())]), px[ok], principal_point_px(
         image_size)
     x = np.r_[np.zeros(3), np.log(f0)]
+    probes = np.vstack([np.zeros(4), 1e-6 * np.eye(4)])  # x and its 4 finite differences
 
-    def residual(x):
-        R = Rotation.from_rotvec(x[:3]).as_matrix() @ R0
-        Xc = (X - C) @ R.T
-        return (np.exp(x[3]) * Xc[:, :2] / np.maximum(Xc[:, 2:3], 1e-6) + pp - uv).ravel()
+    def residuals(xs):  # (k, 4) parameter sets → (k, 2N) residuals, one rotation call
+        Rs = Rotation.from_rotvec(xs[:, :3]).as_matrix() @ R0
+        Xc = np.einsum("kij,nj->kni", Rs, X - C)
+        proj = np.exp(xs[:, 3])[:, None, None] * Xc[..., :2] / np.maximum(Xc[..., 2:3], 1e-6)
+        return (proj + pp - uv).reshape(len(xs), -1)
 
     for _ in range(iterations):
-        r = residual(x)
-        J = np.column_stack([(residual(x + e) - r) / 1e-6 for e in np.eye(4) * 1e-6])
-        x = x - np.linalg.lstsq(J, r, rcond=None)[0]
+        r = residuals(x + probes)
+        J = ((r[1:] - r[0]) / 1e-6).T
+        x = x - np.linalg.lstsq(J, r[0], rcond=None)[0]
     return Rotation.from_rotvec(x[:3]).as_matrix() @ R0, float(np.exp(x[3]))
 
 
