@@ -109,18 +109,29 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--speed-frames", type=int, default=1500)
     parser.add_argument("--work", default="/tmp/kalicalib-video-bench")
+    parser.add_argument("--parts", default="no overlay,overlay + minimap,memory",
+                        help="comma-separated; the others are kept from the last results file")
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     video, true_cuts = long_video(work, args.minutes)
     end_s = args.speed_frames / 25
-    results = {"machine_cores": os.cpu_count(), "size": [960, 540],
-               "video_minutes": args.minutes}
+    path = REPO / "benchmarks" / "results" / "video_speed.json"
+    results = json.loads(path.read_text()) if path.exists() else {}
+    results.update({"machine_cores": os.cpu_count(), "size": [960, 540],
+                    "video_minutes": args.minutes})
     for name, extra in {"no overlay": [], "overlay + minimap": ["--overlay", "--minimap"]}.items():
+        if name not in parts:
+            continue
         out = work / f"out_{name.replace(' ', '_').replace('+', 'and')}"
         subprocess.run(["rm", "-rf", str(out)], check=True)
         results[name] = run_video(video, out, extra, end_s=end_s)
         print(name, json.dumps(results[name]), flush=True)
+    if "memory" not in parts:
+        path.write_text(json.dumps(results, indent=1))
+        print(f"wrote {path}")
+        return
     out = work / "out_memory"
     subprocess.run(["rm", "-rf", str(out)], check=True)
     results["whole video, memory"] = run_video(video, out, [], sample_memory=True)
@@ -136,7 +147,6 @@ def main() -> None:
         "true": len(true_cuts), "found_within_1": hits, "false": len(false),
         "false_per_1000_frames": round(1000 * len(false) / n, 3), "false_at": false[:50]}
     print("cuts", json.dumps(results["cuts over the whole video"]))
-    path = REPO / "benchmarks" / "results" / "video_speed.json"
     path.write_text(json.dumps(results, indent=1))
     print(f"wrote {path}")
 

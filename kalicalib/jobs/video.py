@@ -187,7 +187,8 @@ def _write_videos(source: FrameSource, records, out_dir: Path, overlay: bool, mi
     by_frame = {r["frame"]: r for r in records}
     annotator = MinimapAnnotator(court=court)
     writer = VideoWriter(out_dir / ("overlay.mp4" if overlay else "minimap.mp4"), source.fps,
-                         source.size if overlay else minimap_size(court, annotator.style))
+                         source.size if overlay else minimap_size(court, annotator.style),
+                         preset="ultrafast")  # a preview: speed over file size
     with writer:
         for frame in tqdm(source.frames(), total=len(records), unit="frame", desc="overlay",
                           disable=not progress):

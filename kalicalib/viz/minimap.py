@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 from collections import deque
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Mapping
 
 import cv2
@@ -22,10 +23,9 @@ from ..court import FIBA, CourtSpec, court_markings_cm
 from ..errors import InputError, as_array, check_config
 
 BGR = tuple[int, int, int]
-PALETTE_BGR: tuple[BGR, ...] = (
-    (60, 76, 231), (219, 152, 52), (113, 204, 46), (15, 196, 241), (182, 89, 155),
-    (34, 126, 230), (160, 160, 22), (147, 20, 255), (0, 84, 211), (255, 255, 0),
-)
+PALETTE_BGR: tuple[BGR, ...] = ((60, 76, 231), (219, 152, 52), (113, 204, 46), (15, 196, 241),
+                                (182, 89, 155), (34, 126, 230), (160, 160, 22), (147, 20, 255),
+                                (0, 84, 211), (255, 255, 0))
 POSITIONS = ("top-left", "top-right", "bottom-left", "bottom-right")
 _SHIFT = 4  # sub-pixel precision of cv2 drawing
 
@@ -48,9 +48,7 @@ class MinimapStyle:
     fov_bgr: BGR = (255, 190, 60)  # the field of view's fill ...
     fov_alpha: float = 0.35  # ... and its opacity in [0, 1]
     fov_samples: int = 20  # points sampled on each side of the image border
-    # farthest floor distance (cm) from the camera the field of view reaches; None: just
-    # beyond the drawing, so that clipping to the drawing loses nothing
-    fov_far_cm: float | None = None
+    fov_far_cm: float | None = None  # reach of the field of view; None: just past the drawing
     camera_bgr: BGR = (30, 30, 200)  # the camera's marker
     text_bgr: BGR = (255, 255, 255)  # captions
 
@@ -95,11 +93,8 @@ def _points_nan_ok(value, name: str) -> np.ndarray:
 
 def court_to_minimap(points_cm, court: CourtSpec = FIBA,
                      style: MinimapStyle = DEFAULT_STYLE) -> np.ndarray:
-    """Court (N, 2) floor points (x, y) cm → (N, 2) minimap pixels (u, v), OpenCV's order.
-
-    ``u = (x + margin) s - 0.5`` and ``v = (y + margin) s - 0.5`` with ``s`` px per cm: the
-    drawing's outer edge is the court's rectangle grown by the margin; NaN stays NaN.
-    """
+    """Court (N, 2) floor points (x, y) cm → (N, 2) minimap pixels (u, v), OpenCV's order:
+    ``(x + margin) s - 0.5`` with ``s`` px per cm (the margin grows the court's rectangle)."""
     pts = _points_nan_ok(points_cm, "points_cm")
     return (pts + style.margin_cm) * _px_per_cm(court, style) - 0.5
 
@@ -111,8 +106,7 @@ def id_color(track_id: int, palette: tuple[BGR, ...] = PALETTE_BGR) -> BGR:
 
 def field_of_view_cm(camera: Camera, image_size: tuple[int, int] | None = None,
                      samples_per_side: int = 20, far_cm: float = 5000.0) -> np.ndarray:
-    """The floor a camera sees, as an (M, 2) polygon in court cm (M = 4 × samples), or
-    (0, 2) when it sees no floor.
+    """The floor a camera sees: an (M, 2) polygon in court cm (M = 4 × samples), or (0, 2).
 
     The image border (``image_size`` (W, H) px, default ``camera.image_size``) is sampled
     ``samples_per_side`` points per side and back-projected onto the floor. A point farther
@@ -236,6 +230,17 @@ def _draw_trail(image: np.ndarray, trail_px: np.ndarray, color: BGR,
         image[y0:y1, x0:x1] = cv2.addWeighted(over, alpha, roi, 1 - alpha, 0)
 
 
+@lru_cache(maxsize=8)
+def _lines_alpha(court: CourtSpec, style: MinimapStyle) -> np.ndarray:  # (H, W, 1) coverage
+    w, h = minimap_size(court, style)
+    mask = np.zeros((h, w), np.uint8)
+    for polyline in court_markings_cm(court).values():
+        line = court_to_minimap(polyline[:, :2], court, style)
+        cv2.polylines(mask, [_fixed(line)], False, 255, style.line_thickness, cv2.LINE_AA,
+                      _SHIFT)
+    return (mask.astype(np.float32) / 255.0)[:, :, None]
+
+
 def draw_minimap(court: CourtSpec = FIBA, camera: Camera | None = None, points_cm=None,
                  ids=None, trails: Mapping[int, np.ndarray] | None = None,
                  style: MinimapStyle = DEFAULT_STYLE, image_size: tuple[int, int] | None = None,
@@ -263,10 +268,9 @@ def draw_minimap(court: CourtSpec = FIBA, camera: Camera | None = None, points_c
                   -1, cv2.LINE_AA, _SHIFT)
     if camera is not None:
         _draw_fov(image, camera, court, style, image_size)
-    for polyline in court_markings_cm(court).values():
-        line = court_to_minimap(polyline[:, :2], court, style)
-        cv2.polylines(image, [_fixed(line)], False, style.line_bgr, style.line_thickness,
-                      cv2.LINE_AA, _SHIFT)
+    alpha = _lines_alpha(court, style)  # drawn once per court and style, blended per frame
+    image[:] = (image * (1 - alpha) + np.asarray(style.line_bgr, np.float32) * alpha).astype(
+        np.uint8)
     if camera is not None:  # above the lines
         _draw_camera(image, camera, court, style)
     for track_id, trail in (trails or {}).items():
@@ -298,18 +302,16 @@ class MinimapAnnotator:
         position: the scene corner of the inset: one of :data:`POSITIONS`.
         scale: the inset's width as a fraction of the scene's width, in (0, 1].
 
-    ``registration`` is anything with ``.camera`` (a :class:`Camera`) and
-    ``image_to_court(points_px) -> (N, 2) cm`` (NaN above the horizon), e.g. a
-    :class:`~kalicalib.registration.Registration`; a ``status`` of ``"fallback"`` draws the
-    court alone with a "no camera" caption.
+    ``registration``: anything with ``.camera`` and ``image_to_court(points_px)`` (cm, NaN
+    above the horizon), e.g. a Registration; ``status == "fallback"``: the court alone.
     """
 
     def __init__(self, court: CourtSpec = FIBA, style: MinimapStyle = DEFAULT_STYLE,
                  position: str = "top-right", scale: float = 0.3):
-        if position not in POSITIONS:
-            raise InputError(f"position: must be one of {list(POSITIONS)}, got {position!r}")
-        if not 0.0 < float(scale) <= 1.0:
-            raise InputError(f"scale: must be in (0, 1], got {scale}")
+        check_config([(position in POSITIONS, f"position: one of {list(POSITIONS)}, got "
+                       f"{position!r}"), (0.0 < float(scale) <= 1.0, f"scale: must be in (0, 1], "
+                                                                      f"got {scale}")],
+                     "MinimapAnnotator")
         self.court, self.style, self.position, self.scale = court, style, position, float(scale)
         self._trails: dict[int, deque] = {}
         self._last_seen: dict[int, int] = {}

@@ -5,6 +5,8 @@ Every drawing function returns a new image and leaves its input untouched."""
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -27,10 +29,14 @@ def project_polyline(camera: Camera, polyline_cm: np.ndarray, image_size: tuple[
     split the polyline instead of being joined across.
     """
     pts, ok = camera.world_to_image(densify(polyline_cm, step_cm))
+    return _pieces(pts, ok, image_size)
+
+
+def _pieces(pts: np.ndarray, ok: np.ndarray, image_size: tuple[int, int]) -> list[np.ndarray]:
     w, h = image_size
     margin = 0.5 * max(w, h)
     with np.errstate(invalid="ignore"):
-        ok &= (pts[:, 0] > -margin) & (pts[:, 0] < w + margin)
+        ok = ok & (pts[:, 0] > -margin) & (pts[:, 0] < w + margin)
         ok &= (pts[:, 1] > -margin) & (pts[:, 1] < h + margin)
     pieces, start = [], None
     for i, good in enumerate(np.append(ok, False)):
@@ -43,15 +49,25 @@ def project_polyline(camera: Camera, polyline_cm: np.ndarray, image_size: tuple[
     return pieces
 
 
+@lru_cache(maxsize=8)
+def _dense_court(court: CourtSpec, step_cm: float = 10.0) -> tuple[list[str], np.ndarray, list]:
+    """(names, all points (N, 3), split offsets) of the court's densified polylines: built
+    once per court, so a video overlay projects one array per frame."""
+    names, dense = zip(*((n, densify(p, step_cm)) for n, p in all_polylines_cm(court).items()))
+    return list(names), np.concatenate(dense), np.cumsum([len(d) for d in dense])[:-1].tolist()
+
+
 def draw_court(image_bgr: np.ndarray, camera: Camera, court: CourtSpec = FIBA,
                color=LINE_BGR, rim_color=RIM_BGR, thickness: int = 2) -> np.ndarray:
     """A copy of ``image_bgr`` (H, W, 3) uint8 with the court lines, rims and backboards."""
     out = image_bgr.copy()
     size = (out.shape[1], out.shape[0])
     shift = 4  # sub-pixel precision of cv2 drawing
-    for name, polyline in all_polylines_cm(court).items():
+    names, points, splits = _dense_court(court)
+    pts, ok = camera.world_to_image(points)
+    for name, p, o in zip(names, np.split(pts, splits), np.split(ok, splits)):
         c = rim_color if name.startswith(("rim", "backboard")) else color
-        for piece in project_polyline(camera, polyline, size):
+        for piece in _pieces(p, o, size):
             fixed = np.round(piece * (1 << shift)).astype(np.int32)
             cv2.polylines(out, [fixed], False, c, thickness, cv2.LINE_AA, shift)
     return out
