@@ -28,7 +28,7 @@ from ..court import COURTS
 from ..errors import InputError, as_array
 from ..files import folder_lock, load_json, remove_stale_temporaries, write_json
 from ..video.io import FrameSource, VideoWriter
-from ..video.registrar import SOURCES, VideoConfig, VideoRegistrar
+from ..video.registrar import SOURCES, FrameRegistration, VideoConfig, VideoRegistrar
 from ..viz.minimap import MinimapAnnotator, minimap_size
 from ..viz.overlay import draw_caption, draw_court
 from .predict import weights_identity
@@ -196,7 +196,8 @@ def _write_videos(source: FrameSource, records, out_dir: Path, overlay: bool, mi
             if record is None:
                 continue
             camera = camera_from_entry(record["camera"], f"frame {frame.index}")
-            view = _View(camera, record["source"])
+            view = FrameRegistration(frame.index, frame.time_s, record["shot"], record["cut"],
+                                     record["source"], record["confidence"], camera)
             pts, ids = points.get(frame.index, (None, None)) if points else (None, None)
             if overlay:
                 image = draw_court(frame.image, camera, court)
@@ -207,19 +208,6 @@ def _write_videos(source: FrameSource, records, out_dir: Path, overlay: bool, mi
             else:
                 image = annotator.render(view, pts, ids)
             writer.write(image)
-
-
-class _View:
-    """What the minimap reads of a frame's registration."""
-
-    def __init__(self, camera, source: str):
-        self.camera, self.image_size = camera, camera.image_size
-        self.status = "fallback" if source == "fallback" else "ok"
-
-    def image_to_court(self, points_px, unit: str = "cm") -> np.ndarray:
-        xy, valid = self.camera.image_to_floor(np.asarray(points_px, float).reshape(-1, 2))
-        xy[~valid] = np.nan
-        return xy
 
 
 def run(args) -> int:

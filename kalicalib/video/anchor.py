@@ -51,16 +51,21 @@ def _to_court(H_court_to_image: np.ndarray, px: np.ndarray) -> np.ndarray:
     return xy
 
 
+def extend_chain(chains: list[tuple[int, np.ndarray]], step: np.ndarray | None) -> None:
+    """Append the next frame's ``(chain id, F_t)``; ``step`` maps frame t−1 → t (None: a new
+    chain starts)."""
+    if not chains or step is None:
+        chains.append((chains[-1][0] + 1 if chains else 0, np.eye(3)))
+    else:
+        F = step @ chains[-1][1]
+        chains.append((chains[-1][0], F / F[2, 2]))
+
+
 def chain_transforms(steps: list[np.ndarray | None]) -> list[tuple[int, np.ndarray]]:
     """Per frame ``(chain id, F_t)``: ``steps[t]`` maps frame t−1 → t (None: chain breaks)."""
-    out, chain, F = [], 0, np.eye(3)
-    for t, G in enumerate(steps):
-        if t > 0 and G is None:
-            chain, F = chain + 1, np.eye(3)
-        elif t > 0:
-            F = G @ F
-            F = F / F[2, 2]
-        out.append((chain, F.copy()))
+    out: list[tuple[int, np.ndarray]] = []
+    for G in steps:
+        extend_chain(out, G)
     return out
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Iterator
 
@@ -165,7 +166,7 @@ class VideoWriter:
         # faststart: the index goes first, so a truncated copy still decodes up to the cut
         self._container = av.open(str(self._tmp), "w", format="mp4",
                                   options={"movflags": "+faststart"})
-        rate = max(1, int(round(fps)))
+        rate = Fraction(fps).limit_denominator(1001)  # 29.97 stays 30000/1001
         self._stream = self._container.add_stream("libx264", rate=rate)
         self._stream.width, self._stream.height = self.size
         self._stream.pix_fmt = "yuv420p"

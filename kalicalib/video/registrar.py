@@ -20,13 +20,15 @@ import numpy as np
 from ..camera import Camera
 from ..court import FIBA, CourtSpec
 from ..challenge import camera_to_entry
-from ..errors import InputError, KalicalibError, check_config
+from ..errors import InputError, KalicalibError, as_array, check_config
 from ..homography import homography_to_camera
 from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig
 from ..registration.fallback import camera_at_size, mean_camera
 from ..registration.lens import LensConfig
-from .anchor import AnchorConfig, Keyframe, _to_court, chain_transforms, frame_grid_px, fuse
+from ..registration.result import unit_scale
+from .anchor import (AnchorConfig, Keyframe, _to_court, chain_transforms, extend_chain,
+                     frame_grid_px, fuse)
 from .cuts import CutConfig, CutDetector
 from .io import Frame
 from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
@@ -93,11 +95,11 @@ class FrameRegistration:
         return H / H[2, 2]
 
     def image_to_court(self, points_px, unit: str = "cm") -> np.ndarray:
-        """(N, 2) court (x, y) of image points in cm (``unit="m"``: metres); NaN above the
+        """(N, 2) court (x, y) of image points in ``unit`` (cm, m, ft); NaN above the
         horizon."""
-        xy, valid = self.camera.image_to_floor(np.asarray(points_px, float).reshape(-1, 2))
+        xy, valid = self.camera.image_to_floor(as_array(points_px, (None, 2), "points_px"))
         xy[~valid] = np.nan
-        return xy / {"cm": 1.0, "m": 100.0}[unit]
+        return xy / unit_scale(unit)
 
     def to_dict(self) -> dict:
         return {"frame": self.frame, "time_s": round(self.time_s, 6), "shot": self.shot,
@@ -347,12 +349,7 @@ class _Online:
     def chains(self, buffer):
         """The chain transforms of ``buffer``, extended by the frames added since last call."""
         for r in buffer[len(self._chains):]:
-            if not self._chains or r.step is None:
-                chain = self._chains[-1][0] + 1 if self._chains else 0
-                self._chains.append((chain, np.eye(3)))
-            else:
-                F = r.step @ self._chains[-1][1]
-                self._chains.append((self._chains[-1][0], F / F[2, 2]))
+            extend_chain(self._chains, r.step)
         return self._chains
 
     def camera(self, H, keys, size, chain_id) -> Camera | None:
