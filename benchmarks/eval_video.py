@@ -73,7 +73,7 @@ def _P(H: np.ndarray) -> np.ndarray:
 
 
 def evaluate_sequence(folder: Path, registrar: Registrar, video_registrar: Registrar,
-                      keyframe_every: int) -> dict:
+                      keyframe_every: int, keyframe_voting: str = "unfollowed") -> dict:
     meta = json.loads((folder / "sequence.json").read_text())
     _, gt = read_ground_truth_P(folder / "ground_truth.json")
     shots = np.array([f["shot"] for f in meta["frames"]])
@@ -97,10 +97,11 @@ def evaluate_sequence(folder: Path, registrar: Registrar, video_registrar: Regis
         Hs = [P_single[i][:, [0, 1, 3]] for i in idx]
         smoothed += [_P(H) for H in smooth_homographies(Hs, SIZE)]
     rows["predict + homographies smoothed"] = (np.stack(smoothed), {}, None)
-    variants = {"video offline": VideoConfig(mode="offline", keyframe_every=keyframe_every),
+    common = {"keyframe_every": keyframe_every, "keyframe_voting": keyframe_voting}
+    variants = {"video offline": VideoConfig(mode="offline", **common),
                 "video offline, no shot camera": VideoConfig(
-                    mode="offline", keyframe_every=keyframe_every, shot_camera=False),
-                "video online": VideoConfig(mode="online", keyframe_every=keyframe_every)}
+                    mode="offline", shot_camera=False, **common),
+                "video online": VideoConfig(mode="online", **common)}
     for name, config in variants.items():
         video = VideoRegistrar(video_registrar, config)
         t0 = time.perf_counter()
@@ -142,6 +143,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--shots", type=int, default=3)
     parser.add_argument("--keyframe-every", type=int, default=25)
+    parser.add_argument("--keyframe-voting", default="unfollowed",
+                        choices=("unfollowed", "always", "never"))
     parser.add_argument("--weights")
     parser.add_argument("--work", default="/tmp/kalicalib-video-eval")
     parser.add_argument("--tuning", action="store_true", help="the tuning seeds (2000 + k)")
@@ -159,17 +162,19 @@ def main() -> None:
             write_sequence(folder, base + k, SequenceConfig(n_frames=args.frames,
                                                             n_shots=args.shots))
         per_sequence.append(evaluate_sequence(folder, registrar, video_registrar,
-                                              args.keyframe_every))
+                                              args.keyframe_every, args.keyframe_voting))
         print(folder.name, json.dumps({n: round(r["mean_cm"], 1) for n, r in
                                        per_sequence[-1].items()}), flush=True)
     total = aggregate(per_sequence)
     result = {"sequences": args.sequences, "frames_per_sequence": args.frames,
               "shots_per_sequence": args.shots, "seeds": [base + k for k in range(args.sequences)],
-              "keyframe_every": args.keyframe_every, "appearance": "holdout",
+              "keyframe_every": args.keyframe_every, "keyframe_voting": args.keyframe_voting,
+              "appearance": "holdout",
               "aggregate": total, "per_sequence": per_sequence}
     name = "video_tuning" if args.tuning else (
         "video" if base == 1100 else f"video_seeds{base}")
     name += "" if args.keyframe_every == 25 else f"_k{args.keyframe_every}"
+    name += "" if args.keyframe_voting == "unfollowed" else f"_voting_{args.keyframe_voting}"
     name += ".json"
     path = REPO / "benchmarks" / "results" / name
     path.write_text(json.dumps(result, indent=1))

@@ -95,8 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", help="checkpoint .pt or exported .onnx (default: bundled model)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--overlay", action="store_true", help="also write <stem>.png overlays")
-    p.add_argument("--backend", choices=("torch", "onnx"),
-                   help="network runtime (default: by the weights' suffix)")
+    p.add_argument("--backend", choices=("torch", "onnx", "auto"),
+                   help="network runtime (default: by the weights' suffix; auto: onnxruntime "
+                        "on a cached export of a .pt, as `kalicalib video` does)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
     p.add_argument("--batch-size", type=_count, default=1, help="images per network call")
     p.add_argument("--decoder", choices=("argmax", "channel"), default="argmax",
@@ -156,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="video file (mp4, mov, mkv, avi …) or a folder of frames")
     p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
     p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
+    p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
+                   help="network runtime; auto (default): onnxruntime on CPU when installed, "
+                        "the checkpoint exported once into ~/.cache/kalicalib ($KALICALIB_CACHE)")
     p.add_argument("--court", default="fiba", choices=["fiba", "nba", "ncaa"],
                    help="the venue's court (default fiba): followed, drawn in overlays and "
                         "minimaps; the weights must be trained for it")

@@ -3,6 +3,8 @@ the reason shown, when it is absent (a user's clone has no shared/)."""
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -44,6 +46,8 @@ def real_cameras(pose_files):
 
 
 def pytest_configure(config):
+    # ONNX exports of `backend="auto"` go to a cache of this run, never the user's
+    os.environ.setdefault("KALICALIB_CACHE", tempfile.mkdtemp(prefix="kalicalib-test-cache-"))
     # One torch thread per test process: pytest -n 2 already fills both cores, and
     # oversubscribed threads slowed the learning test ten-fold on the 2-core machines.
     try:

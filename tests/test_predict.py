@@ -199,6 +199,51 @@ def test_export_onnx_matches_eager_and_predicts_the_same(tiny_checkpoint, frames
     assert len(json.loads((out / "predictions.json").read_text())) == 2
 
 
+def test_auto_backend_exports_once_into_the_cache_then_reads_it(tiny_checkpoint, tmp_path,
+                                                                monkeypatch, capsys):
+    pytest.importorskip("onnxruntime")
+    from kalicalib.network import export
+    from kalicalib.registration.backends import OnnxBackend
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("KALICALIB_CACHE", str(cache))
+    first = Registrar.from_checkpoint(tiny_checkpoint, backend="auto")
+    assert isinstance(first.network, OnnxBackend)
+    assert "exporting tiny.pt to ONNX once" in capsys.readouterr().err
+    (cached,) = cache.glob("*.onnx")
+    stamp = cached.stat().st_mtime_ns
+
+    def no_export(*args, **kwargs):
+        raise AssertionError("exported again although the cache holds the file")
+
+    monkeypatch.setattr(export, "export_onnx", no_export)
+    second = Registrar.from_checkpoint(tiny_checkpoint, backend="auto")
+    assert isinstance(second.network, OnnxBackend) and cached.stat().st_mtime_ns == stamp
+    assert capsys.readouterr().err == ""
+    eager = Registrar.from_checkpoint(tiny_checkpoint, backend="torch")
+    x = eager.preprocess([np.random.default_rng(0).integers(0, 256, (108, 192, 3), np.uint8)])
+    np.testing.assert_allclose(second.network(x), eager.network(x), atol=1e-4)
+    assert second.grid == eager.grid and second.input_size == eager.input_size
+
+
+def test_auto_backend_falls_back_to_torch_and_says_why(tiny_checkpoint, tmp_path, monkeypatch,
+                                                       capsys):
+    from kalicalib.network import export
+    from kalicalib.registration.backends import TorchBackend
+
+    monkeypatch.setenv("KALICALIB_CACHE", str(tmp_path / "cache"))
+
+    def broken_export(*args, **kwargs):
+        raise RuntimeError("exporter exploded")
+
+    monkeypatch.setattr(export, "export_onnx", broken_export)
+    registrar = Registrar.from_checkpoint(tiny_checkpoint, backend="auto")
+    assert isinstance(registrar.network, TorchBackend)
+    err = capsys.readouterr().err
+    assert "running tiny.pt with torch" in err and "exporter exploded" in err
+    assert not list((tmp_path / "cache").glob("*.onnx"))
+
+
 def test_bad_inputs_are_one_line_errors(tiny_checkpoint, frames, tmp_path, capsys):
     rc, _, err = _run(capsys, "predict", tmp_path / "nothing*.png", "--weights",
                       tiny_checkpoint, "--out", tmp_path / "o")

@@ -222,6 +222,21 @@ def test_video_registrar_beats_per_frame_and_finds_the_cut(clip, mode):
         assert all(np.allclose(r.camera.C, late[0].camera.C) for r in late)
 
 
+@pytest.mark.parametrize("voting", ["unfollowed", "always", "never"])
+def test_keyframes_vote_only_where_no_view_is_followed(clip, voting):
+    """Hypothesis voting is for keyframes with nothing to judge them by: a shot's first
+    frame; the other keyframes take one RANSAC pass (the followed view judges them)."""
+    frames, cams = clip
+    voted, one_pass = ExactRegistrar(frames, cams), ExactRegistrar(frames, cams)
+    video = VideoRegistrar(voted, VideoConfig(keyframe_every=5, keyframe_voting=voting))
+    video._one_pass = one_pass
+    regs = list(video.run(Frame(i, i / 25, f) for i, f in enumerate(frames)))
+    assert len(regs) == len(frames) and video.stats["keyframes"] >= 8
+    expected_voted = {"unfollowed": 2, "always": video.stats["keyframes"], "never": 0}[voting]
+    assert voted.calls == expected_voted, (voted.calls, one_pass.calls)  # two shot starts
+    assert voted.calls + one_pass.calls == video.stats["keyframes"]
+
+
 def test_streaming_keeps_no_frames_in_memory(clip):
     """A long shot must not hold its images: memory stays flat however long the shot."""
     import tracemalloc

@@ -79,7 +79,8 @@ def _resume_point(path: Path, offline: bool) -> tuple[int, int, int]:
 
 def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None, end_s=None,
           overlay: bool = False, minimap: bool = False, points_path=None, court: str = "fiba",
-          keyframe_every: int = 25, fps: float = 25.0, progress: bool = True) -> dict:
+          keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
+          backend: str = "auto") -> dict:
     """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary."""
     if court not in COURTS:
         raise InputError(f"--court: one of {sorted(COURTS)}, got {court!r}")
@@ -87,7 +88,7 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
     points = read_points(points_path) if points_path else None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=COURTS[court])
     try:
-        registrations = VideoRegistrar.from_checkpoint(weights, config)
+        registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
     except InputError as exc:
         raise InputError(f"--court {court}: {exc}; pass --weights trained for {court}"
                          if "trained for" in str(exc) else str(exc)) from None
@@ -216,7 +217,8 @@ def run(args) -> int:
     summary = video(args.input, args.out, weights=args.weights, mode=args.mode,
                     start_s=args.start, end_s=args.end, overlay=args.overlay,
                     minimap=args.minimap, points_path=args.points, court=args.court,
-                    keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet)
+                    keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet,
+                    backend=args.backend)
     for item in summary["unreadable_frames"]:
         print(f"error: frame {item['frame']}: {item['error']}", file=sys.stderr)
     if summary["stopped"]:

@@ -9,9 +9,12 @@ JSON in the model's metadata (key :data:`~kalicalib.network.meta.ONNX_META_KEY`)
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
+import logging
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,7 +55,7 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
     example = torch.randn(2, 3, h, w, generator=generator)
     with tempfile.TemporaryDirectory() as tmp:
         tmp_path = Path(tmp) / "model.onnx"
-        with torch.inference_mode(False), torch.no_grad():
+        with torch.inference_mode(False), torch.no_grad(), _quiet_exporter():
             torch.onnx.export(_for_export(model), (example,), str(tmp_path), input_names=["images"],
                               output_names=["logits"], opset_version=opset,
                               dynamic_shapes=({0: torch.export.Dim.DYNAMIC},),
@@ -68,6 +71,21 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
                          f"(> {tolerance:g}); not written")
     atomic_write_bytes(onnx_path, data)
     return ExportReport(Path(onnx_path), diff, (w, h))
+
+
+@contextlib.contextmanager
+def _quiet_exporter():
+    """The exporter's warnings (torchvision ops it skips, deprecations) say nothing about
+    this network, and the export is verified numerically below."""
+    logger = logging.getLogger("torch.onnx")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        logger.setLevel(level)
 
 
 def _for_export(model):

@@ -67,6 +67,11 @@ class Registrar:
         network = load_backend(path, backend, device)
         return cls.from_meta(network, network.meta, config, str(path))
 
+    def with_config(self, config: RegistrationConfig) -> "Registrar":
+        """The same network and model with other post-processing settings."""
+        return Registrar(self.network, self.grid, self.input_size, config, self.fallback_camera,
+                         self.imagenet_normalize)
+
     def preprocess(self, images) -> np.ndarray:
         """List of (H, W, 3) BGR uint8 images → (B, 3, h, w) float32 network input."""
         batch = []

@@ -41,13 +41,18 @@ def frame_grid_px(image_size: tuple[int, int], grid: tuple[int, int]) -> np.ndar
 
 def _to_court(H_court_to_image: np.ndarray, px: np.ndarray) -> np.ndarray:
     """(n, 2) court cm of pixels ``px``; NaN where they are at or above the horizon."""
-    Hinv = np.linalg.inv(H_court_to_image)
-    X = np.column_stack([px, np.ones(len(px))]) @ Hinv.T
+    return _to_court_many(H_court_to_image[None], px)[0]
+
+
+def _to_court_many(Hs_court_to_image: np.ndarray, px: np.ndarray) -> np.ndarray:
+    """(F, n, 2) court cm of pixels ``px`` (n, 2) through each of (F, 3, 3) homographies."""
+    X = np.einsum("fij,nj->fni", np.linalg.inv(Hs_court_to_image),
+                  np.column_stack([px, np.ones(len(px))]))
     with np.errstate(divide="ignore", invalid="ignore"):
-        xy = X[:, :2] / X[:, 2:3]
+        xy = X[..., :2] / X[..., 2:3]
     # the side of the horizon: that of the lowest pixel, which shows the floor
-    sign = np.sign(X[np.argmax(px[:, 1]), 2])
-    xy[(X[:, 2] * sign) <= 0] = np.nan
+    sign = np.sign(X[:, np.argmax(px[:, 1]), 2])
+    xy[(X[..., 2] * sign[:, None]) <= 0] = np.nan
     return xy
 
 
@@ -107,8 +112,7 @@ def fuse(t: int, chains: list[tuple[int, np.ndarray]], keyframes: list[Keyframe]
     if finite.sum() < 4:
         return None, []
     P, px = P[:, finite], px[finite]
-    median = np.stack([_weighted_median(P[:, i, j], w) for i in range(P.shape[1])
-                       for j in range(2)]).reshape(-1, 2)
+    median = _weighted_medians(P, w)
     dist = np.linalg.norm(P - median, axis=2).mean(axis=1)
     keep = dist <= config.reject_cm
     if not keep.any():
@@ -120,7 +124,12 @@ def fuse(t: int, chains: list[tuple[int, np.ndarray]], keyframes: list[Keyframe]
     return H / H[2, 2], [f for f, k in zip(frames, keep) if k]
 
 
-def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
-    order = np.argsort(values)
-    cum = np.cumsum(weights[order])
-    return float(values[order][np.searchsorted(cum, 0.5 * cum[-1])])
+def _weighted_medians(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted median over axis 0 of (K, ...) ``values`` with (K,) ``weights``: the
+    smallest value whose cumulative weight reaches half the total."""
+    flat = values.reshape(len(values), -1)
+    order = np.argsort(flat, axis=0, kind="stable")
+    cum = np.cumsum(weights[order], axis=0)
+    pick = (cum < 0.5 * cum[-1]).sum(axis=0)
+    rows = np.take_along_axis(order, pick[None], axis=0)[0]
+    return flat[rows, np.arange(flat.shape[1])].reshape(values.shape[1:])

@@ -12,7 +12,7 @@ not grow with the video.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -27,19 +27,20 @@ from ..registration.calibrate import CameraConfig
 from ..registration.fallback import camera_at_size, mean_camera
 from ..registration.lens import LensConfig
 from ..registration.result import unit_scale
-from .anchor import (AnchorConfig, Keyframe, _to_court, chain_transforms, extend_chain,
+from .anchor import (AnchorConfig, Keyframe, _to_court_many, chain_transforms, extend_chain,
                      frame_grid_px, fuse)
 from .cuts import CutConfig, CutDetector
 from .io import Frame
 from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
-                   rotation_and_focal, shot_camera, smooth, smooth_homographies,
-                   to_parameters)
+                   rotation_and_focal, rotations_and_focals, shot_camera, smooth,
+                   smooth_homographies, to_parameters)
 from .follow import CourtFollower
 from .lines import LineTrackConfig
 from .tracking import TrackingConfig
 
 MODES = ("offline", "online")
 SOURCES = ("keyframe", "tracked", "fallback")
+KEYFRAME_VOTING = ("unfollowed", "always", "never")
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,9 @@ class VideoConfig:
     keyframe_every: int = 25
     keyframe_margin: float = 0.1  # a keyframe this much less line-aligned than the followed
     # view is replaced by it
+    keyframe_voting: str = "unfollowed"  # hypothesis voting only where no view is followed
+    # (a shot's start, tracking lost): elsewhere the followed view judges the keyframe, and
+    # one RANSAC pass + line refinement costs 0.1 s less
     alignment_scale: float = 0.03  # keyframe weight × exp((alignment − best) / this)
     player_box_px: tuple[int, int] = (60, 200)  # masked above each given foot point
     court: CourtSpec = FIBA
@@ -62,6 +66,8 @@ class VideoConfig:
 
     def __post_init__(self):
         check_config([(self.mode in MODES, f"mode must be one of {MODES}, got {self.mode!r}"),
+                      (self.keyframe_voting in KEYFRAME_VOTING, f"keyframe_voting must be "
+                       f"one of {KEYFRAME_VOTING}, got {self.keyframe_voting!r}"),
                       (self.keyframe_every >= 1,
                        f"keyframe_every must be ≥ 1, got {self.keyframe_every}")], "VideoConfig")
 
@@ -138,6 +144,8 @@ class VideoRegistrar:
     def __init__(self, registrar, config: VideoConfig = VideoConfig()):
         self.registrar = registrar
         self.config = config
+        self._one_pass = (registrar.with_config(replace(registrar.config, voting=False))
+                          if isinstance(registrar, Registrar) else registrar)
         if registrar.grid.court != config.court:
             raise InputError(f"video: the weights are trained for the {registrar.grid.court.name}"
                              f" court, the video is set to {config.court.name}")
@@ -145,10 +153,11 @@ class VideoRegistrar:
 
     @classmethod
     def from_checkpoint(cls, path=None, config: VideoConfig = VideoConfig(), device: str = "cpu",
-                        backend: str | None = None) -> "VideoRegistrar":
-        """With a checkpoint or ``.onnx`` file (default: the bundled model). Keyframes are
-        registered with the principal point at the image centre (a broadcast frame's) and
-        without the lens fit: the shot camera replaces that stage."""
+                        backend: str | None = "auto") -> "VideoRegistrar":
+        """With a checkpoint or ``.onnx`` file (default: the bundled model), by default run
+        with onnxruntime on a cached export (:mod:`kalicalib.registration.backends`).
+        Keyframes are registered with the principal point at the image centre (a broadcast
+        frame's) and without the lens fit: the shot camera replaces that stage."""
         registrar = Registrar.from_checkpoint(path, device, backend, RegistrationConfig(
             camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
         return cls(registrar, config)
@@ -188,7 +197,7 @@ class VideoRegistrar:
             self.stats["alignment_drops"] += int(drop)
             since_key += 1
             if not buffer or raw.step is None or since_key >= c.keyframe_every or drop:
-                raw.registration = self.registrar.register(frame.image)
+                raw.registration = self._keyframe_registrar(follower).register(frame.image)
                 self.stats["keyframes"] += 1
                 since_key = 0
                 if raw.registration.ok:
@@ -203,6 +212,12 @@ class VideoRegistrar:
                     yield self._solve_online(buffer, emitted, shot, online)
                     emitted += 1
         yield from self._finish(buffer, shot, online, emitted)
+
+    def _keyframe_registrar(self, follower: CourtFollower) -> Registrar:
+        vote = self.config.keyframe_voting
+        if vote == "always" or (vote == "unfollowed" and follower.T is None):
+            return self.registrar
+        return self._one_pass
 
     def _mask(self, frame: Frame, points: dict | None) -> np.ndarray | None:
         if not points or frame.index not in points:
@@ -318,22 +333,28 @@ def _shot_cameras(Hs: list, keys: list[Keyframe], size, config: ShotConfig, chai
         idx = [t for t in range(len(Hs)) if chain_ids[t] == chain and Hs[t] is not None]
         if not idx:
             continue
-        Rs, fs = zip(*(rotation_and_focal(Hs[t], C, size) for t in idx))
+        H_chain = np.stack([Hs[t] for t in idx])
+        Rs, fs = rotations_and_focals(H_chain, C, size)
         params = to_parameters(list(Rs), fs, Rs[0])
         Rs_s, fs_s = from_parameters(smooth(params, config), Rs[0])
-        for t, R, f in zip(idx, Rs_s, fs_s):
-            out[t] = _within(shot_camera(R, f, C, size), Hs[t], size, config)
+        cameras = [shot_camera(R, f, C, size) for R, f in zip(Rs_s, fs_s)]
+        for t, camera in zip(idx, _within(cameras, H_chain, size, config)):
+            out[t] = camera
     return out
 
 
-def _within(camera: Camera, H: np.ndarray, size, config: ShotConfig) -> Camera | None:
-    """``camera`` when it reproduces the frame's fused homography H on the floor within
+def _within(cameras: list[Camera], Hs: np.ndarray, size, config: ShotConfig
+            ) -> list[Camera | None]:
+    """Each camera when it reproduces its frame's fused homography H on the floor within
     ``config.tolerance_cm``; else the frame's own floor-exact camera (the shot's centre does
     not explain this frame, e.g. a lone wrong keyframe of its own chain)."""
     px = frame_grid_px(size, (4, 3))
-    a, b = _to_court(camera.floor_homography, px), _to_court(H, px)
-    gap = np.nanmean(np.linalg.norm(a - b, axis=1))
-    return camera if gap <= config.tolerance_cm else _frame_camera(H, size)
+    a = _to_court_many(np.stack([c.floor_homography for c in cameras]), px)
+    b = _to_court_many(Hs, px)
+    with np.errstate(invalid="ignore"):
+        gap = np.nanmean(np.linalg.norm(a - b, axis=2), axis=1)
+    return [c if g <= config.tolerance_cm else _frame_camera(H, size)
+            for c, g, H in zip(cameras, gap, Hs)]
 
 
 class _Online:
@@ -369,4 +390,4 @@ class _Online:
             self._chain_id, self._R_ref = chain_id, R
         params = self._filter.update(to_parameters([R], [f], self._R_ref)[0])
         Rs, fs = from_parameters(params[None], self._R_ref)
-        return _within(shot_camera(Rs[0], fs[0], self.C, size), H, size, self.config)
+        return _within([shot_camera(Rs[0], fs[0], self.C, size)], H[None], size, self.config)[0]

@@ -20,8 +20,8 @@ from scipy.spatial.transform import Rotation
 
 from ..camera import Camera
 from ..errors import DegenerateGeometryError, KalicalibError, check_config
-from ..homography import _nearest_rotation, homography_to_camera
-from .anchor import _to_court, frame_grid_px
+from ..homography import homography_to_camera
+from .anchor import _to_court, _to_court_many, frame_grid_px
 
 
 @dataclass(frozen=True)
@@ -52,47 +52,64 @@ def _ray_matrix(C: np.ndarray) -> np.ndarray:
 
 
 def rotation_and_focal(H: np.ndarray, C: np.ndarray, image_size) -> tuple[np.ndarray, float]:
-    """(R, f px) of the square-pixel, centred camera at ``C`` nearest to floor homography H.
+    """(R, f px) of the square-pixel, centred camera at ``C`` nearest to floor homography H."""
+    Rs, fs = rotations_and_focals(H[None], C, image_size)
+    return Rs[0], float(fs[0])
 
-    ``T_pp⁻¹ H A⁻¹ = s diag(f, f, 1) R``: the rows' norms give f, the nearest rotation R.
+
+def rotations_and_focals(Hs: np.ndarray, C: np.ndarray, image_size
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """((F, 3, 3) R, (F,) f px) for (F, 3, 3) floor homographies, all at centre ``C``.
+
+    ``T_pp⁻¹ H A⁻¹ = s diag(f, f, 1) R``: the rows' norms give f, the nearest rotation R;
+    then :func:`_align` fits both to H's floor grid.
     """
+    Hs = np.asarray(Hs, float)
     cx, cy = principal_point_px(image_size)
-    M = np.linalg.solve(np.array([[1.0, 0, cx], [0, 1.0, cy], [0, 0, 1.0]]), H)
-    M = M @ np.linalg.inv(_ray_matrix(C))
-    norms = np.linalg.norm(M, axis=1)
-    if norms[2] < 1e-12:
-        raise DegenerateGeometryError("shot camera: the homography has no finite focal length")
-    f = 0.5 * (norms[0] + norms[1]) / norms[2]
-    M = np.diag([1 / f, 1 / f, 1.0]) @ M / norms[2]
-    if np.linalg.det(M) < 0:  # H is known up to scale, sign included: det R = +1 fixes it
-        M = -M
-    return _align(H, C, image_size, _nearest_rotation(M), float(f))
+    to_centred = np.array([[1.0, 0, -cx], [0, 1.0, -cy], [0, 0, 1.0]])
+    M = to_centred @ Hs @ np.linalg.inv(_ray_matrix(C))
+    norms = np.linalg.norm(M, axis=2)
+    if (norms[:, 2] < 1e-12).any():
+        raise DegenerateGeometryError("shot camera: a homography has no finite focal length")
+    f = 0.5 * (norms[:, 0] + norms[:, 1]) / norms[:, 2]
+    M = M / norms[:, 2, None, None]
+    M[:, :2] /= f[:, None, None]
+    # H is known up to scale, sign included: det R = +1 fixes it
+    M *= np.where(np.linalg.det(M) < 0, -1.0, 1.0)[:, None, None]
+    U, _, Vt = np.linalg.svd(M)
+    U[np.linalg.det(U @ Vt) < 0, :, 2] *= -1
+    return _align(Hs, C, image_size, U @ Vt, f)
 
 
-def _align(H, C, image_size, R0, f0, iterations: int = 3) -> tuple[np.ndarray, float]:
-    """Gauss–Newton on (rotation, log f) so the camera reprojects H's floor grid best (the
-    closed form above is exact only for an H the centre explains exactly)."""
-    px = frame_grid_px(image_size, (4, 3))
-    court = _to_court(H, px)
-    ok = np.isfinite(court).all(axis=1)
-    if ok.sum() < 3:
-        return R0, f0
-    X, uv, pp = np.column_stack([court[ok], np.zeros(ok.sum())]), px[ok], principal_point_px(
-        image_size)
-    x = np.r_[np.zeros(3), np.log(f0)]
+def _align(Hs, C, image_size, R0, f0, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Newton on each frame's (rotation, log f) so the camera reprojects its H's floor
+    grid best (the closed form above is exact only for an H the centre explains exactly).
+    A frame with fewer than 3 grid points on the floor keeps (R0, f0)."""
+    px, pp = frame_grid_px(image_size, (4, 3)), principal_point_px(image_size)
+    court = _to_court_many(Hs, px)  # (F, N, 2)
+    ok = np.isfinite(court).all(axis=2)
+    solvable = ok.sum(axis=1) >= 3
+    X = np.concatenate([np.where(ok[..., None], court, 0.0), np.zeros(ok.shape + (1,))], 2)
+    weight = np.repeat(ok, 2, axis=1)[:, None, :].astype(float)  # (F, 1, 2N)
+    x = np.column_stack([np.zeros((len(Hs), 3)), np.log(f0)])
     probes = np.vstack([np.zeros(4), 1e-6 * np.eye(4)])  # x and its 4 finite differences
 
-    def residuals(xs):  # (k, 4) parameter sets → (k, 2N) residuals, one rotation call
-        Rs = Rotation.from_rotvec(xs[:, :3]).as_matrix() @ R0
-        Xc = np.einsum("kij,nj->kni", Rs, X - C)
-        proj = np.exp(xs[:, 3])[:, None, None] * Xc[..., :2] / np.maximum(Xc[..., 2:3], 1e-6)
-        return (proj + pp - uv).reshape(len(xs), -1)
+    def residuals(xs):  # (F, 5, 4) parameter sets → (F, 5, 2N), one rotation call
+        Rs = Rotation.from_rotvec(xs[..., :3].reshape(-1, 3)).as_matrix().reshape(
+            xs.shape[:2] + (3, 3)) @ R0[:, None]
+        Xc = np.einsum("fkij,fnj->fkni", Rs, X - C)
+        proj = np.exp(xs[..., 3])[..., None, None] * Xc[..., :2] / np.maximum(
+            Xc[..., 2:3], 1e-6)
+        return (proj + pp - px).reshape(xs.shape[:2] + (-1,)) * weight
 
     for _ in range(iterations):
-        r = residuals(x + probes)
-        J = ((r[1:] - r[0]) / 1e-6).T
-        x = x - np.linalg.lstsq(J, r[0], rcond=None)[0]
-    return Rotation.from_rotvec(x[:3]).as_matrix() @ R0, float(np.exp(x[3]))
+        r = residuals(x[:, None] + probes)
+        J = np.swapaxes((r[:, 1:] - r[:, :1]) / 1e-6, 1, 2)  # (F, 2N, 4)
+        JtJ = np.swapaxes(J, 1, 2) @ J
+        JtJ[~solvable] = np.eye(4)
+        step = np.linalg.solve(JtJ, np.swapaxes(J, 1, 2) @ r[:, 0, :, None])[..., 0]
+        x = x - np.where(solvable[:, None], step, 0.0)
+    return Rotation.from_rotvec(x[:, :3]).as_matrix() @ R0, np.exp(x[:, 3])
 
 
 def shot_camera(R: np.ndarray, f: float, C: np.ndarray, image_size) -> Camera:
