@@ -12,7 +12,9 @@ from kalicalib.metric import per_image_errors_cm
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 from kalicalib.video.anchor import Keyframe, chain_transforms, fuse
 from kalicalib.video.cuts import CutConfig, CutDetector
+from kalicalib.video.follow import CourtFollower
 from kalicalib.video.io import Frame, FrameSource, VideoWriter
+from kalicalib.video.lines import LineTrackConfig, _gauss_newton
 from kalicalib.video.registrar import VideoConfig, VideoRegistrar
 from kalicalib.video.shot import fit_centre, rotation_and_focal, shot_camera, smooth
 from kalicalib.video.tracking import PlaneTracker
@@ -145,6 +147,47 @@ def test_tracker_follows_the_pan_of_a_fixed_head(clip):
         err = np.linalg.norm(a[:, :2] / a[:, 2:] - b[:, :2] / b[:, 2:], axis=1)
         assert err.max() < 1.0, (t, err)
     assert not tracker.step(frames[30]).ok or tracker.step(frames[31]).n_inliers >= 0
+
+
+def test_lines_of_one_direction_leave_the_motion_along_them_at_the_prediction():
+    """Ridge offsets along the normals of parallel lines see no motion along those lines: the
+    fit says so (conditioning) and leaves that motion where the prediction put it."""
+    rng = np.random.default_rng(0)
+    along = np.column_stack([rng.uniform(100, 860, 120), rng.choice([100.0, 300.0, 480.0], 120)])
+    shift = np.array([6.0, 2.0])  # the true image motion: 6 px along the lines, 2 across
+    one_way = _gauss_newton(np.eye(3), along, along + shift, np.tile([0.0, 1.0], (120, 1)), 1.0)
+    H, _, conditioning = one_way
+    assert conditioning < LineTrackConfig().min_conditioning
+    moved = (H @ [480.0, 300.0, 1.0])[:2] / (H @ [480.0, 300.0, 1.0])[2] - [480.0, 300.0]
+    assert abs(moved[1] - 2.0) < 0.05 and abs(moved[0]) < 0.5, moved  # across: found
+
+    across = np.column_stack([rng.choice([150.0, 480.0, 800.0], 60), rng.uniform(50, 500, 60)])
+    both = np.vstack([along, across])
+    normals = np.vstack([np.tile([0.0, 1.0], (120, 1)), np.tile([1.0, 0.0], (60, 1))])
+    H, _, conditioning = _gauss_newton(np.eye(3), both, both + shift, normals, 1.0)
+    assert conditioning > LineTrackConfig().min_conditioning
+    moved = (H @ [480.0, 300.0, 1.0])[:2] / (H @ [480.0, 300.0, 1.0])[2] - [480.0, 300.0]
+    np.testing.assert_allclose(moved, shift, atol=0.05)
+
+
+def test_a_degenerate_line_fit_takes_its_prediction_from_the_feature_tracker(clip):
+    frames, cams = clip
+    always = CourtFollower(lines=LineTrackConfig(min_conditioning=2.0))  # every fit degenerate
+    never = CourtFollower(lines=LineTrackConfig(min_conditioning=0.0))
+    for follower in (always, never):
+        follower.start(frames[0])
+        follower.anchor(frames[0], cams[0].floor_homography)
+    hows = {"always": [], "never": []}
+    for t in range(1, 12):
+        hows["always"].append(always.step(frames[t]).how)
+        hows["never"].append(never.step(frames[t]).how)
+    assert hows["never"] == ["lines"] * 11
+    assert hows["always"].count("features+lines") >= 9, hows["always"]
+    court = np.array([[x, y, 1.0] for x in (600, 900, 1200) for y in (300, 800, 1300)])
+    for follower in (always, never):  # both still on the court
+        a, b = court @ follower.T.T, court @ cams[11].floor_homography.T
+        err = np.linalg.norm(a[:, :2] / a[:, 2:] - b[:, :2] / b[:, 2:], axis=1)
+        assert np.median(err) < 3.0, err
 
 
 # ---------------------------------------------------------------- fusion and the shot camera

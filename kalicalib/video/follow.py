@@ -24,6 +24,7 @@ class FollowStep:
     motion: np.ndarray | None  # previous frame px → this frame px; None: the view was lost
     alignment: float  # line alignment of the court homography (NaN without one)
     how: str  # "lines", "features+lines", "features", "locked" (chain restarts) or "lost"
+    # ("features+lines": the feature tracker's motion predicted, the lines corrected)
 
 
 class CourtFollower:
@@ -75,12 +76,16 @@ class CourtFollower:
         search = self.lines.search(image_bgr)
         fit = self.lines.correct(image_bgr, velocity @ self.T, search, mask)
         how, features_used = "lines", False
-        if not self._good(fit):
+        # lines of one direction do not see the motion along them: the prediction's
+        # velocity would carry on there unchecked, so the feature tracker predicts instead
+        degenerate = fit.ok and fit.conditioning < self.lines.config.min_conditioning
+        if not self._good(fit) or degenerate:
             features_used = True
             motion = self._feature_motion(image_bgr)
             if motion is not None:
                 other = self.lines.correct(image_bgr, motion @ self.T, search, mask)
-                if other.ok and other.alignment > fit.alignment:
+                if other.ok and (other.alignment > fit.alignment
+                                 or degenerate and self._good(other)):
                     fit, how = other, "features+lines"
         self._previous_image = image_bgr
         self._features_on = features_used  # else the feature tracker is a frame behind

@@ -33,6 +33,9 @@ class LineTrackConfig:
     aligned_px: float = 1.5
     min_alignment: float = 0.75  # below: re-register the view
     min_contrast: float = 8.0
+    min_conditioning: float = 1e-3  # below (smallest / largest eigenvalue of the normal
+    # equations): the visible lines leave a motion unseen (all of one direction), the fit
+    # is "degenerate" and the follower takes that motion from the feature tracker
 
     def __post_init__(self):
         check_config([(len(self.radii_px) >= 1 and min(self.radii_px) > 0,
@@ -47,6 +50,7 @@ class LineFit:
     ok: bool
     alignment: float  # share of found samples within aligned_px after the correction
     found: int
+    conditioning: float = 1.0  # of the last Gauss–Newton step's normal equations
 
 
 class LineTracker:
@@ -84,40 +88,49 @@ class LineTracker:
             fit.found = int(found.sum())
             if fit.found < c.min_found:
                 return LineFit(fit.H, False, 0.0, fit.found)
-            H_new, residual = _gauss_newton(H, search.X[idx[found]],
+            H_new, residual, conditioning = _gauss_newton(H, search.X[idx[found]],
                                             points[found] + offsets[found, None] * normals[found],
                                             normals[found], c.soft_px * search.scale)
             if H_new is None:
                 return LineFit(fit.H, False, 0.0, fit.found)
             H = H_new
             fit = LineFit(H, True, float(np.mean(np.abs(residual) < c.aligned_px * search.scale)),
-                          fit.found)
+                          fit.found, conditioning)
         return fit
 
 
 def _gauss_newton(H: np.ndarray, X: np.ndarray, target: np.ndarray, normals: np.ndarray,
                   soft_px: float, iterations: int = 3):
     """H moved so that court points X land on ``target`` along ``normals`` (Huber IRLS in
-    normalised coordinates, H&Z §4.4) → (H or None, (N,) final residuals px)."""
+    normalised coordinates, H&Z §4.4) → (H or None, (N,) final residuals px, conditioning).
+
+    Offsets along normals see no motion along the lines: where the normal equations are
+    near-singular (conditioning, their smallest / largest eigenvalue, ≈ 0) a damping of
+    ``1e-4`` × the largest eigenvalue keeps the unseen motion at the prediction's.
+    """
     Tc, Ti = _normalizer(X), _normalizer(target)
     unit = 1.0 / Ti[0, 0]  # px per normalised image unit
     Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
     qn = target @ Ti[:2, :2].T + Ti[:2, 2]
     Hn = Ti @ H @ np.linalg.inv(Tc)
     if abs(Hn[2, 2]) < 1e-12:
-        return None, None
+        return None, None, 0.0
     h = (Hn / Hn[2, 2]).ravel()[:8]
+    conditioning = 0.0
     for _ in range(iterations):
         u, v, du, dv = _point_jacobians(h, Xn)
         r = unit * ((u - qn[:, 0]) * normals[:, 0] + (v - qn[:, 1]) * normals[:, 1])
         J = unit * (du * normals[:, :1] + dv * normals[:, 1:])
         w = np.sqrt(np.minimum(1.0, soft_px / np.maximum(np.abs(r), 1e-9)))  # Huber
         A, b = J * w[:, None], -r * w
-        step = np.linalg.solve(A.T @ A + 1e-6 * np.eye(8), A.T @ b)
+        normal = A.T @ A
+        eig = np.linalg.eigvalsh(normal)
+        conditioning = float(eig[0] / eig[-1]) if eig[-1] > 0 else 0.0
+        step = np.linalg.solve(normal + (1e-4 * max(eig[-1], 0.0) + 1e-9) * np.eye(8), A.T @ b)
         h = h + step
         if not np.isfinite(h).all():
-            return None, None
+            return None, None, 0.0
     u, v, _ = _project(h, Xn)
     residual = unit * ((u - qn[:, 0]) * normals[:, 0] + (v - qn[:, 1]) * normals[:, 1])
     H_new = np.linalg.inv(Ti) @ np.append(h, 1.0).reshape(3, 3) @ Tc
-    return H_new / H_new[2, 2], residual
+    return H_new / H_new[2, 2], residual, conditioning
