@@ -170,6 +170,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "each frame out 8 frames after it came in")
     p.add_argument("--keyframe-every", type=_count, default=25, metavar="N",
                    help="register with the network at least every N frames (default 25)")
+    p.add_argument("--keyframe-voting", default="unfollowed",
+                   choices=("unfollowed", "always", "never"),
+                   help="hypothesis voting on keyframes: unfollowed (default) only where no view "
+                        "is followed (a shot's start), always (slower, more accurate), never")
     p.add_argument("--overlay", action="store_true", help="write OUT/overlay.mp4")
     p.add_argument("--minimap", action="store_true",
                    help="minimap inset in the overlay (alone: OUT/minimap.mp4)")

@@ -80,13 +80,14 @@ def _resume_point(path: Path, offline: bool) -> tuple[int, int, int]:
 def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None, end_s=None,
           overlay: bool = False, minimap: bool = False, points_path=None, court: str = "fiba",
           keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
-          backend: str = "auto") -> dict:
+          backend: str = "auto", keyframe_voting: str = "unfollowed") -> dict:
     """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary."""
     if court not in COURTS:
         raise InputError(f"--court: one of {sorted(COURTS)}, got {court!r}")
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
-    config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=COURTS[court])
+    config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=COURTS[court],
+                         keyframe_voting=keyframe_voting)
     try:
         registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
     except InputError as exc:
@@ -99,7 +100,8 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         remove_stale_temporaries(out_dir)
         identity = {"input": str(Path(input_path).resolve()), "start_s": source.start_s,
                     "end_s": None if end_s is None else source.end_s, "mode": mode,
-                    "keyframe_every": keyframe_every, "court": court,
+                    "keyframe_every": keyframe_every, "keyframe_voting": keyframe_voting,
+                    "court": court,
                     "points": str(points_path) if points_path else None,
                     "weights": weights_identity(weights, "video")}
         cameras = out_dir / "cameras.jsonl"
@@ -218,7 +220,7 @@ def run(args) -> int:
                     start_s=args.start, end_s=args.end, overlay=args.overlay,
                     minimap=args.minimap, points_path=args.points, court=args.court,
                     keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet,
-                    backend=args.backend)
+                    backend=args.backend, keyframe_voting=args.keyframe_voting)
     for item in summary["unreadable_frames"]:
         print(f"error: frame {item['frame']}: {item['error']}", file=sys.stderr)
     if summary["stopped"]:
