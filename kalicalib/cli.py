@@ -185,6 +185,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("video:run"))
 
+    p = sub.add_parser("adapt", help="self-train the model on your own unlabelled footage")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="videos (frames sampled evenly), images, folders or globs")
+    p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
+    p.add_argument("--weights", help="checkpoint .pt to adapt (default: the bundled model)")
+    p.add_argument("--court", default="fiba", choices=["fiba", "nba", "ncaa"],
+                   help="the venue's court (default fiba); the weights must be trained for it")
+    p.add_argument("--labels", metavar="GT.json",
+                   help="a few exactly labelled frames (challenge ground truth, images beside "
+                        "it as `kalicalib render` writes them): trained on and measured")
+    p.add_argument("--rounds", type=_count, default=2, help="label → fine-tune rounds (default 2)")
+    p.add_argument("--budget-minutes", type=float, default=15.0, metavar="M",
+                   help="time for the whole adaptation (default 15)")
+    p.add_argument("--max-frames", type=_count, default=500, metavar="N",
+                   help="frames sampled from the inputs (default 500)")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(job=_job("adapt:run"))
+
     p = sub.add_parser("train", help="train the network (resume, DDP via torchrun, AMP)")
     p.add_argument("--config", required=True, help="training config: a YAML file or a bundled config's name "
                         "(paper, release_cpu, release_cpu_ft, cpu_small, ...)")

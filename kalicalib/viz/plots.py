@@ -1,4 +1,5 @@
-"""Plots written as PNG: training curves and the pose check of the synthetic sampler.
+"""Plots written as PNG: training curves, the pose check of the synthetic sampler, the
+report of a venue adaptation.
 
 matplotlib's object-oriented API (``Figure``, no pyplot), so plotting never changes the
 backend or the figures of the process that imports kalicalib.
@@ -67,3 +68,32 @@ def plot_pose_check(sampled: dict[str, np.ndarray], real: dict[str, np.ndarray],
                      f"{np.median(sampled[name]):.3g}", fontsize=9)
     axes[0].legend(fontsize=8)
     save_figure(fig, path, dpi=90)
+
+
+def plot_adaptation(report: dict, path) -> None:
+    """``kalicalib adapt``'s report as a PNG: frames kept per round, the evidence (mean
+    confidence and line alignment) before each round and after the last, and the error on
+    exactly labelled frames when there were any."""
+    rounds = report["rounds"]
+    stages = [f"before round {r['round']}" for r in rounds] + ["after"]
+    evidence = [r["evidence_before"] for r in rounds] + [report["evidence_after"]]
+    labelled = report.get("labelled_error_cm")
+    fig = Figure(figsize=(13 if labelled else 9, 3.6))
+    axes = fig.subplots(1, 3 if labelled else 2)
+    x = np.arange(len(stages))
+    axes[0].bar(x, [e["kept"] for e in evidence], color="C2")
+    axes[0].axhline(report["frames"], color="k", ls="--", lw=1, label="frames sampled")
+    axes[0].set(title="frames kept as pseudo-labels", xticks=x)
+    axes[0].set_xticklabels(stages, fontsize=8)
+    axes[0].legend(fontsize=8)
+    axes[1].plot(x, [e["mean_confidence"] for e in evidence], "o-", label="confidence")
+    axes[1].plot(x, [e["mean_alignment"] for e in evidence], "s-", label="line alignment")
+    axes[1].set(title="evidence, mean over the sampled frames", xticks=x, ylim=(0, 1))
+    axes[1].set_xticklabels(stages, fontsize=8)
+    axes[1].legend(fontsize=8)
+    if labelled:
+        names = ["before", "after"]
+        axes[2].bar(names, [labelled[n]["mean_cm"] for n in names], color=["C7", "C0"])
+        axes[2].set(title=f"labelled frames (n={labelled['before']['frames']}): mean error",
+                    ylabel="cm (official metric)")
+    save_figure(fig, path)

@@ -1,0 +1,118 @@
+"""One round of venue adaptation: fine-tune on pseudo-labelled frames plus synthetic replay.
+
+The kept frames become training frames exactly like real labels (their camera → the same
+disk heatmaps, :mod:`kalicalib.datasets.targets`), with the usual augmentation; a share of
+every batch (``replay_share``) is freshly rendered synthetic frames in the training
+appearance families, so that the model does not forget what it knew. The round runs the
+project's training loop (:func:`kalicalib.training.train`): resumable per epoch, release
+file ``model.pt`` at the end, curves. Its length follows the time budget: the training speed
+is measured first (a few steps on this device) and the round sees as many images as fit.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from ..camera import Camera
+from ..datasets.base import Frame
+from ..datasets.training import MixedFrames
+from ..errors import InputError, check_config
+from ..files import read_image
+from ..network.config import NetConfig
+from ..network.model import KaliCalibNet
+from ..synthetic import AppearanceConfig, SyntheticFrames
+from ..training import train
+from ..training.config import TrainConfig, config_from_dict
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    replay_share: float = 0.5  # of each epoch: synthetic frames in the training families
+    lr: float = 1e-4
+    batch_size: int = 4
+    epochs: int = 3  # per round; a kill loses at most one
+    radius_hm: float = 2.5  # target disk radius, heatmap cells (the bundled model's)
+    min_images: int = 64  # a round shorter than this is not worth running
+
+    def __post_init__(self):
+        check_config([(0 <= self.replay_share < 1,
+                       f"replay_share must lie in [0, 1), got {self.replay_share}"),
+                      (self.lr > 0 and self.batch_size >= 1 and self.epochs >= 1,
+                       "lr > 0, batch_size ≥ 1 and epochs ≥ 1 are needed")], "FinetuneConfig")
+
+
+class LabelledFrames:
+    """A frame source of (image file, camera) pairs: pseudo-labels and exact labels."""
+
+    def __init__(self, items: list[tuple[Path, Camera]]):
+        if not items:
+            raise InputError("adapt: no labelled frames to train on")
+        self.items = list(items)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def set_epoch(self, epoch: int) -> None:
+        pass
+
+    def __getitem__(self, index: int) -> Frame:
+        path, camera = self.items[index]
+        return Frame(read_image(path), camera, key=str(path))
+
+
+def round_config(meta: dict, init: Path, images: int, seed: int,
+                 config: FinetuneConfig = FinetuneConfig(), threads: int | None = None
+                 ) -> TrainConfig:
+    """The training config of one round: the weights' own network, grid and input size."""
+    per_epoch = max(config.batch_size, images // config.epochs)
+    raw = {"name": "adapt", "seed": int(seed), "init": str(init),
+           "input_size": list(meta["input_size"]), "net": {**meta["net"], "pretrained": None},
+           "grid": meta["grid"], "targets": {"radius_hm": config.radius_hm},
+           "optim": {"lr": config.lr, "batch_size": config.batch_size,
+                     "epochs": config.epochs, "lr_drop_fraction": 2 / 3},
+           "run": {"val_every": 10 ** 6, "num_workers": 1, "tensorboard": False,
+                   "mean_camera_samples": 64, "threads": threads},
+           "data": {"synthetic": {"train_frames": per_epoch, "val_frames": 0,
+                                  "appearance": "train"}}}
+    return config_from_dict(raw, "adapt round")
+
+
+def images_per_second(meta: dict, batch_size: int, device: str = "cpu", steps: int = 2) -> float:
+    """Measured training speed (images/s) of the weights' network on ``device``."""
+    net = KaliCalibNet(NetConfig(**{k: v for k, v in meta["net"].items()})).to(device).train()
+    w, h = meta["input_size"]
+    x = torch.randn(batch_size, 3, h, w, device=device)
+    optimizer = torch.optim.AdamW(net.parameters(), lr=1e-6)
+    times = []
+    for _ in range(steps + 1):
+        start = time.perf_counter()
+        optimizer.zero_grad()
+        net(x).float().logsumexp(1).mean().backward()
+        optimizer.step()
+        times.append(time.perf_counter() - start)
+    return batch_size / min(times[1:])
+
+
+def run_round(meta: dict, weights_in: Path, labelled: LabelledFrames, out_dir: Path,
+              images: int, seed: int, config: FinetuneConfig = FinetuneConfig(),
+              device: str | None = None, progress: bool = True) -> Path:
+    """Fine-tune ``weights_in`` for about ``images`` training images into ``out_dir``
+    (resuming a killed round there); returns ``out_dir/model.pt``."""
+    train_config = round_config(meta, weights_in, images, seed, config)
+    per_epoch = train_config.data.synthetic.train_frames
+    sources = [labelled]
+    weights = [1.0 - config.replay_share]
+    if config.replay_share > 0:
+        sources.append(SyntheticFrames(per_epoch, seed=seed, size=train_config.input_size,
+                                       appearance=AppearanceConfig(families="train")))
+        weights.append(config.replay_share)
+    source = MixedFrames(sources, weights, length=per_epoch, seed=seed)
+    train(train_config, out_dir, source, None, resume=True, progress=progress, device=device)
+    return out_dir / "model.pt"
+
+
+__all__ = ["FinetuneConfig", "LabelledFrames", "images_per_second", "round_config", "run_round"]

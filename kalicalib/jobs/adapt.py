@@ -1,0 +1,225 @@
+"""``kalicalib adapt``: self-training on a user's own unlabelled footage.
+
+    OUT/frames/NNNNN.jpg   the sampled frames (kept for every round and for a resumed run)
+    OUT/frames.json        where each came from (input path, frame index)
+    OUT/rounds/K/          round K's training run (resumable per epoch) and its model.pt
+    OUT/state.json         the finished rounds: frames seen and kept, evidence, seconds
+    OUT/model.pt           the adapted model (release format), written last
+    OUT/report.json, OUT/report.png
+
+Each round registers every sampled frame with the current model, keeps the registrations
+the image's evidence confirms (:mod:`kalicalib.adapt.pseudo`) and fine-tunes on them
+(:mod:`kalicalib.adapt.finetune`); the next round re-labels with the improved model. A
+rerun into the same folder continues after the last finished round.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ..adapt.finetune import FinetuneConfig, LabelledFrames, images_per_second, run_round
+from ..adapt.inputs import Sampling, sample_frames
+from ..adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
+from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
+from ..court import COURTS
+from ..errors import InputError
+from ..files import (IMAGE_SUFFIXES, folder_lock, load_json, natural_key, read_image,
+                     write_image, write_json)
+from ..metric import per_image_errors_cm
+from ..network.meta import weights_path
+from ..network.weights import read_state_dict
+from ..registration import Registrar
+from ..viz.plots import plot_adaptation
+from .predict import weights_identity
+
+MIN_KEPT = 20  # fewer confirmed frames teach nothing but the few
+NEIGHBOUR_FRAMES = 5  # video samples this close are compared (a camera moves little)
+TRAIN_EFFICIENCY = 0.75  # share of the probe's speed a round reaches (data loading,
+# augmentation and replay rendering share the cores: measured 1.5 of 1.8 images/s on 2)
+CHECK_FRAMES = 100  # the model after the last round is judged on this many frames
+
+
+def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=None,
+          rounds: int = 2, budget_minutes: float = 15.0, max_frames: int = 500,
+          device: str = "cpu", progress: bool = True,
+          pseudo: PseudoLabelConfig = PseudoLabelConfig(),
+          finetune: FinetuneConfig = FinetuneConfig()) -> dict:
+    """Adapt ``weights`` (default: the bundled model) to ``inputs``; returns the report."""
+    started = time.perf_counter()
+    path = weights_path(weights)
+    if path.suffix.lower() == ".onnx":
+        raise InputError(f"{path}: adapt fine-tunes a .pt checkpoint, not an ONNX export")
+    meta = read_state_dict(path, "weights")["meta"]
+    if meta["grid"].get("court", "fiba") != court:
+        raise InputError(f"--court {court}: the weights are trained for the "
+                         f"{meta['grid'].get('court')} court")
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"{out_dir}: exists and is not a folder")
+    identity = {"inputs": [str(Path(i).resolve()) for i in inputs],
+                "weights": weights_identity(weights, "adapt"), "court": court,
+                "labels": str(Path(labels).resolve()) if labels else None, "rounds": rounds,
+                "max_frames": max_frames}
+    with folder_lock(out_dir, "kalicalib adapt"):
+        run_file = out_dir / "run.json"
+        if run_file.exists() and load_json(run_file, "run file") != identity:
+            raise InputError(f"{out_dir}: holds an adaptation with other inputs or settings; "
+                             "choose another --out")
+        write_json(run_file, identity)
+        frames = _sampled_frames(inputs, out_dir, max_frames, progress)
+        exact = _exact_labels(labels) if labels else []
+        state_file = out_dir / "state.json"
+        state = load_json(state_file, "state") if state_file.exists() else {"rounds": []}
+        spent = sum(r["seconds"] for r in state["rounds"]) + state.get("sampling_s", 0.0)
+        state.setdefault("sampling_s", time.perf_counter() - started)
+        budget_s = 60.0 * budget_minutes
+        current = path
+        for done in state["rounds"]:
+            current = out_dir / done["model"] if done.get("model") else current
+        stopped = None
+        for k in range(len(state["rounds"]), rounds):
+            t0 = time.perf_counter()
+            labelling = _label(current, out_dir, frames, court, pseudo, device, progress,
+                               f"round {k + 1}")
+            kept = [f for f, v in zip(frames, labelling) if v["kept"]]
+            if len(kept) + len(exact) < MIN_KEPT:
+                raise InputError(
+                    f"adapt: {len(kept)} of {len(frames)} frames passed the pseudo-label "
+                    f"check (need {MIN_KEPT}); try more footage, frames that show more of the "
+                    "court lines, or --labels with a few exactly labelled frames")
+            items = [(out_dir / f["file"], camera_from_entry(v["camera"], f["file"]))
+                     for f, v in zip(frames, labelling) if v["kept"]] + exact
+            label_s = time.perf_counter() - t0
+            # this and every later round label all frames, the check CHECK_FRAMES of them
+            left = budget_s - spent - label_s * (rounds - k + min(1.0, CHECK_FRAMES / len(frames)))
+            images = int(max(0.0, left / (rounds - k)) * TRAIN_EFFICIENCY
+                         * images_per_second(meta, finetune.batch_size, device))
+            row = {"round": k + 1, "frames": len(frames), "kept": len(kept),
+                   "exact_labels": len(exact), "evidence_before": _evidence(labelling),
+                   "training_images": images, "labelling_s": round(label_s, 1)}
+            if images < finetune.min_images:
+                stopped = f"round {k + 1}: the budget left time for {images} training images"
+                break
+            current = run_round(meta, current, LabelledFrames(items),
+                                out_dir / "rounds" / str(k + 1), images, seed=1000 + k,
+                                config=finetune, device=device, progress=progress)
+            row["model"] = str(current.relative_to(out_dir))
+            row["seconds"] = round(time.perf_counter() - t0, 1)
+            spent += row["seconds"]
+            state["rounds"].append(row)
+            write_json(state_file, state)
+        if current == path:
+            raise InputError(f"adapt: the budget of {budget_minutes:g} minutes left no time to "
+                             "train; raise --budget-minutes or lower --max-frames")
+        t0 = time.perf_counter()
+        check = frames[:: max(1, len(frames) // CHECK_FRAMES)][:CHECK_FRAMES]
+        final = _label(current, out_dir, check, court, pseudo, device, progress, "check")
+        report = {**identity, "budget_minutes": budget_minutes, "frames": len(frames),
+                  "rounds": state["rounds"], "stopped": stopped, "check_frames": len(check),
+                  "evidence_after": _evidence(final),
+                  "kept_after": int(sum(v["kept"] for v in final)),
+                  "seconds": round(spent + time.perf_counter() - t0, 1)}
+        if exact:
+            report["labelled_error_cm"] = {
+                "before": _labelled_error(path, exact, device),
+                "after": _labelled_error(current, exact, device)}
+        tmp = out_dir / "model.pt.tmp"
+        shutil.copyfile(current, tmp)
+        tmp.replace(out_dir / "model.pt")
+        write_json(out_dir / "report.json", report)
+        plot_adaptation(report, out_dir / "report.png")
+    return report
+
+
+def _sampled_frames(inputs, out_dir: Path, max_frames: int, progress: bool) -> list[dict]:
+    """The sampled frames, written once to OUT/frames/ (a rerun reads them back)."""
+    index = out_dir / "frames.json"
+    if index.exists():
+        return load_json(index, "frames index")["frames"]
+    folder = out_dir / "frames"
+    folder.mkdir(parents=True, exist_ok=True)
+    stats, frames = Sampling(), []
+    for i, frame in enumerate(tqdm(sample_frames(inputs, max_frames, stats=stats),
+                                   desc="sampling", unit="frame", disable=not progress)):
+        name = f"frames/{i:05d}.jpg"
+        write_image(out_dir / name, frame.image)
+        frames.append({"file": name, "key": frame.key, "group": frame.group,
+                       "index": frame.index, "size": list(frame.image.shape[1::-1])})
+    if not frames:
+        raise InputError("adapt: no readable frame in the inputs")
+    write_json(index, {"frames": frames, "seen": stats.frames_seen,
+                       "near_duplicates": stats.near_duplicates, "unreadable": stats.unreadable})
+    return frames
+
+
+def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
+           pseudo: PseudoLabelConfig, device: str, progress: bool, desc: str) -> list[dict]:
+    """Register and judge every frame; a video sample must also agree with its kept
+    neighbours (within NEIGHBOUR_FRAMES frames of the same input)."""
+    registrar = Registrar.from_checkpoint(weights, device=device,
+                                          backend="auto" if device == "cpu" else "torch")
+    out = []
+    for frame in tqdm(frames, desc=f"{desc}: labelling", unit="frame", disable=not progress):
+        image = read_image(out_dir / frame["file"])
+        reg = registrar.register(image)
+        verdict = judge(reg, image, pseudo, COURTS[court])
+        out.append({**verdict.as_dict(), "camera": camera_to_entry(reg.camera),
+                    "P": reg.camera.P})
+    for i, (frame, v) in enumerate(zip(frames, out)):
+        near = [o["P"] for f, o in zip(frames, out) if o["kept"] and f is not frame
+                and f["group"] == frame["group"] and f["index"] != 0
+                and abs(f["index"] - frame["index"]) <= NEIGHBOUR_FRAMES]
+        if v["kept"] and not neighbour_agreement(v["P"], near, frame["size"], pseudo):
+            v.update(kept=False, reason="disagrees with its neighbouring frames")
+    for v in out:
+        v.pop("P")
+    return out
+
+
+def _evidence(labelling: list[dict]) -> dict:
+    return {"mean_confidence": round(float(np.mean([v["confidence"] for v in labelling])), 4),
+            "mean_alignment": round(float(np.mean([v["alignment"] for v in labelling])), 4),
+            "kept": int(sum(v["kept"] for v in labelling))}
+
+
+def _exact_labels(labels) -> list[tuple[Path, object]]:
+    """(image, camera) pairs of a ground-truth file and the images beside it (``images/``
+    or the file's folder, natural order), as ``kalicalib render`` writes them."""
+    labels = Path(labels)
+    _, cameras = read_ground_truth(labels)
+    folder = labels.parent / "images" if (labels.parent / "images").is_dir() else labels.parent
+    images = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                    key=natural_key)
+    if len(images) != len(cameras):
+        raise InputError(f"{labels}: {len(cameras)} cameras but {len(images)} images in "
+                         f"{folder}")
+    return list(zip(images, cameras))
+
+
+def _labelled_error(weights: Path, exact: list, device: str) -> dict:
+    registrar = Registrar.from_checkpoint(weights, device=device,
+                                          backend="auto" if device == "cpu" else "torch")
+    errors = []
+    for image_path, camera in exact:
+        reg = registrar.register(read_image(image_path))
+        size = camera.image_size
+        errors.append(float(per_image_errors_cm(reg.camera.P[None], camera.P[None], *size)[0]))
+    return {"mean_cm": round(float(np.mean(errors)), 2),
+            "median_cm": round(float(np.median(errors)), 2), "frames": len(errors)}
+
+
+def run(args) -> int:
+    """``kalicalib adapt``: exit 0 with a model, 2 on bad input or too few confirmed frames."""
+    report = adapt(args.inputs, args.out, weights=args.weights, court=args.court,
+                   labels=args.labels, rounds=args.rounds, budget_minutes=args.budget_minutes,
+                   max_frames=args.max_frames, device=args.device, progress=not args.quiet)
+    print(f"adapted on {report['frames']} frames in {len(report['rounds'])} rounds (kept "
+          f"{report['rounds'][0]['kept']}; after: {report['kept_after']} of "
+          f"{report['check_frames']} checked) → {Path(args.out) / 'model.pt'}"
+          + (f"; stopped early: {report['stopped']}" if report["stopped"] else ""))
+    return 0

@@ -1,0 +1,174 @@
+"""Venue adaptation: pseudo-label checks, sampling, `kalicalib adapt` end to end, resume."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from helpers import write_tiny_release
+from kalicalib import Camera
+from kalicalib.adapt.inputs import Sampling, sample_frames
+from kalicalib.adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
+from kalicalib.challenge import write_ground_truth
+from kalicalib.cli import main
+from kalicalib.files import write_image
+from kalicalib.registration import Registrar
+from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
+from kalicalib.video.io import VideoWriter
+
+SIZE = (480, 270)
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    """Eight hold-out frames with their exact cameras."""
+    renderer = SyntheticRenderer(seed=5, size=SIZE, appearance=AppearanceConfig(
+        families="holdout", lens_distortion=False))
+    return [renderer.frame(i) for i in range(8)]
+
+
+def _registration(camera: Camera, confidence: float = 0.9, accepted: bool = True):
+    """What judge reads of a Registration: status, confidence, refinement, camera."""
+    return SimpleNamespace(ok=True, reason="", confidence=confidence, camera=camera,
+                           refinement={"accepted": accepted})
+
+
+def _shifted(camera: Camera, dx_cm: float, dy_cm: float) -> Camera:
+    """The same camera, moved on the floor: a wrong registration of the same image."""
+    return Camera(K=camera.K, R=camera.R, T=camera.T - camera.R @ np.array([dx_cm, dy_cm, 0.0]),
+                  image_size=camera.image_size)
+
+
+def test_the_pseudo_label_check_keeps_the_true_camera_and_rejects_wrong_ones(rendered):
+    config = PseudoLabelConfig()
+    kept = [judge(_registration(r.camera), r.image, config) for r in rendered]
+    visible = [v for v in kept if v.samples >= config.min_samples]
+    # strict on purpose: a true camera may miss a few lines hidden by players
+    assert len(visible) >= 5 and sum(v.kept for v in visible) >= 0.7 * len(visible), [
+        v.reason for v in kept]
+    for shift in ((60.0, 0.0), (0.0, -60.0), (150.0, 80.0)):  # confidently wrong cameras
+        for r in rendered:
+            verdict = judge(_registration(_shifted(r.camera, *shift)), r.image, config)
+            assert not verdict.kept, (shift, verdict)
+    low = judge(_registration(rendered[0].camera, confidence=0.2), rendered[0].image, config)
+    unrefined = judge(_registration(rendered[0].camera, accepted=False), rendered[0].image)
+    assert not low.kept and "confidence" in low.reason
+    assert not unrefined.kept and "refinement" in unrefined.reason
+
+
+def test_neighbouring_video_samples_must_agree(rendered):
+    P = rendered[0].camera.P
+    assert neighbour_agreement(P, [], SIZE)
+    assert neighbour_agreement(P, [P], SIZE)
+    assert not neighbour_agreement(P, [_shifted(rendered[0].camera, 300.0, 0.0).P], SIZE)
+
+
+def test_sampling_spreads_over_videos_and_skips_near_duplicates(tmp_path, rendered):
+    video = tmp_path / "game.mp4"
+    with VideoWriter(video, 25, SIZE) as out:
+        for r in rendered[:4]:
+            for _ in range(10):  # each view held for 10 frames: 40 frames, 4 distinct
+                out.write(r.image)
+    folder = tmp_path / "stills"
+    folder.mkdir()
+    for i, r in enumerate(rendered[4:]):
+        write_image(folder / f"{i}.png", r.image)
+    (folder / "9.png").write_bytes(b"not a png")
+    stats = Sampling()
+    frames = list(sample_frames([str(video), str(folder)], max_frames=100, stats=stats))
+    from_video = [f for f in frames if f.group == str(video)]
+    assert len(from_video) == 4 and stats.near_duplicates == 36  # one per held view
+    assert len(frames) == 8 and len(stats.unreadable) == 1
+    few = list(sample_frames([str(video)], max_frames=2))
+    assert len(few) == 2 and few[1].index >= 20  # spread over the video, not its start
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return write_tiny_release(tmp_path_factory.mktemp("weights") / "tiny.pt")
+
+
+@pytest.fixture(scope="module")
+def labelled(tmp_path_factory):
+    """24 rendered frames and their ground truth, as `kalicalib render` lays them out."""
+    root = tmp_path_factory.mktemp("labelled")
+    renderer = SyntheticRenderer(seed=9, size=(256, 144), appearance=AppearanceConfig(
+        families="holdout", lens_distortion=False))
+    (root / "images").mkdir()
+    cameras = []
+    for i in range(24):
+        result = renderer.frame(i)
+        write_image(root / "images" / f"{i}.png", result.image)
+        cameras.append(result.camera)
+    write_ground_truth(root / "ground_truth.json", cameras, (256, 144))
+    return root
+
+
+def test_no_frame_passing_is_exit_2_and_no_model(tmp_path, tiny, labelled, capsys):
+    out = tmp_path / "adapted"
+    rc = main(["adapt", str(labelled / "images"), "--out", str(out), "--weights", str(tiny),
+               "--budget-minutes", "1", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "0 of 24 frames passed the pseudo-label check" in err.splitlines()[-1]
+    assert "Traceback" not in err
+    assert not (out / "model.pt").exists()
+
+
+def test_adapt_with_labels_writes_a_model_that_predict_and_registrar_load(
+        tmp_path, tiny, labelled, capsys, monkeypatch):
+    from kalicalib.jobs import adapt as job
+
+    calls = []
+    real_round = job.run_round
+
+    def killed_in_round_2(*args, **kwargs):
+        calls.append(args[4])
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # a kill during round 2
+        return real_round(*args, **kwargs)
+
+    monkeypatch.setattr(job, "run_round", killed_in_round_2)
+    # a 30-minute budget at a slow 0.15 images/s: about 100 training images per round
+    monkeypatch.setattr(job, "images_per_second", lambda *args, **kwargs: 0.15)
+    out = tmp_path / "adapted"
+    args = ["adapt", str(labelled / "images"), "--out", str(out), "--weights", str(tiny),
+            "--labels", str(labelled / "ground_truth.json"), "--rounds", "2",
+            "--budget-minutes", "30", "--quiet"]
+    with pytest.raises(KeyboardInterrupt):  # (the CLI would turn it into exit 130)
+        job.adapt([str(labelled / "images")], out, weights=tiny,
+                  labels=labelled / "ground_truth.json", rounds=2, budget_minutes=30,
+                  progress=False)
+    state = json.loads((out / "state.json").read_text())
+    assert [r["round"] for r in state["rounds"]] == [1] and not (out / "model.pt").exists()
+
+    monkeypatch.setattr(job, "run_round", real_round)
+    finished = []
+    monkeypatch.setattr(job, "run_round", lambda *a, **k: finished.append(a[3]) or real_round(*a, **k))
+    assert main(args) == 0
+    assert finished == [out / "rounds" / "2"]  # round 1 was not redone
+    report = json.loads((out / "report.json").read_text())
+    assert [r["round"] for r in report["rounds"]] == [1, 2]
+    assert report["rounds"][0]["exact_labels"] == 24 and report["frames"] == 24
+    assert set(report["labelled_error_cm"]) == {"before", "after"}
+    assert (out / "report.png").stat().st_size > 1000
+    registrar = Registrar.from_checkpoint(out / "model.pt")
+    assert registrar.input_size == (128, 64)
+    pred = tmp_path / "pred"
+    assert main(["predict", str(labelled / "images" / "0.png"), "--weights",
+                 str(out / "model.pt"), "--out", str(pred), "--quiet"]) in (0, 2)
+    assert len(json.loads((pred / "predictions.json").read_text())) == 1
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path, tiny, capsys):
+    rc = main(["adapt", str(tmp_path / "missing.mp4"), "--out", str(tmp_path / "o"),
+               "--weights", str(tiny), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "missing.mp4" in err and len(err.strip().splitlines()) == 1
+    onnx = tmp_path / "m.onnx"
+    onnx.write_bytes(b"x")
+    assert main(["adapt", str(tmp_path), "--out", str(tmp_path / "o2"), "--weights",
+                 str(onnx), "--quiet"]) == 2
+    assert "not an ONNX export" in capsys.readouterr().err
