@@ -82,6 +82,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         for done in state["rounds"]:
             current = out_dir / done["model"] if done.get("model") else current
         stopped = None
+        checked = list(range(0, len(frames), max(1, len(frames) // CHECK_FRAMES)))[:CHECK_FRAMES]
         for k in range(len(state["rounds"]), rounds):
             t0 = time.perf_counter()
             labelling = _label(current, out_dir, frames, court, pseudo, device, progress,
@@ -101,6 +102,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                          * images_per_second(meta, finetune.batch_size, device))
             row = {"round": k + 1, "frames": len(frames), "kept": len(kept),
                    "exact_labels": len(exact), "evidence_before": _evidence(labelling),
+                   # the same on the frames the final check judges: like with like
+                   "evidence_before_checked": _evidence([labelling[i] for i in checked]),
                    "training_images": images, "labelling_s": round(label_s, 1)}
             if images < finetune.min_images:
                 stopped = f"round {k + 1}: the budget left time for {images} training images"
@@ -117,7 +120,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             raise InputError(f"adapt: the budget of {budget_minutes:g} minutes left no time to "
                              "train; raise --budget-minutes or lower --max-frames")
         t0 = time.perf_counter()
-        check = frames[:: max(1, len(frames) // CHECK_FRAMES)][:CHECK_FRAMES]
+        check = [frames[i] for i in checked]
         final = _label(current, out_dir, check, court, pseudo, device, progress, "check")
         report = {**identity, "budget_minutes": budget_minutes, "frames": len(frames),
                   "rounds": state["rounds"], "stopped": stopped, "check_frames": len(check),
@@ -184,7 +187,7 @@ def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
 def _evidence(labelling: list[dict]) -> dict:
     return {"mean_confidence": round(float(np.mean([v["confidence"] for v in labelling])), 4),
             "mean_alignment": round(float(np.mean([v["alignment"] for v in labelling])), 4),
-            "kept": int(sum(v["kept"] for v in labelling))}
+            "kept": int(sum(v["kept"] for v in labelling)), "judged": len(labelling)}
 
 
 def _exact_labels(labels) -> list[tuple[Path, object]]:

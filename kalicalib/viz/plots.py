@@ -72,23 +72,29 @@ def plot_pose_check(sampled: dict[str, np.ndarray], real: dict[str, np.ndarray],
 
 def plot_adaptation(report: dict, path) -> None:
     """``kalicalib adapt``'s report as a PNG: frames kept per round, the evidence (mean
-    confidence and line alignment) before each round and after the last, and the error on
+    confidence and line alignment, on the frames the final check judged) before each round
+    and after the last, and the error on
     exactly labelled frames when there were any."""
     rounds = report["rounds"]
     stages = [f"before round {r['round']}" for r in rounds] + ["after"]
-    evidence = [r["evidence_before"] for r in rounds] + [report["evidence_after"]]
+    # on the frames the final check judged, so that "after" compares like with like
+    evidence = [r.get("evidence_before_checked", r["evidence_before"]) for r in rounds] + [
+        report["evidence_after"]]
     labelled = report.get("labelled_error_cm")
     fig = Figure(figsize=(13 if labelled else 9, 3.6))
     axes = fig.subplots(1, 3 if labelled else 2)
     x = np.arange(len(stages))
-    axes[0].bar(x, [e["kept"] for e in evidence], color="C2")
-    axes[0].axhline(report["frames"], color="k", ls="--", lw=1, label="frames sampled")
-    axes[0].set(title="frames kept as pseudo-labels", xticks=x)
+    judged = [e.get("judged", report["frames"]) for e in evidence]
+    axes[0].bar(x, [100 * e["kept"] / n for e, n in zip(evidence, judged)], color="C2")
+    for i, (e, n) in enumerate(zip(evidence, judged)):
+        axes[0].text(i, 2, f"{e['kept']} of {n}", ha="center", fontsize=8, color="w")
+    axes[0].set(title="frames kept as pseudo-labels", ylabel="% of the frames judged",
+                xticks=x, ylim=(0, 100))
     axes[0].set_xticklabels(stages, fontsize=8)
-    axes[0].legend(fontsize=8)
     axes[1].plot(x, [e["mean_confidence"] for e in evidence], "o-", label="confidence")
     axes[1].plot(x, [e["mean_alignment"] for e in evidence], "s-", label="line alignment")
-    axes[1].set(title="evidence, mean over the sampled frames", xticks=x, ylim=(0, 1))
+    axes[1].set(title=f"evidence, mean over the {report['check_frames']} checked frames",
+                xticks=x, ylim=(0, 1))
     axes[1].set_xticklabels(stages, fontsize=8)
     axes[1].legend(fontsize=8)
     if labelled:
