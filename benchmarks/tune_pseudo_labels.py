@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from kalicalib.adapt.pseudo import PseudoLabelConfig, judge
+from kalicalib.adapt.pseudo import PseudoLabelConfig, judge, rejection
 from kalicalib.challenge import read_ground_truth_P
 from kalicalib.files import read_image
 from kalicalib.metric import per_image_errors_cm
@@ -61,9 +61,8 @@ def main() -> None:
         for min_alignment in (0.7, 0.8, 0.85, 0.9, 0.95):
             config = dataclasses.replace(loose, min_confidence=min_confidence,
                                          min_alignment=min_alignment)
-            kept = [r for r in rows if r["ok"] and r["refined"] and r["samples"] >=
-                    config.min_samples and r["confidence"] >= min_confidence and
-                    r["alignment"] >= min_alignment]
+            kept = [r for r in rows if r["ok"] and not rejection(
+                r["refined"], r["confidence"], r["alignment"], r["samples"], config)]
             errors = np.array([r["error_cm"] for r in kept])
             grid.append({"min_confidence": min_confidence, "min_alignment": min_alignment,
                          "kept": len(kept), "kept_share": len(kept) / len(rows),

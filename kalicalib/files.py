@@ -8,6 +8,7 @@ renamed onto it on success), so a crash never leaves a half-written file. Images
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import re
@@ -92,6 +93,19 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_output(path) as handle:
         handle.write(text)
+
+
+def file_sha256(path: str | os.PathLike, what: str = "file") -> str:
+    """The SHA-256 hex digest of a file, read in 1 MiB blocks; an unreadable file raises
+    InputError naming ``what``."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise InputError(f"{path}: {what} not found or unreadable ({exc.strerror})") from None
+    return digest.hexdigest()
 
 
 def load_json(path: str | os.PathLike, what: str = "file"):

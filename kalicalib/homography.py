@@ -298,11 +298,11 @@ def _focal_interval(p0: np.ndarray, d: np.ndarray) -> tuple[float, float]:
 
 
 def _nearest_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation(s) nearest (Frobenius) to (..., 3, 3) ``M``: U Vᵀ, its last axis flipped
+    where that would be a reflection."""
     U, _, Vt = np.linalg.svd(M)
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        R = U @ np.diag([1, 1, -1]) @ Vt
-    return R
+    U[..., :, 2] *= np.where(np.linalg.det(U @ Vt) < 0, -1.0, 1.0)[..., None]
+    return U @ Vt
 
 
 def camera_from_correspondences(court_cm, image_px, image_size, **ransac_kwargs):

@@ -14,7 +14,7 @@ from kalicalib.adapt.inputs import Sampling, sample_frames
 from kalicalib.adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
 from kalicalib.challenge import write_ground_truth
 from kalicalib.cli import main
-from kalicalib.files import write_image
+from kalicalib.files import natural_key, write_image
 from kalicalib.registration import Registrar
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 from kalicalib.video.io import VideoWriter
@@ -78,11 +78,12 @@ def test_sampling_spreads_over_videos_and_skips_near_duplicates(tmp_path, render
         write_image(folder / f"{i}.png", r.image)
     (folder / "9.png").write_bytes(b"not a png")
     stats = Sampling()
-    frames = list(sample_frames([str(video), str(folder)], max_frames=100, stats=stats))
+    stills = sorted(folder.iterdir(), key=natural_key)
+    frames = list(sample_frames([video], stills, max_frames=100, stats=stats))
     from_video = [f for f in frames if f.group == str(video)]
     assert len(from_video) == 4 and stats.near_duplicates == 36  # one per held view
     assert len(frames) == 8 and len(stats.unreadable) == 1
-    few = list(sample_frames([str(video)], max_frames=2))
+    few = list(sample_frames([video], [], max_frames=2))
     assert len(few) == 2 and few[1].index >= 20  # spread over the video, not its start
 
 

@@ -22,7 +22,7 @@ from ..datasets.base import Frame
 from ..datasets.training import MixedFrames
 from ..errors import InputError, check_config
 from ..files import read_image
-from ..network.config import NetConfig
+from ..network.meta import ModelMeta
 from ..network.model import KaliCalibNet
 from ..synthetic import AppearanceConfig, SyntheticFrames
 from ..training import train
@@ -65,8 +65,7 @@ class LabelledFrames:
 
 
 def round_config(meta: dict, init: Path, images: int, seed: int,
-                 config: FinetuneConfig = FinetuneConfig(), threads: int | None = None
-                 ) -> TrainConfig:
+                 config: FinetuneConfig = FinetuneConfig()) -> TrainConfig:
     """The training config of one round: the weights' own network, grid and input size."""
     per_epoch = max(config.batch_size, images // config.epochs)
     raw = {"name": "adapt", "seed": int(seed), "init": str(init),
@@ -75,7 +74,7 @@ def round_config(meta: dict, init: Path, images: int, seed: int,
            "optim": {"lr": config.lr, "batch_size": config.batch_size,
                      "epochs": config.epochs, "lr_drop_fraction": 2 / 3},
            "run": {"val_every": 10 ** 6, "num_workers": 1, "tensorboard": False,
-                   "mean_camera_samples": 64, "threads": threads},
+                   "mean_camera_samples": 64},
            "data": {"synthetic": {"train_frames": per_epoch, "val_frames": 0,
                                   "appearance": "train"}}}
     return config_from_dict(raw, "adapt round")
@@ -83,7 +82,7 @@ def round_config(meta: dict, init: Path, images: int, seed: int,
 
 def images_per_second(meta: dict, batch_size: int, device: str = "cpu", steps: int = 2) -> float:
     """Measured training speed (images/s) of the weights' network on ``device``."""
-    net = KaliCalibNet(NetConfig(**{k: v for k, v in meta["net"].items()})).to(device).train()
+    net = KaliCalibNet(ModelMeta.from_dict(meta).net).to(device).train()
     w, h = meta["input_size"]
     x = torch.randn(batch_size, 3, h, w, device=device)
     optimizer = torch.optim.AdamW(net.parameters(), lr=1e-6)

@@ -1,4 +1,4 @@
-"""The frames a venue adaptation learns from: images, folders and videos, sampled evenly.
+"""The frames a venue adaptation learns from: videos and images, sampled evenly.
 
 Videos are decoded with :class:`~kalicalib.video.io.FrameSource` and sampled at an even
 stride so that ``max_frames`` spread over all inputs; a frame that looks like the last one
@@ -9,7 +9,6 @@ images are recorded and skipped.
 
 from __future__ import annotations
 
-import glob
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -18,7 +17,6 @@ import numpy as np
 
 from ..errors import InputError
 from ..files import read_image
-from ..jobs.predict import collect_inputs
 from ..video.cuts import thumbnail
 from ..video.io import FrameSource
 
@@ -41,31 +39,16 @@ class Sampling:
     unreadable: list[dict] = field(default_factory=list)
 
 
-def split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
-    """(video files, image files) of the command line's inputs (folders and globs expanded;
-    a folder holding videos gives its videos)."""
-    videos, others = [], []
-    for text in inputs:
-        path = Path(text)
-        if not path.exists() and not glob.has_magic(text):
-            raise InputError(f"{path}: not found")
-        if path.is_file() and path.suffix.lower() in VIDEO_SUFFIXES:
-            videos.append(path)
-        elif path.is_dir() and any(p.suffix.lower() in VIDEO_SUFFIXES for p in path.iterdir()):
-            videos += sorted(p for p in path.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES)
-        else:
-            others.append(text)
-    images = collect_inputs(others) if others else []
-    if not videos and not images:
-        raise InputError("adapt: no inputs given")
-    return videos, images
+def is_video(path: Path) -> bool:
+    return path.suffix.lower() in VIDEO_SUFFIXES
 
 
-def sample_frames(inputs: list[str], max_frames: int = 500, min_difference: float = 2.0,
-                  stats: Sampling | None = None) -> Iterator[SampledFrame]:
-    """Up to ``max_frames`` frames of ``inputs``, spread evenly, near-duplicates skipped."""
+def sample_frames(videos: list[Path], images: list[Path], max_frames: int = 500,
+                  min_difference: float = 2.0, stats: Sampling | None = None
+                  ) -> Iterator[SampledFrame]:
+    """Up to ``max_frames`` frames of video files and image files, spread evenly,
+    near-duplicates skipped."""
     stats = stats if stats is not None else Sampling()
-    videos, images = split_inputs(inputs)
     sources = [FrameSource(v) for v in videos]
     lengths = [s.expected_frames or 1 for s in sources]
     total = len(images) + sum(lengths)
@@ -81,7 +64,7 @@ def sample_frames(inputs: list[str], max_frames: int = 500, min_difference: floa
         last[group] = grey
         return True
 
-    for k, path in enumerate(images[::stride]):
+    for path in images[::stride]:
         if kept >= max_frames:
             return
         stats.frames_seen += 1
@@ -108,4 +91,4 @@ def sample_frames(inputs: list[str], max_frames: int = 500, min_difference: floa
             stats.unreadable.append({"input": str(source.path), "error": source.stopped})
 
 
-__all__ = ["SampledFrame", "Sampling", "sample_frames", "split_inputs", "VIDEO_SUFFIXES"]
+__all__ = ["SampledFrame", "Sampling", "is_video", "sample_frames", "VIDEO_SUFFIXES"]

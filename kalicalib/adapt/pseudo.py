@@ -76,11 +76,18 @@ def judge(registration, image_bgr: np.ndarray, config: PseudoLabelConfig = Pseud
     if not registration.ok:
         return Verdict(False, f"fallback ({registration.reason.split(':')[0]})", confidence,
                        0.0, 0)
-    refinement = registration.refinement or {}
     alignment, samples = line_alignment(image_bgr, registration.camera.floor_homography,
                                         config.radius_px, court)
+    refined = bool((registration.refinement or {}).get("accepted", False))
+    reason = rejection(refined, confidence, alignment, samples, config)
+    return Verdict(not reason, reason, confidence, float(alignment), int(samples))
+
+
+def rejection(refined: bool, confidence: float, alignment: float, samples: int,
+              config: PseudoLabelConfig = PseudoLabelConfig()) -> str:
+    """Why an ``ok`` registration with this evidence is not kept ("" when it is)."""
     reasons = []
-    if not refinement.get("accepted", False):
+    if not refined:
         reasons.append("line refinement not accepted")
     if confidence < config.min_confidence:
         reasons.append(f"confidence {confidence:.2f} < {config.min_confidence}")
@@ -88,7 +95,7 @@ def judge(registration, image_bgr: np.ndarray, config: PseudoLabelConfig = Pseud
         reasons.append(f"{samples} line samples visible < {config.min_samples}")
     elif alignment < config.min_alignment:
         reasons.append(f"line alignment {alignment:.2f} < {config.min_alignment}")
-    return Verdict(not reasons, "; ".join(reasons), confidence, float(alignment), int(samples))
+    return "; ".join(reasons)
 
 
 def neighbour_agreement(P: np.ndarray, neighbours_P: list[np.ndarray], image_size,
@@ -102,4 +109,5 @@ def neighbour_agreement(P: np.ndarray, neighbours_P: list[np.ndarray], image_siz
     return bool(np.nanmin(distances) <= config.neighbour_cm)
 
 
-__all__ = ["PseudoLabelConfig", "Verdict", "judge", "line_alignment", "neighbour_agreement"]
+__all__ = ["PseudoLabelConfig", "Verdict", "judge", "line_alignment", "neighbour_agreement",
+           "rejection"]

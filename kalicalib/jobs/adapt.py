@@ -15,6 +15,7 @@ rerun into the same folder continues after the last finished round.
 
 from __future__ import annotations
 
+import glob
 import shutil
 import time
 from pathlib import Path
@@ -23,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..adapt.finetune import FinetuneConfig, LabelledFrames, images_per_second, run_round
-from ..adapt.inputs import Sampling, sample_frames
+from ..adapt.inputs import Sampling, is_video, sample_frames
 from ..adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
 from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
 from ..court import COURTS
@@ -35,7 +36,7 @@ from ..network.meta import weights_path
 from ..network.weights import read_state_dict
 from ..registration import Registrar
 from ..viz.plots import plot_adaptation
-from .predict import weights_identity
+from .predict import collect_inputs, weights_identity
 
 MIN_KEPT = 20  # fewer confirmed frames teach nothing but the few
 NEIGHBOUR_FRAMES = 5  # video samples this close are compared (a camera moves little)
@@ -75,12 +76,11 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         exact = _exact_labels(labels) if labels else []
         state_file = out_dir / "state.json"
         state = load_json(state_file, "state") if state_file.exists() else {"rounds": []}
-        spent = sum(r["seconds"] for r in state["rounds"]) + state.get("sampling_s", 0.0)
         state.setdefault("sampling_s", time.perf_counter() - started)
+        spent = sum(r["seconds"] for r in state["rounds"]) + state["sampling_s"]
         budget_s = 60.0 * budget_minutes
-        current = path
-        for done in state["rounds"]:
-            current = out_dir / done["model"] if done.get("model") else current
+        current = out_dir / state["rounds"][-1]["model"] if state["rounds"] else path
+        speed = None  # training images/s on this device, probed once
         stopped = None
         checked = list(range(0, len(frames), max(1, len(frames) // CHECK_FRAMES)))[:CHECK_FRAMES]
         for k in range(len(state["rounds"]), rounds):
@@ -98,8 +98,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             label_s = time.perf_counter() - t0
             # this and every later round label all frames, the check CHECK_FRAMES of them
             left = budget_s - spent - label_s * (rounds - k + min(1.0, CHECK_FRAMES / len(frames)))
-            images = int(max(0.0, left / (rounds - k)) * TRAIN_EFFICIENCY
-                         * images_per_second(meta, finetune.batch_size, device))
+            speed = speed or images_per_second(meta, finetune.batch_size, device)
+            images = int(max(0.0, left / (rounds - k)) * TRAIN_EFFICIENCY * speed)
             row = {"round": k + 1, "frames": len(frames), "kept": len(kept),
                    "exact_labels": len(exact), "evidence_before": _evidence(labelling),
                    # the same on the frames the final check judges: like with like
@@ -147,7 +147,8 @@ def _sampled_frames(inputs, out_dir: Path, max_frames: int, progress: bool) -> l
     folder = out_dir / "frames"
     folder.mkdir(parents=True, exist_ok=True)
     stats, frames = Sampling(), []
-    for i, frame in enumerate(tqdm(sample_frames(inputs, max_frames, stats=stats),
+    videos, images = _split_inputs(inputs)
+    for i, frame in enumerate(tqdm(sample_frames(videos, images, max_frames, stats=stats),
                                    desc="sampling", unit="frame", disable=not progress)):
         name = f"frames/{i:05d}.jpg"
         write_image(out_dir / name, frame.image)
@@ -158,6 +159,23 @@ def _sampled_frames(inputs, out_dir: Path, max_frames: int, progress: bool) -> l
     write_json(index, {"frames": frames, "seen": stats.frames_seen,
                        "near_duplicates": stats.near_duplicates, "unreadable": stats.unreadable})
     return frames
+
+
+def _split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
+    """(video files, image files) of the command line (folders and globs expanded as
+    ``predict`` expands them; a folder holding videos gives its videos)."""
+    videos, others = [], []
+    for text in inputs:
+        path = Path(text)
+        if not path.exists() and not glob.has_magic(text):
+            raise InputError(f"{path}: not found")
+        if path.is_file() and is_video(path):
+            videos.append(path)
+        elif path.is_dir() and any(is_video(p) for p in path.iterdir()):
+            videos += sorted(p for p in path.iterdir() if is_video(p))
+        else:
+            others.append(text)
+    return videos, collect_inputs(others) if others else []
 
 
 def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,

@@ -13,7 +13,6 @@ content (SHA-256) and decoder, and the same input file (path, size, modification
 from __future__ import annotations
 
 import glob
-import hashlib
 import json
 import signal
 import sys
@@ -25,7 +24,7 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..errors import InputError, KalicalibError
-from ..files import (IMAGE_SUFFIXES, folder_lock, natural_key, read_image,
+from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, read_image,
                      remove_stale_temporaries, write_image, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
@@ -141,15 +140,7 @@ def _stamp(path: Path) -> list[int] | None:
 def weights_identity(weights, post: str) -> str:
     """``"sha256:<first 16 hex> (<post>)"``: what a rerun must match to reuse work (the
     weights' content, not their file name, and the post-processing, e.g. ``"argmax"``)."""
-    path = weights_path(weights)
-    digest = hashlib.sha256()
-    try:
-        with open(path, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 20), b""):
-                digest.update(block)
-    except OSError as exc:
-        raise InputError(f"{path}: weights not found or unreadable ({exc.strerror})") from None
-    return f"sha256:{digest.hexdigest()[:16]} ({post})"
+    return f"sha256:{file_sha256(weights_path(weights), 'weights')[:16]} ({post})"
 
 
 def _entry(record: dict) -> dict:

@@ -13,7 +13,6 @@ in 0.28 s instead of 0.43 s, and a cached run never imports torch (about 4 s of 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import sys
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, one_line, optional_import
+from ..files import file_sha256
 from ..network.meta import ONNX_META_KEY
 
 BACKENDS = ("torch", "onnx", "auto")
@@ -89,7 +89,7 @@ def cache_dir() -> Path:
 def cached_onnx(path: Path) -> Path:
     """The ONNX export of checkpoint ``path``: made on first use, then read from the cache
     (keyed by the checkpoint's SHA-256, so a retrained file is exported again)."""
-    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    digest = file_sha256(path, "weights")[:16]
     out = cache_dir() / f"{digest}-opset{EXPORT_OPSET}.onnx"
     if not out.is_file():
         export = optional_import("kalicalib.network.export", "kalicalib[onnx]")

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from ..camera import Camera
 from ..errors import DegenerateGeometryError, KalicalibError, check_config
-from ..homography import homography_to_camera
+from ..homography import _nearest_rotation, homography_to_camera
 from .anchor import _to_court, _to_court_many, frame_grid_px
 
 
@@ -76,9 +76,7 @@ def rotations_and_focals(Hs: np.ndarray, C: np.ndarray, image_size
     M[:, :2] /= f[:, None, None]
     # H is known up to scale, sign included: det R = +1 fixes it
     M *= np.where(np.linalg.det(M) < 0, -1.0, 1.0)[:, None, None]
-    U, _, Vt = np.linalg.svd(M)
-    U[np.linalg.det(U @ Vt) < 0, :, 2] *= -1
-    return _align(Hs, C, image_size, U @ Vt, f)
+    return _align(Hs, C, image_size, _nearest_rotation(M), f)
 
 
 def _align(Hs, C, image_size, R0, f0, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
