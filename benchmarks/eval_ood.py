@@ -4,6 +4,9 @@ the held-out families training never draws, and harsh (beyond the training range
 registered by the bundled model under each post-processing configuration.
 
 Usage: python benchmarks/eval_ood.py [--weights W] [--configs baseline refine ...] [--seed S]
+                                     [--courts fiba nba ncaa]
+Each court other than FIBA draws its own markings, the poses moved to face its centre; its
+sets are named "<set> [nba]".
 Writes benchmarks/results/ood_eval.json (per set × configuration: the official metric, the
 fallback count, the Spearman ρ of confidence against the error, the time per frame) and
 prints a Markdown table for docs/MODEL.md.
@@ -44,11 +47,11 @@ CONFIGS = {
 }
 
 
-def render(out: Path, families: str, seed: int) -> Path:
+def render(out: Path, families: str, seed: int, court: str = "fiba") -> Path:
     if not (out / "ground_truth.json").is_file():
         subprocess.run([sys.executable, "-m", "kalicalib.cli", "render", "--poses", str(POSES),
                         "--appearance", families, "--seed", str(seed), "--out", str(out),
-                        "--quiet"], check=True)
+                        "--court", court, "--quiet"], check=True)
     return out
 
 
@@ -84,17 +87,24 @@ def main() -> dict:
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "ood_eval.json"))
     parser.add_argument("--work", default="/tmp/kalicalib-ood-eval")
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED)
+    parser.add_argument("--courts", nargs="+", default=["fiba"], choices=["fiba", "nba", "ncaa"])
     args = parser.parse_args()
     if not POSES.is_file():
         sys.exit(f"{POSES}: the held-out poses are not available")
     work = Path(args.work)
-    folders = {name: render(work / SETS[name], SETS[name], args.seed) for name in args.sets}
+    folders = {}
+    for court in args.courts:
+        for name in args.sets:
+            key = name if court == "fiba" else f"{name} [{court}]"
+            sub = SETS[name] if court == "fiba" else f"{SETS[name]}_{court}"
+            folders[key] = (court, render(work / sub, SETS[name], args.seed, court))
     results = {"weights": args.weights or "bundled", "seed": args.seed, "poses": POSES.name,
                "sets": {}}
-    for name, folder in folders.items():
+    for name, (court, folder) in folders.items():
         results["sets"][name] = {}
         for config in args.configs:
-            registrar = Registrar.from_checkpoint(args.weights, config=CONFIGS[config])
+            registrar = Registrar.from_checkpoint(args.weights, config=CONFIGS[config],
+                                                  court=court)
             results["sets"][name][config] = evaluate(folder, registrar, f"{name}/{config}")
     out = Path(args.out)
     out.write_text(json.dumps(results, indent=1) + "\n")

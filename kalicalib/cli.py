@@ -13,6 +13,7 @@ import importlib
 import sys
 
 from . import __version__
+from .court import COURTS
 from .errors import KalicalibError
 
 
@@ -43,6 +44,12 @@ def _whole(minimum: int):
 _count, _natural = _whole(1), _whole(0)
 
 
+def _court_option(p, help_text: str) -> None:
+    """``--court``: one of the known courts; an unknown name is a one-line error listing them."""
+    p.add_argument("--court", default="fiba", choices=sorted(COURTS),
+                   help=f"{help_text} (default fiba)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="kalicalib",
@@ -55,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="kalicalib-demo", help="output folder (default ./kalicalib-demo)")
     p.add_argument("--frames", type=_count, default=4, help="frames to render and register")
     p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
+    p.add_argument("--courts", default="fiba,nba,ncaa", metavar="LIST",
+                   help="courts the frames cycle through (default fiba,nba,ncaa: one of each)")
     p.set_defaults(job=_job("demo:run"))
 
     p = sub.add_parser("evaluate", help="score predictions with the official metric")
@@ -69,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", required=True, help="JSON with one challenge element (at least P)")
     p.add_argument("--out", required=True, help="output image (.png, .jpg)")
     p.add_argument("--thickness", type=_count, default=2, help="line thickness in px")
+    _court_option(p, "the court drawn")
     p.set_defaults(job=_job("overlay:run"))
 
     p = sub.add_parser("dataset", help="inspect a DeepSportRadar dataset folder")
@@ -112,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "backboards and rims in view, else nearest the centre), U,V in px, or "
                         "auto (default): free for 960x540 images — the challenge's crops — "
                         "centre for every other size")
+    _court_option(p, "the court in the images: cameras, homographies and overlays are in its "
+                     "frame")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("predict:run"))
 
@@ -149,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flip", action="store_true", help="with --poses: mirror half the views")
     p.add_argument("--rezoom", metavar="LO,HI",
                    help="with --poses: re-crop at LO–HI × the px/m of each view, e.g. 0.8,1.25")
+    _court_option(p, "the court drawn; cameras of --poses face its centre")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("render:run"))
 
@@ -160,9 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
                    help="network runtime; auto (default): onnxruntime on CPU when installed, "
                         "the checkpoint exported once into ~/.cache/kalicalib ($KALICALIB_CACHE)")
-    p.add_argument("--court", default="fiba", choices=["fiba", "nba", "ncaa"],
-                   help="the venue's court (default fiba): followed, drawn in overlays and "
-                        "minimaps; the weights must be trained for it")
+    _court_option(p, "the venue's court: followed, drawn in overlays and minimaps")
     p.add_argument("--start", type=float, metavar="T", help="first second to process")
     p.add_argument("--end", type=float, metavar="T", help="stop at this second")
     p.add_argument("--mode", default="offline", choices=["offline", "online"],
@@ -190,8 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="videos (frames sampled evenly), images, folders or globs")
     p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
     p.add_argument("--weights", help="checkpoint .pt to adapt (default: the bundled model)")
-    p.add_argument("--court", default="fiba", choices=["fiba", "nba", "ncaa"],
-                   help="the venue's court (default fiba); the weights must be trained for it")
+    _court_option(p, "the venue's court")
     p.add_argument("--labels", metavar="GT.json",
                    help="a few exactly labelled frames (challenge ground truth, images beside "
                         "it as `kalicalib render` writes them): trained on and measured")

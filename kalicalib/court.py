@@ -47,8 +47,23 @@ class CourtSpec:
     backboard_height_cm: float = 105.0
     backboard_bottom_cm: float = 290.0  # height of its lower edge above the floor
     line_width_cm: float = 5.0
+    inner_circle_radius_cm: float | None = None  # NBA's 2-ft jump circle inside the centre one
+    sideline_marks_from_baseline_cm: float | None = None  # coaching-box marks on the sidelines
+    sideline_mark_length_cm: float = 0.0  # how far those marks reach onto the court
 
 
+def court_named(name: str) -> "CourtSpec":
+    """The court of that name (``fiba``, ``nba``, ``ncaa``); an unknown name is an InputError
+    listing the known ones."""
+    if name not in COURTS:
+        raise InputError(f"court: unknown court {name!r} (known: {', '.join(sorted(COURTS))})")
+    return COURTS[name]
+
+
+# FIBA Official Basketball Rules 2022, Art. 2 and the Basketball Equipment appendix: 28 × 15 m,
+# lines 5 cm; restricted area 4.9 × 5.8 m; three-point arc 6.75 m from the basket's centre,
+# straight 0.9 m from the sidelines; no-charge semicircle 1.25 m; basket centre 1.575 m from
+# the end line, board 1.2 m (1.8 × 1.05 m, lower edge 2.9 m); centre circle 1.8 m.
 FIBA = CourtSpec(
     name="fiba",
     length_cm=2800.0,
@@ -63,6 +78,12 @@ FIBA = CourtSpec(
     no_charge_radius_cm=125.0,
 )
 
+# NBA Official Rules 2023-24, Rule No. 1 (Court Dimensions — Equipment): 94 × 50 ft, lines
+# 2 in; lane 16 ft wide, free-throw line 15 ft from the board's face (19 ft from the
+# baseline); three-point arc 23 ft 9 in from the basket, 22 ft in the corners (3 ft from the
+# sidelines); restricted area 4 ft; centre circles 6 ft and 2 ft; board 4 ft inside the
+# baseline, 6 × 3.5 ft; basket centre 63 in from the baseline; hash marks 28 ft from each
+# baseline, 3 ft onto the court from the sidelines (the coaching boxes).
 NBA = CourtSpec(
     name="nba",
     length_cm=94 * FEET_CM,
@@ -79,14 +100,22 @@ NBA = CourtSpec(
     backboard_width_cm=6 * FEET_CM,
     backboard_height_cm=3.5 * FEET_CM,
     line_width_cm=2 * 2.54,
+    inner_circle_radius_cm=2 * FEET_CM,
+    sideline_marks_from_baseline_cm=28 * FEET_CM,
+    sideline_mark_length_cm=3 * FEET_CM,
 )
 
+# NCAA Men's and Women's Basketball Rules 2023-24, Rule 1: the NBA's court and board, but
+# a 12-ft lane, the three-point arc at 22 ft 1.75 in (6.75 m, men since 2019-20, women
+# since 2021-22) and 21 ft 8 in in the corners, one 6-ft centre circle, coaching-box lines
+# 28 ft from each end line (drawn here like the NBA's, 3 ft onto the court).
 NCAA = dataclasses.replace(
     NBA,
     name="ncaa",
     key_width_cm=12 * FEET_CM,
     three_point_radius_cm=675.0,
-    three_point_side_cm=25 * FEET_CM - 21.65 * FEET_CM,
+    three_point_side_cm=25 * FEET_CM - (21 + 8 / 12) * FEET_CM,
+    inner_circle_radius_cm=None,
 )
 
 COURTS = {spec.name: spec for spec in (FIBA, NBA, NCAA)}
@@ -269,6 +298,14 @@ def court_markings_cm(court: CourtSpec = FIBA) -> dict[str, np.ndarray]:
         "centre_line": np.array([[L / 2, 0], [L / 2, W]], dtype=float),
         "centre_circle": _arc(L / 2, W / 2, court.centre_circle_radius_cm, 0, 2 * np.pi),
     }
+    if court.inner_circle_radius_cm:
+        lines["inner_circle"] = _arc(L / 2, W / 2, court.inner_circle_radius_cm, 0, 2 * np.pi)
+    if court.sideline_marks_from_baseline_cm and court.sideline_mark_length_cm:
+        x, reach = court.sideline_marks_from_baseline_cm, court.sideline_mark_length_cm
+        for side, y0, y1 in (("far", 0.0, reach), ("near", W, W - reach)):
+            mark = np.array([[x, y0], [x, y1]], dtype=float)
+            lines[f"sideline_mark_{side}_left"] = mark
+            lines[f"sideline_mark_{side}_right"] = _mirror_x(mark, L)
     for name, poly in _half_court_markings(court).items():
         lines[f"{name}_left"] = poly
         lines[f"{name}_right"] = _mirror_x(poly, L)

@@ -92,3 +92,14 @@ def visible_sideline_x_range(camera: Camera, court: CourtSpec = FIBA,
     if not ok.any():
         return None
     return float(xs[ok].min()), float(xs[ok].max())
+
+
+def recentred(camera: Camera, court: CourtSpec, source_court: CourtSpec = FIBA) -> Camera:
+    """A camera of a ``source_court`` arena moved by half the courts' size difference, so it
+    faces the centre of ``court`` as it faced its own (the same camera when the sizes match)."""
+    shift_cm = np.array([(court.length_cm - source_court.length_cm) / 2,
+                         (court.width_cm - source_court.width_cm) / 2, 0.0])
+    if not np.any(shift_cm):
+        return camera
+    return Camera(K=camera.K, R=camera.R, T=camera.T - camera.R @ shift_cm, kc=camera.kc,
+                  image_size=camera.image_size)

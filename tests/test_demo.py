@@ -37,9 +37,11 @@ def test_demo_with_given_weights(tmp_path, capsys):
     save_release(model, {"net": model.config.as_dict(), "grid": {}, "input_size": [128, 64]},
                  weights, fp16=False)
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--frames", "2", "--weights", str(weights)]) == 0
+    assert main(["demo", "--out", str(out), "--frames", "2", "--weights", str(weights),
+                 "--courts", "nba"]) == 0
     assert str(out) in capsys.readouterr().out
-    _check_outputs(out, 2)
+    summary = _check_outputs(out, 2)
+    assert summary["courts"] == ["nba", "nba"] and list(summary["per_court"]) == ["nba"]
 
 
 def test_bundled_model_is_shipped_and_runs_the_demo(tmp_path, monkeypatch, capsys):
@@ -54,3 +56,5 @@ def test_bundled_model_is_shipped_and_runs_the_demo(tmp_path, monkeypatch, capsy
     assert "kalicalib-demo" in capsys.readouterr().out
     summary = _check_outputs(tmp_path / "kalicalib-demo", 4)
     assert set(summary["status"]) <= {"ok", "fallback"}
+    assert summary["courts"] == ["fiba", "nba", "ncaa", "fiba"]  # one frame of each court
+    assert summary["per_court"]["fiba"]["n"] == 2

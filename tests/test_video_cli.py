@@ -92,9 +92,9 @@ def test_not_a_video_and_no_video_stream_are_one_line_errors(tmp_path, capsys):
     assert not (tmp_path / "o" / "cameras.jsonl").exists()
     good = tmp_path / "good.mp4"
     _clip(good, n=3)
-    assert main(["video", str(good), "--out", str(tmp_path / "o3"), "--court", "nba"]) == 2
+    assert main(["video", str(good), "--out", str(tmp_path / "o3"), "--court", "wnba"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "trained for the fiba court" in err
+    assert err.count("\n") == 0 and "fiba" in err and "nba" in err and "ncaa" in err
     points = tmp_path / "points.json"
     points.write_text(json.dumps([{"frame": 0, "points": [[1, 2, 3]]}]))
     assert main(["video", str(good), "--out", str(tmp_path / "o4"), "--points", str(points)]) == 2

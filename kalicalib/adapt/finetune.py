@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 
 from ..camera import Camera
+from ..court import FIBA, CourtSpec
 from ..datasets.base import Frame
 from ..datasets.training import MixedFrames
 from ..errors import InputError, check_config
@@ -46,12 +47,13 @@ class FinetuneConfig:
 
 
 class LabelledFrames:
-    """A frame source of (image file, camera) pairs: pseudo-labels and exact labels."""
+    """A frame source of (image file, camera) pairs of one ``court``: pseudo-labels and exact
+    labels."""
 
-    def __init__(self, items: list[tuple[Path, Camera]]):
+    def __init__(self, items: list[tuple[Path, Camera]], court: CourtSpec = FIBA):
         if not items:
             raise InputError("adapt: no labelled frames to train on")
-        self.items = list(items)
+        self.items, self.court = list(items), court
 
     def __len__(self) -> int:
         return len(self.items)
@@ -61,13 +63,15 @@ class LabelledFrames:
 
     def __getitem__(self, index: int) -> Frame:
         path, camera = self.items[index]
-        return Frame(read_image(path), camera, key=str(path))
+        return Frame(read_image(path), camera, key=str(path), court=self.court)
 
 
 def round_config(meta: dict, init: Path, images: int, seed: int,
-                 config: FinetuneConfig = FinetuneConfig()) -> TrainConfig:
-    """The training config of one round: the weights' own network, grid and input size."""
+                 config: FinetuneConfig = FinetuneConfig(), court: str = "fiba") -> TrainConfig:
+    """The training config of one round: the weights' own network, grid and input size; the
+    adapted weights list ``court`` among the courts they are trained on."""
     per_epoch = max(config.batch_size, images // config.epochs)
+    courts = sorted(set(meta.get("courts") or [meta["grid"].get("court", "fiba")]) | {court})
     raw = {"name": "adapt", "seed": int(seed), "init": str(init),
            "input_size": list(meta["input_size"]), "net": {**meta["net"], "pretrained": None},
            "grid": meta["grid"], "targets": {"radius_hm": config.radius_hm},
@@ -76,7 +80,8 @@ def round_config(meta: dict, init: Path, images: int, seed: int,
            "run": {"val_every": 10 ** 6, "num_workers": 1, "tensorboard": False,
                    "mean_camera_samples": 64},
            "data": {"synthetic": {"train_frames": per_epoch, "val_frames": 0,
-                                  "appearance": "train"}}}
+                                  "appearance": "train",
+                                  "courts": {name: 1.0 for name in courts}}}}
     return config_from_dict(raw, "adapt round")
 
 
@@ -101,13 +106,14 @@ def run_round(meta: dict, weights_in: Path, labelled: LabelledFrames, out_dir: P
               device: str | None = None, progress: bool = True) -> Path:
     """Fine-tune ``weights_in`` for about ``images`` training images into ``out_dir``
     (resuming a killed round there); returns ``out_dir/model.pt``."""
-    train_config = round_config(meta, weights_in, images, seed, config)
+    train_config = round_config(meta, weights_in, images, seed, config, labelled.court.name)
     per_epoch = train_config.data.synthetic.train_frames
     sources = [labelled]
     weights = [1.0 - config.replay_share]
     if config.replay_share > 0:
         sources.append(SyntheticFrames(per_epoch, seed=seed, size=train_config.input_size,
-                                       appearance=AppearanceConfig(families="train")))
+                                       appearance=AppearanceConfig(families="train"),
+                                       court=labelled.court))
         weights.append(config.replay_share)
     source = MixedFrames(sources, weights, length=per_epoch, seed=seed)
     train(train_config, out_dir, source, None, resume=True, progress=progress, device=device)

@@ -10,6 +10,10 @@ of its seed.
   ``grid.mirror_permutation`` (rows reversed, rims swapped).
 - Colour jitter: albumentations' ``ColorJitter`` (brightness 0.7, contrast 0.5, saturation
   0.5, hue 0.5 — the paper's torchvision parameters).
+- Style randomisation (``style``, off in the paper's recipe): channel shuffle, grey, gamma,
+  blur, sensor noise and JPEG (albumentations), each with a small probability — the colours
+  and textures of unseen arenas are what a synthetic-only model fails on, and the lines'
+  geometry survives all of these.
 - ImageNet normalisation of RGB in [0, 1] (:mod:`kalicalib.network.inputs`).
 """
 
@@ -37,6 +41,7 @@ class AugmentConfig:
     contrast: float = 0.5
     saturation: float = 0.5
     hue: float = 0.5
+    style: bool = False
 
     def __post_init__(self):
         check_config([
@@ -72,26 +77,48 @@ class ColorJitter:
         return self._transform(image=image_rgb)["image"]
 
 
+class StyleRandomizer:
+    """Seeded appearance randomisation of an RGB uint8 image (albumentations)."""
+
+    def __init__(self):
+        A = optional_import("albumentations", "albumentations>=2.0,<3")
+        self._transform = A.Compose([
+            A.ChannelShuffle(p=0.25),
+            A.ToGray(p=0.1),
+            A.RandomGamma(gamma_limit=(60, 160), p=0.3),
+            A.OneOf([A.GaussianBlur(blur_limit=(3, 5)), A.MotionBlur(blur_limit=(3, 7))], p=0.25),
+            A.GaussNoise(std_range=(0.02, 0.08), p=0.25),
+            A.ImageCompression(quality_range=(35, 90), p=0.25),
+        ])
+
+    def __call__(self, image_rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        self._transform.set_random_seed(int(rng.integers(0, 2 ** 31 - 1)))
+        return self._transform(image=image_rgb)["image"]
+
+
 class Augmenter:
-    """Applies an :class:`AugmentConfig` to a BGR frame: flip, then colour jitter.
+    """Applies an :class:`AugmentConfig` to a BGR frame: flip, colour jitter, then style.
 
     Returns the RGB uint8 image and the (possibly flipped) camera; normalisation is left to
     :func:`~kalicalib.network.inputs.normalize_rgb` so that figures can show the jittered image.
     """
 
-    def __init__(self, config: AugmentConfig = AugmentConfig(), court: CourtSpec = FIBA):
+    def __init__(self, config: AugmentConfig = AugmentConfig()):
         self.config = config
-        self.court = court
         self._jitter = ColorJitter(config) if config.color_jitter else None
+        self._style = StyleRandomizer() if config.style else None
 
     def __call__(self, image_bgr: np.ndarray, camera: Camera,
-                 rng: np.random.Generator) -> tuple[np.ndarray, Camera, bool]:
-        """Returns ``(image_rgb, camera, flipped)``."""
+                 rng: np.random.Generator, court: CourtSpec = FIBA
+                 ) -> tuple[np.ndarray, Camera, bool]:
+        """Returns ``(image_rgb, camera, flipped)``; a flip mirrors ``court``."""
         do_flip = bool(rng.random() < self.config.flip_probability)  # drawn always: stable rng
         flipped = self.config.flip and do_flip
         if flipped:
-            image_bgr, camera = flip_frame(image_bgr, camera, self.court)
+            image_bgr, camera = flip_frame(image_bgr, camera, court)
         image_rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
         if self._jitter is not None:
             image_rgb = self._jitter(image_rgb, rng)
+        if self._style is not None:
+            image_rgb = self._style(image_rgb, rng)
         return image_rgb, camera, flipped

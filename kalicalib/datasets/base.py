@@ -16,15 +16,18 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..camera import Camera
+from ..court import FIBA, CourtSpec
 
 
 @dataclass
 class Frame:
-    """One view: ``image`` (H, W, 3) BGR uint8 and its exact ``camera`` (image_size = (W, H))."""
+    """One view: ``image`` (H, W, 3) BGR uint8, its exact ``camera`` (image_size = (W, H))
+    and the ``court`` it shows (whose frame the camera is in)."""
 
     image: np.ndarray
     camera: Camera
     key: str
+    court: CourtSpec = FIBA
 
 
 @runtime_checkable

@@ -9,6 +9,7 @@ DataLoader workers and resumed runs are deterministic; call ``set_epoch`` before
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Sequence
 
 import numpy as np
@@ -60,7 +61,7 @@ class TrainingDataset(Dataset):
         self.targets = targets
         self.seed = int(seed)
         self.epoch = 0
-        self._augmenter = Augmenter(augment, grid.court)
+        self._augmenter = Augmenter(augment)
 
     def __len__(self) -> int:
         return len(self.source)
@@ -74,8 +75,10 @@ class TrainingDataset(Dataset):
         frame = self.source[index]
         rng = np.random.default_rng([self.seed, self.epoch, int(index)])
         image, camera = resize_frame(frame.image, frame.camera, self.input_size)
-        image_rgb, camera, flipped = self._augmenter(image, camera, rng)
-        out = frame_targets(camera, self.grid, self.input_size, self.targets)
+        image_rgb, camera, flipped = self._augmenter(image, camera, rng, frame.court)
+        # one channel layout for every court: each frame's targets come from its own court
+        grid = self.grid if frame.court == self.grid.court else replace(self.grid, court=frame.court)
+        out = frame_targets(camera, grid, self.input_size, self.targets)
         out.update(image_rgb=image_rgb, P=camera.P, key=frame.key, flipped=flipped,
                    camera=camera)
         return out

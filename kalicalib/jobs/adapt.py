@@ -27,7 +27,7 @@ from ..adapt.finetune import FinetuneConfig, LabelledFrames, images_per_second, 
 from ..adapt.inputs import Sampling, is_video, sample_frames
 from ..adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
 from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
-from ..court import COURTS
+from ..court import court_named
 from ..errors import InputError
 from ..files import (IMAGE_SUFFIXES, folder_lock, load_json, natural_key, read_image,
                      write_image, write_json)
@@ -55,10 +55,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
     path = weights_path(weights)
     if path.suffix.lower() == ".onnx":
         raise InputError(f"{path}: adapt fine-tunes a .pt checkpoint, not an ONNX export")
+    court_named(court)
     meta = read_state_dict(path, "weights")["meta"]
-    if meta["grid"].get("court", "fiba") != court:
-        raise InputError(f"--court {court}: the weights are trained for the "
-                         f"{meta['grid'].get('court')} court")
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")
@@ -108,7 +106,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             if images < finetune.min_images:
                 stopped = f"round {k + 1}: the budget left time for {images} training images"
                 break
-            current = run_round(meta, current, LabelledFrames(items),
+            current = run_round(meta, current, LabelledFrames(items, court_named(court)),
                                 out_dir / "rounds" / str(k + 1), images, seed=1000 + k,
                                 config=finetune, device=device, progress=progress)
             row["model"] = str(current.relative_to(out_dir))
@@ -129,8 +127,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                   "seconds": round(spent + time.perf_counter() - t0, 1)}
         if exact:
             report["labelled_error_cm"] = {
-                "before": _labelled_error(path, exact, device),
-                "after": _labelled_error(current, exact, device)}
+                "before": _labelled_error(path, exact, device, court),
+                "after": _labelled_error(current, exact, device, court)}
         tmp = out_dir / "model.pt.tmp"
         shutil.copyfile(current, tmp)
         tmp.replace(out_dir / "model.pt")
@@ -182,13 +180,13 @@ def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
            pseudo: PseudoLabelConfig, device: str, progress: bool, desc: str) -> list[dict]:
     """Register and judge every frame; a video sample must also agree with its kept
     neighbours (within NEIGHBOUR_FRAMES frames of the same input)."""
-    registrar = Registrar.from_checkpoint(weights, device=device,
+    registrar = Registrar.from_checkpoint(weights, device=device, court=court,
                                           backend="auto" if device == "cpu" else "torch")
     out = []
     for frame in tqdm(frames, desc=f"{desc}: labelling", unit="frame", disable=not progress):
         image = read_image(out_dir / frame["file"])
         reg = registrar.register(image)
-        verdict = judge(reg, image, pseudo, COURTS[court])
+        verdict = judge(reg, image, pseudo, court_named(court))
         out.append({**verdict.as_dict(), "camera": camera_to_entry(reg.camera),
                     "P": reg.camera.P})
     for i, (frame, v) in enumerate(zip(frames, out)):
@@ -222,8 +220,8 @@ def _exact_labels(labels) -> list[tuple[Path, object]]:
     return list(zip(images, cameras))
 
 
-def _labelled_error(weights: Path, exact: list, device: str) -> dict:
-    registrar = Registrar.from_checkpoint(weights, device=device,
+def _labelled_error(weights: Path, exact: list, device: str, court: str) -> dict:
+    registrar = Registrar.from_checkpoint(weights, device=device, court=court,
                                           backend="auto" if device == "cpu" else "torch")
     errors = []
     for image_path, camera in exact:

@@ -23,6 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
+from ..court import court_named
 from ..errors import InputError, KalicalibError
 from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, read_image,
                      remove_stale_temporaries, write_image, write_json)
@@ -155,14 +156,15 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             backend: str | None = None, device: str = "cpu", batch_size: int = 1,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
-            refine: bool = True, principal_point="auto") -> PredictSummary:
+            refine: bool = True, principal_point="auto", court: str = "fiba") -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
     ``decoder``, ``voting`` and ``refine`` (:class:`~kalicalib.registration.RegistrationConfig`'s
     ``voting`` and ``refine_lines``; ``principal_point`` is
     :class:`~kalicalib.registration.calibrate.CameraConfig`'s); it is loaded only when some
-    item still needs work. ``predictions.json`` is
+    item still needs work. ``court`` (``fiba``, ``nba``, ``ncaa``) is the court registered:
+    cameras, homographies and overlays are in its frame. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
     """
@@ -171,6 +173,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")
+    court_spec = court_named(court)
     notes: list[str] = []
     paths = collect_inputs(inputs, notes)
     with folder_lock(out_dir, "kalicalib predict"):
@@ -178,20 +181,21 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
         config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
                                     camera=CameraConfig(principal_point=principal_point))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
-                           registrar, progress, config, flush_every_s)
-    summary.notes = notes
+                           registrar, progress, config, flush_every_s, court_spec)
+    summary.notes = notes + summary.notes
     return summary
 
 
 def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
-             progress, config, flush_every_s) -> PredictSummary:
+             progress, config, flush_every_s, court) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
     pp = config.camera.principal_point
     post = ", ".join([config.decoder] + [name for name, on in (
         ("voting", config.voting), ("refine", config.refine_lines)) if on]
-        + [f"principal point {pp if isinstance(pp, str) else ','.join(map(str, pp))}"])
+        + [f"principal point {pp if isinstance(pp, str) else ','.join(map(str, pp))}"]
+        + ([f"court {court.name}"] if court.name != "fiba" else []))
     weights_id = None if registrar is not None else weights_identity(weights, post)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
@@ -202,7 +206,11 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
-                                              config=config)
+                                              config=config, court=court)
+        if not registrar.court_trained:
+            summary.notes.append(f"the weights are trained on {', '.join(registrar.trained_courts)}"
+                                 f" only: the {court.name} court is read through the shared grid "
+                                 "layout, less accurately")
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
     flushed = time.monotonic()
     try:
@@ -291,7 +299,8 @@ def run(args) -> int:
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
                           progress=not args.quiet, decoder=args.decoder,
                           voting=not args.no_voting, refine=not args.no_refine,
-                          principal_point=parse_principal_point(args.principal_point))
+                          principal_point=parse_principal_point(args.principal_point),
+                          court=args.court)
     finally:
         signal.signal(signal.SIGTERM, previous)
     for line in summary.notes:

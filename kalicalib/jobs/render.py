@@ -20,6 +20,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..challenge import CHALLENGE_SIZE, write_ground_truth
+from ..court import court_named
 from ..errors import InputError, KalicalibError
 from ..files import write_image, write_json
 from ..synthetic import AppearanceConfig, PoseConfig, PosePool, SyntheticRenderer
@@ -41,27 +42,32 @@ def _zoom_range(text: str | None) -> tuple[float, float] | None:
 
 def renderer_for(poses_path=None, random_frames: int | None = None, seed: int = 0,
                  size: tuple[int, int] = CHALLENGE_SIZE, distortion: bool = True, repeat: int = 1,
-                 flip: bool = False, rezoom: str | None = None, families: str = "train"
-                 ) -> tuple[SyntheticRenderer, int]:
+                 flip: bool = False, rezoom: str | None = None, families: str = "train",
+                 court: str = "fiba") -> tuple[SyntheticRenderer, int]:
     """The renderer and frame count of ``kalicalib render``'s options.
 
     ``poses_path``: a challenge ground-truth JSON, rendered ``repeat`` times over (with
     ``flip`` / ``rezoom`` each copy differs); otherwise ``random_frames`` sampled poses.
-    ``families``: the appearance families (``train``, ``holdout``, ``harsh``).
+    ``families``: the appearance families (``train``, ``holdout``, ``harsh``); ``court``: the
+    court drawn (``fiba``, ``nba``, ``ncaa``), the poses' cameras moved to face its centre.
     """
+    spec = court_named(court)
     appearance = AppearanceConfig(lens_distortion=distortion, families=families)
     if poses_path is None:
         if random_frames is None or random_frames < 1:
             raise InputError(f"--random: need at least 1 frame, got {random_frames}")
         if flip or rezoom or repeat != 1:
             raise InputError("--flip, --rezoom and --repeat apply to --poses only")
-        return SyntheticRenderer(seed=seed, size=size, appearance=appearance), random_frames
+        return SyntheticRenderer(seed=seed, size=size, appearance=appearance,
+                                 court=spec), random_frames
     if repeat < 1:
         raise InputError(f"--repeat: need at least 1, got {repeat}")
     lens = appearance.lens_distortion_probability if distortion else 0.0
     pool = PosePool.from_file(poses_path, size=size, seed=seed, flip=flip,
-                              rezoom=_zoom_range(rezoom), config=PoseConfig(lens_probability=lens))
-    renderer = SyntheticRenderer(seed=seed, size=size, poses=pool, appearance=appearance)
+                              rezoom=_zoom_range(rezoom), config=PoseConfig(lens_probability=lens),
+                              court=spec)
+    renderer = SyntheticRenderer(seed=seed, size=size, poses=pool, appearance=appearance,
+                                 court=spec)
     return renderer, repeat * len(pool)
 
 
@@ -86,7 +92,8 @@ def render_dataset(out_dir: str | Path, renderer: SyntheticRenderer, n_frames: i
         name = f"images/{len(cameras)}.png"
         write_image(out_dir / name, result.image)
         cameras.append(result.camera)
-        records.append({"image": name, "index": i, "instant": view.instant,
+        records.append({"image": name, "index": i, "court": renderer.court.name,
+                        "instant": view.instant,
                         "camera": view.camera_index, "raw_to_view": crop_entry(view)})
     if not cameras:
         raise KalicalibError(f"{out_dir}: no frame could be rendered ({failures[0]['error']})")
@@ -131,6 +138,8 @@ def run_sequences(args) -> int:
     if args.write_instants or args.flip or args.rezoom or args.repeat != 1:
         raise InputError("--write-instants, --flip, --rezoom and --repeat do not apply to "
                          "--sequence")
+    if args.court != "fiba":
+        raise InputError(f"--court {args.court}: sequences draw a FIBA court only")
     config = sequence_config(args.frames, args.shots, args.fps, parse_size(args.size),
                              args.appearance)
     out = Path(args.out)
@@ -154,7 +163,7 @@ def run(args) -> int:
                                seed=args.seed, size=parse_size(args.size),
                                distortion=not args.no_distortion, repeat=args.repeat,
                                flip=args.flip, rezoom=args.rezoom,
-                               families=args.appearance or "train")
+                               families=args.appearance or "train", court=args.court)
     summary = render_dataset(args.out, renderer, n, instants=args.write_instants,
                              progress=not args.quiet)
     print(f"{summary['frames']} frames written to {args.out}/ "

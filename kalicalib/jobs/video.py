@@ -88,11 +88,11 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
     points = read_points(points_path) if points_path else None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=COURTS[court],
                          keyframe_voting=keyframe_voting)
-    try:
-        registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
-    except InputError as exc:
-        raise InputError(f"--court {court}: {exc}; pass --weights trained for {court}"
-                         if "trained for" in str(exc) else str(exc)) from None
+    registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
+    if not registrations.registrar.court_trained:
+        print(f"note: the weights are trained on {', '.join(registrations.registrar.trained_courts)}"
+              f" only: the {court} court is read through the shared grid layout, less accurately",
+              file=sys.stderr)
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")

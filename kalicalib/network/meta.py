@@ -3,7 +3,8 @@
 A checkpoint, a release file and an exported ONNX model all carry the same meta mapping:
 ``net`` (:class:`NetConfig` fields), ``grid`` (:meth:`KeypointGrid.as_dict`), ``input_size``
 [W, H], ``normalize`` (``"imagenet"`` or ``"none"``) and optionally ``mean_camera`` (a
-challenge-format camera: the fallback). :class:`ModelMeta` is its one parser.
+challenge-format camera: the fallback) and ``courts`` (the courts it was trained on; the
+grid's court when absent). :class:`ModelMeta` is its one parser.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class ModelMeta:
     normalize: str = "imagenet"
     mean_camera: Camera | None = None
     raw: dict | None = None
+    courts: tuple[str, ...] = ("fiba",)
 
     @classmethod
     def from_dict(cls, meta: dict, where: str = "checkpoint") -> "ModelMeta":
@@ -68,7 +70,10 @@ class ModelMeta:
         mean_camera = None
         if meta.get("mean_camera"):
             mean_camera = camera_from_entry(meta["mean_camera"], f"{where}: mean_camera")
-        return cls(net, grid, (w, h), normalize, mean_camera, dict(meta))
+        courts = meta.get("courts") or [grid.court.name]
+        if not isinstance(courts, (list, tuple)) or not all(isinstance(c, str) for c in courts):
+            raise InputError(f"{where}: courts must be a list of court names, got {courts!r}")
+        return cls(net, grid, (w, h), normalize, mean_camera, dict(meta), tuple(courts))
 
     def check_compatible(self, net: NetConfig, grid: KeypointGrid, where: str) -> None:
         """Raise unless these weights are of ``net`` and ``grid`` (fine-tuning needs both)."""

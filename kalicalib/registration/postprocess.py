@@ -77,7 +77,8 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     timings = {"keypoints": 1e3 * (t1 - t0), "homography": 1e3 * (t2 - t1) - fit.camera_ms,
                "camera": fit.camera_ms}
     common = dict(image_size=(w, h), keypoints_px=points_px, scores=kp.scores, used=used,
-                  reprojection_error_px=fit.rmse, distance_cm=fit.distance, timings_ms=timings)
+                  reprojection_error_px=fit.rmse, distance_cm=fit.distance, timings_ms=timings,
+                  court=grid.court)
     if fit.reason:
         return _fallback(fit, common, fallback_camera)
     threshold = config.ransac_threshold_px * w / CHALLENGE_SIZE[0]

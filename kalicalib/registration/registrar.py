@@ -13,12 +13,14 @@ import cv2
 import numpy as np
 
 from ..camera import Camera
-from ..court import KeypointGrid
+from dataclasses import replace
+
+from ..court import CourtSpec, KeypointGrid, court_named
 from ..errors import InputError
 from ..heatmaps import HEATMAP_STRIDE
 from ..network.inputs import normalize_rgb
 from ..network.meta import ModelMeta, weights_path
-from ..views import resize_image
+from ..views import recentred, resize_image
 from .backends import load_backend
 from .fit import RegistrationConfig
 from .keypoints import softmax
@@ -32,11 +34,16 @@ class Registrar:
     Preprocessing: resize to the network's ``input_size`` (as in training,
     :func:`kalicalib.views.resize_image`), BGR → RGB, ImageNet normalisation; keypoints are
     mapped back to the original image size.
+
+    The court (``grid.court``) sets the frame and units of every output; one network serves
+    every court of the same grid layout (:meth:`for_court`), ``trained_courts`` says which
+    ones its weights were trained on.
     """
 
     def __init__(self, network, grid: KeypointGrid, input_size,
                  config: RegistrationConfig = RegistrationConfig(),
-                 fallback_camera: Camera | None = None, imagenet_normalize: bool = True):
+                 fallback_camera: Camera | None = None, imagenet_normalize: bool = True,
+                 trained_courts: tuple[str, ...] | None = None):
         """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits."""
         self.network = network
         self.imagenet_normalize = imagenet_normalize
@@ -44,6 +51,7 @@ class Registrar:
         self.input_size = (int(input_size[0]), int(input_size[1]))
         self.config = config
         self.fallback_camera = fallback_camera
+        self.trained_courts = tuple(trained_courts or (grid.court.name,))
 
     @classmethod
     def from_meta(cls, network, meta: dict, config: RegistrationConfig = RegistrationConfig(),
@@ -52,25 +60,46 @@ class Registrar:
         optional mean_camera and normalize: ``"imagenet"`` (default) or ``"none"``)."""
         parsed = ModelMeta.from_dict({"net": {}, **meta}, where)
         return cls(network, parsed.grid, parsed.input_size, config, parsed.mean_camera,
-                   parsed.normalize == "imagenet")
+                   parsed.normalize == "imagenet", parsed.courts)
 
     @classmethod
     def from_checkpoint(cls, path=None, device: str = "cpu", backend: str | None = None,
-                        config: RegistrationConfig = RegistrationConfig()) -> "Registrar":
+                        config: RegistrationConfig = RegistrationConfig(),
+                        court: CourtSpec | str | None = None) -> "Registrar":
         """Load a checkpoint (``.pt``) or an exported ``.onnx`` file (default: bundled model).
 
         ``backend`` is ``"torch"`` or ``"onnx"``; by default it follows the file suffix.
+        ``court`` (a :class:`CourtSpec` or ``"fiba"``, ``"nba"``, ``"ncaa"``; default the
+        weights' grid court) is the court registered.
         """
         path = weights_path(path)
         if not path.is_file():
             raise InputError(f"{path}: weights not found")
         network = load_backend(path, backend, device)
-        return cls.from_meta(network, network.meta, config, str(path))
+        registrar = cls.from_meta(network, network.meta, config, str(path))
+        return registrar if court is None else registrar.for_court(court)
 
     def with_config(self, config: RegistrationConfig) -> "Registrar":
         """The same network and model with other post-processing settings."""
         return Registrar(self.network, self.grid, self.input_size, config, self.fallback_camera,
-                         self.imagenet_normalize)
+                         self.imagenet_normalize, self.trained_courts)
+
+    def for_court(self, court: CourtSpec | str) -> "Registrar":
+        """The same network registering ``court``: its grid (same channel layout) from that
+        court's own dimensions, every output in its frame. The fallback camera is the
+        weights' mean camera moved to face that court's centre."""
+        court = court_named(court) if isinstance(court, str) else court
+        fallback = self.fallback_camera
+        if fallback is not None and court != self.grid.court:
+            fallback = recentred(fallback, court, self.grid.court)
+        return Registrar(self.network, replace(self.grid, court=court), self.input_size,
+                         self.config, fallback, self.imagenet_normalize, self.trained_courts)
+
+    @property
+    def court_trained(self) -> bool:
+        """Whether the weights were trained on the registered court (else a FIBA-trained
+        network reads another court through the shared grid layout, less accurately)."""
+        return self.grid.court.name in self.trained_courts
 
     def preprocess(self, images) -> np.ndarray:
         """List of (H, W, 3) BGR uint8 images → (B, 3, h, w) float32 network input."""

@@ -9,7 +9,7 @@ import numpy as np
 from ..ball import BALL_DIAMETER_CM, ball_position, rays
 from ..camera import Camera
 from ..challenge import camera_to_entry
-from ..court import FEET_CM
+from ..court import FEET_CM, FIBA, CourtSpec
 from ..errors import InputError, as_array
 
 UNITS_CM = {"cm": 1.0, "m": 100.0, "ft": FEET_CM}
@@ -38,6 +38,7 @@ class Registration:
         camera_provenance: where each camera parameter comes from —
             ``{"focal_px", "principal_point_px", "camera_centre_cm"}``, each ``{"value",
             "source", "std"}`` (:mod:`.calibrate`) — or None for a fallback.
+        court: the court registered; every court coordinate is in its frame (cm).
     """
 
     status: str
@@ -56,6 +57,7 @@ class Registration:
     timings_ms: dict = field(default_factory=dict)
     refinement: dict | None = None
     camera_provenance: dict | None = None
+    court: CourtSpec = FIBA
 
     @property
     def ok(self) -> bool:
@@ -120,6 +122,7 @@ class Registration:
         ]
         return {
             "status": self.status, "reason": self.reason, "confidence": float(self.confidence),
+            "court": self.court.name,
             "image_size": list(self.image_size),
             "camera": camera_to_entry(self.camera),
             "homography_court_to_image": self.homography_court_to_image.tolist(),

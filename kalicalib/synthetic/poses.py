@@ -21,7 +21,7 @@ from ..camera import Camera, crop_scale_matrix
 from ..challenge import CHALLENGE_SIZE, read_ground_truth
 from ..court import FIBA, CourtSpec
 from ..errors import DegenerateGeometryError, InputError
-from ..views import crop_matrix, px_per_m_at, visible_sideline_x_range
+from ..views import crop_matrix, px_per_m_at, recentred, visible_sideline_x_range
 from .seeding import stream_rng
 
 
@@ -162,12 +162,14 @@ class PoseSampler:
     """Random views as a pure function of (seed, epoch, index).
 
     Frame ``index`` is camera ``index % 2`` of instant ``index // 2``: both cameras of an
-    instant share one rig (and, in the renderer, one scene).
+    instant share one rig (and, in the renderer, one scene). The ranges of
+    :class:`PoseConfig` are a FIBA arena's; for another ``court`` the rigs are
+    :func:`recentred`.
     """
 
     def __init__(self, seed: int = 0, size: tuple[int, int] = CHALLENGE_SIZE,
-                 config: PoseConfig = PoseConfig()):
-        self.seed, self.size, self.config = int(seed), tuple(size), config
+                 config: PoseConfig = PoseConfig(), court: CourtSpec = FIBA):
+        self.seed, self.size, self.config, self.court = int(seed), tuple(size), config, court
         self._last_rig: tuple | None = None
 
     def rig(self, instant: int, epoch: int = 0) -> tuple[Camera, Camera]:
@@ -175,6 +177,7 @@ class PoseSampler:
         key = (int(instant), int(epoch))
         if self._last_rig is None or self._last_rig[0] != key:
             rig = sample_rig(stream_rng(self.seed, "rig", epoch, instant), self.config)
+            rig = tuple(recentred(camera, self.court) for camera in rig)
             self._last_rig = (key, rig)
         return self._last_rig[1]
 
@@ -182,7 +185,8 @@ class PoseSampler:
         instant, cam = divmod(int(index), 2)
         raw = self.rig(instant, epoch)[cam]
         rng = stream_rng(self.seed, "crop", epoch, index)
-        A = fit_width_matrix(CHALLENGE_SIZE, self.size) @ sample_crop(rng, raw, self.config)
+        A = fit_width_matrix(CHALLENGE_SIZE, self.size) @ sample_crop(rng, raw, self.config,
+                                                                      self.court)
         return View(raw.transformed(A, self.size), raw, A, instant, cam)
 
 
@@ -197,9 +201,11 @@ class PosePool:
 
     def __init__(self, cameras: list[Camera], size: tuple[int, int] = CHALLENGE_SIZE,
                  seed: int = 0, flip: bool = False, rezoom: tuple[float, float] | None = None,
-                 config: PoseConfig = PoseConfig(), court: CourtSpec = FIBA):
+                 config: PoseConfig = PoseConfig(), court: CourtSpec = FIBA,
+                 source_court: CourtSpec = FIBA):
         if not cameras:
             raise InputError("pose pool: no cameras")
+        cameras = [recentred(c, court, source_court) for c in cameras]
         self.cameras, self.size, self.seed = list(cameras), tuple(size), int(seed)
         self.flip, self.rezoom, self.config, self.court = flip, rezoom, config, court
 

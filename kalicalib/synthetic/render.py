@@ -189,7 +189,7 @@ class SyntheticRenderer:
         self.seed, self.size, self.appearance, self.court = int(seed), tuple(size), appearance, court
         lens = appearance.lens_distortion_probability if appearance.lens_distortion else 0.0
         config = PoseConfig(lens_probability=lens, k1_range=appearance.k1_range)
-        self.poses = poses if poses is not None else PoseSampler(seed, size, config)
+        self.poses = poses if poses is not None else PoseSampler(seed, size, config, court=court)
         self.frames_per_arena = max(2, int(frames_per_arena) // 2 * 2)
         self.arena_pool = arena_pool
         self._cache: OrderedDict = OrderedDict()

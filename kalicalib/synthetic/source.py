@@ -56,4 +56,5 @@ class SyntheticFrames(_Base):
         index = int(index) % self.n
         result = self.renderer.frame(index, self.epoch)
         return Frame(result.image, result.camera,
-                     key=f"synthetic/{self.renderer.seed}/{self.epoch}/{index}")
+                     key=f"synthetic/{self.renderer.seed}/{self.epoch}/{index}",
+                     court=self.renderer.court)

@@ -39,7 +39,7 @@ from pathlib import Path
 import yaml
 
 from ..challenge import CHALLENGE_SIZE
-from ..court import KeypointGrid
+from ..court import KeypointGrid, court_named
 from ..datasets.augment import AugmentConfig
 from ..datasets.targets import TargetConfig
 from ..errors import InputError, check_config, from_mapping, one_line
@@ -142,7 +142,13 @@ class SyntheticData:
       rest from the sampler (1.0 = pool only); ``pool_flip`` / ``pool_rezoom`` multiply the
       pool (:class:`~kalicalib.synthetic.PosePool`);
     * ``appearance``: the appearance families drawn (``train``; ``holdout`` and ``harsh`` are
-      for evaluation: a model trained on them has no unseen families left to be judged on).
+      for evaluation: a model trained on them has no unseen families left to be judged on);
+    * ``courts``: court name → share of the frames (``{fiba: 1}``; e.g. ``{fiba: 0.5, nba:
+      0.25, ncaa: 0.25}``). One network serves them all: the grid's channel layout is the same,
+      each frame's targets come from its own court; pose-pool cameras are moved to face the
+      centre of the larger court;
+    * ``pool_lens``: pose-pool views get lens distortion as the sampler's (``appearance``'s
+      probability and k1 range); off: the pool's own lenses only.
     """
 
     train_frames: int = 480
@@ -155,9 +161,16 @@ class SyntheticData:
     pool_flip: bool = False
     pool_rezoom: tuple[float, float] | None = None
     appearance: str = "train"
+    courts: dict[str, float] = field(default_factory=lambda: {"fiba": 1.0})
+    pool_lens: bool = False
 
     def __post_init__(self):
+        self.courts = {str(k): float(v) for k, v in dict(self.courts).items()}
+        for name in self.courts:
+            court_named(name)
         check_config([
+            (all(v >= 0 for v in self.courts.values()) and sum(self.courts.values()) > 0,
+             f"courts: shares must be ≥ 0 with a positive sum, got {self.courts}"),
             (0.0 <= self.pool_share <= 1.0, f"pool_share: must lie in [0, 1], got {self.pool_share}"),
             (self.train_frames >= 1 and self.val_frames >= 0 and self.arena_pool >= 1,
              f"need train_frames ≥ 1, val_frames ≥ 0, arena_pool ≥ 1, got {self.train_frames}, "
@@ -206,9 +219,12 @@ class TrainConfig:
     raw: dict = field(default_factory=dict)
 
     def meta(self) -> dict:
-        """The weights-file meta of this config's network (:mod:`kalicalib.network.meta`)."""
+        """The weights-file meta of this config's network (:mod:`kalicalib.network.meta`);
+        ``courts`` lists the courts it is trained on (synthetic frames; the real data is FIBA)."""
+        courts = [name for name, share in self.data.synthetic.courts.items() if share > 0]
         return {"net": {**self.net.as_dict(), "pretrained": None}, "grid": self.grid.as_dict(),
-                "input_size": list(self.input_size), "normalize": "imagenet"}
+                "input_size": list(self.input_size), "normalize": "imagenet",
+                "courts": sorted(courts)}
 
 
 def _build(cls, values, where: str):

@@ -15,13 +15,14 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from ..camera import Camera
+from ..court import court_named
 from ..datasets.augment import AugmentConfig
 from ..datasets.challenge_views import ChallengeViews
 from ..datasets.dsr import DeepSportDataset
 from ..datasets.training import MixedFrames, TrainingDataset
 from ..errors import InputError, KalicalibError
 from ..metric import per_image_errors_cm
-from ..synthetic import AppearanceConfig, PosePool
+from ..synthetic import AppearanceConfig, PoseConfig, PosePool
 from ..synthetic.source import SyntheticFrames
 from ..views import resize_frame
 from .config import TrainConfig
@@ -126,8 +127,29 @@ def make_sources(config: TrainConfig, data_root=None, synthetic: bool = False):
 def _synthetic_sources(config: TrainConfig):
     """Synthetic train/val frames from ``data.synthetic`` (:class:`~.config.SyntheticData`)."""
     opts = config.data.synthetic
-    size = opts.size or config.input_size
+    courts = [(court_named(name), share) for name, share in opts.courts.items() if share > 0]
     val_seed = config.seed + 1_000_003
+    trains, vals = [], []
+    for k, (court, _) in enumerate(courts):
+        seed_shift = 0 if court.name == "fiba" else 10_007 * (k + 1)  # FIBA keeps its frames
+        train, val = _court_sources(config, court, config.seed + seed_shift,
+                                    val_seed + seed_shift)
+        trains.append(train)
+        vals.append(val)
+    if len(courts) == 1:
+        return trains[0], vals[0]
+    shares = [share for _, share in courts]
+    train = MixedFrames(trains, shares, length=int(opts.train_frames), seed=config.seed)
+    val = None
+    if vals[0] is not None:
+        val = MixedFrames(vals, shares, length=int(opts.val_frames), seed=val_seed)
+    return train, val
+
+
+def _court_sources(config: TrainConfig, court, seed: int, val_seed: int):
+    """One court's (train, val) synthetic frames: sampler and pose-pool views mixed."""
+    opts = config.data.synthetic
+    size = opts.size or config.input_size
 
     def pool(paths, seed, multiply):
         if not paths:
@@ -136,17 +158,20 @@ def _synthetic_sources(config: TrainConfig):
         for path in [paths] if isinstance(paths, (str, Path)) else paths:
             cameras += PosePool.from_file(path).cameras
         extra = dict(flip=opts.pool_flip, rezoom=opts.pool_rezoom) if multiply else {}
-        return PosePool(cameras, size=size, seed=seed, **extra)
+        return PosePool(cameras, size=size, seed=seed, court=court, config=lens, **extra)
 
-    common = dict(size=size, arena_pool=int(opts.arena_pool),
-                  appearance=AppearanceConfig(families=opts.appearance))
+    appearance = AppearanceConfig(families=opts.appearance)
+    # the pool's real cameras get the sampler's lens distortion too (real broadcast lenses)
+    lens = PoseConfig(lens_probability=appearance.lens_distortion_probability * opts.pool_lens,
+                      k1_range=appearance.k1_range)
+    common = dict(size=size, arena_pool=int(opts.arena_pool), court=court, appearance=appearance)
     n_train = int(opts.train_frames)
-    train_pool = pool(opts.poses, config.seed, multiply=True)
-    train = SyntheticFrames(n_train, seed=config.seed, poses=train_pool, **common)
+    train_pool = pool(opts.poses, seed, multiply=True)
+    train = SyntheticFrames(n_train, seed=seed, poses=train_pool, **common)
     if train_pool is not None and opts.pool_share < 1.0:
-        sampled = SyntheticFrames(n_train, seed=config.seed + 7, poses=None, **common)
+        sampled = SyntheticFrames(n_train, seed=seed + 7, poses=None, **common)
         train = MixedFrames([train, sampled], [opts.pool_share, 1.0 - opts.pool_share],
-                            length=n_train, seed=config.seed)
+                            length=n_train, seed=seed)
     val = None
     if int(opts.val_frames) > 0:
         val = SyntheticFrames(int(opts.val_frames), seed=val_seed,

@@ -142,12 +142,14 @@ class VideoRegistrar:
     """
 
     def __init__(self, registrar, config: VideoConfig = VideoConfig()):
+        if isinstance(registrar, Registrar) and registrar.grid.court != config.court:
+            registrar = registrar.for_court(config.court)  # one network serves every court
         self.registrar = registrar
         self.config = config
         self._one_pass = (registrar.with_config(replace(registrar.config, voting=False))
                           if isinstance(registrar, Registrar) else registrar)
         if registrar.grid.court != config.court:
-            raise InputError(f"video: the weights are trained for the {registrar.grid.court.name}"
+            raise InputError(f"video: the registrar registers the {registrar.grid.court.name}"
                              f" court, the video is set to {config.court.name}")
         self.stats = {"keyframes": 0, "tracking_lost": 0, "alignment_drops": 0, "cuts": 0}
 
