@@ -30,6 +30,9 @@ def main() -> dict:
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     path = weights_path(args.weights)
+    start = time.perf_counter()
+    import torch  # noqa: F401  (timed apart: every torch program pays it once)
+    torch_import_s = time.perf_counter() - start
     loads = []
     for _ in range(3):
         start = time.perf_counter()
@@ -47,6 +50,7 @@ def main() -> dict:
         summary = json.loads((Path(tmp) / "demo" / "summary.json").read_text())
     result = {
         "weights": str(path), "size_mb": round(path.stat().st_size / 2 ** 20, 2),
+        "torch_import_s": round(torch_import_s, 2),
         "load_s": [round(t, 3) for t in loads], "load_s_best": round(min(loads), 3),
         "trained_courts": list(registrar.trained_courts),
         "demo_s": round(demo_s, 1), "demo_frames": summary["n"],
