@@ -19,6 +19,8 @@ from kalicalib.datasets.training import TrainingDataset
 from kalicalib.errors import InputError
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import Registrar, register_heatmaps
+from kalicalib.synthetic import SyntheticRenderer
+from kalicalib.synthetic.instants import write_instants
 from kalicalib.synthetic.source import SyntheticFrames
 from kalicalib.training.config import config_from_dict
 from kalicalib.training.data import make_sources
@@ -215,3 +217,9 @@ def test_style_randomisation_is_seeded_and_changes_the_look():
     assert np.array_equal(outputs[0], outputs[1])
     assert any(not np.array_equal(o, image) for o in outputs)
     assert all(o.shape == image.shape and o.dtype == np.uint8 for o in outputs)
+
+
+def test_instants_of_an_nba_render_name_their_rules(tmp_path):
+    renderer = SyntheticRenderer(seed=1, size=(320, 180), court=NBA)
+    instants = write_instants(tmp_path, renderer, 2, progress=False)
+    assert [i["rule_type"] for i in instants] == ["NBA"]

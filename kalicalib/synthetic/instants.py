@@ -91,7 +91,8 @@ def write_instants(root: str | Path, renderer: SyntheticRenderer, n_frames: int,
             write_json(folder / f"camcourt{c + 1}_{timestamp}.json",
                        {"calibration": calibration_entry(raw)})
         instants.append({"arena_label": arena_label, "num_cameras": 2, "game_id": game_id,
-                         "league_id": "SYNTHETIC", "rule_type": "FIBA", "sport": "basketball",
+                         "league_id": "SYNTHETIC", "rule_type": renderer.court.name.upper(),
+                         "sport": "basketball",
                          "timestamp": timestamp, "offsets": [0], "format": "png",
                          "annotations": _player_annotations(renderer, j, epoch)})
     write_json(root / INSTANTS_FILE, instants)
