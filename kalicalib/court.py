@@ -170,9 +170,10 @@ class KeypointGrid:
         values = dict(values or {})
         court = values.get("court", "fiba")
         if isinstance(court, str):
-            if court not in COURTS:
-                raise InputError(f"{where}.court: unknown court {court!r} (known: {sorted(COURTS)})")
-            values["court"] = COURTS[court]
+            try:
+                values["court"] = court_named(court)
+            except InputError as exc:
+                raise InputError(f"{where}.{exc}") from None
         elif isinstance(court, dict):
             try:
                 values["court"] = CourtSpec(**court)

@@ -186,7 +186,7 @@ def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
     for frame in tqdm(frames, desc=f"{desc}: labelling", unit="frame", disable=not progress):
         image = read_image(out_dir / frame["file"])
         reg = registrar.register(image)
-        verdict = judge(reg, image, pseudo, court_named(court))
+        verdict = judge(reg, image, pseudo, registrar.grid.court)
         out.append({**verdict.as_dict(), "camera": camera_to_entry(reg.camera),
                     "P": reg.camera.P})
     for i, (frame, v) in enumerate(zip(frames, out)):

@@ -207,10 +207,8 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     if todo and registrar is None:
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
                                               config=config, court=court)
-        if not registrar.court_trained:
-            summary.notes.append(f"the weights are trained on {', '.join(registrar.trained_courts)}"
-                                 f" only: the {court.name} court is read through the shared grid "
-                                 "layout, less accurately")
+        if registrar.court_note:
+            summary.notes.append(registrar.court_note)
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
     flushed = time.monotonic()
     try:

@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..challenge import camera_from_entry, write_predictions
-from ..court import COURTS
+from ..court import court_named
 from ..errors import InputError, as_array
 from ..files import folder_lock, load_json, remove_stale_temporaries, write_json
 from ..video.io import FrameSource, VideoWriter
@@ -82,17 +82,14 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
           keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
           backend: str = "auto", keyframe_voting: str = "unfollowed") -> dict:
     """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary."""
-    if court not in COURTS:
-        raise InputError(f"--court: one of {sorted(COURTS)}, got {court!r}")
+    court_spec = court_named(court)
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
-    config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=COURTS[court],
+    config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=court_spec,
                          keyframe_voting=keyframe_voting)
     registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
-    if not registrations.registrar.court_trained:
-        print(f"note: the weights are trained on {', '.join(registrations.registrar.trained_courts)}"
-              f" only: the {court} court is read through the shared grid layout, less accurately",
-              file=sys.stderr)
+    if registrations.registrar.court_note:
+        print(f"note: {registrations.registrar.court_note}", file=sys.stderr)
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")
@@ -139,7 +136,7 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         write_predictions(out_dir / "predictions.json",  # {} for a frame that was not read
                           [by_frame.get(i) for i in range(first, max(by_frame) + 1)])
         if overlay or minimap:
-            _write_videos(source, records, out_dir, overlay, minimap, points, COURTS[court],
+            _write_videos(source, records, out_dir, overlay, minimap, points, court_spec,
                           progress)
         summary = {
             "input": str(input_path), "frames": len(records),

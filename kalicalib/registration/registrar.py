@@ -8,13 +8,12 @@ stage in ``Registration.timings_ms``.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
 
 from ..camera import Camera
-from dataclasses import replace
-
 from ..court import CourtSpec, KeypointGrid, court_named
 from ..errors import InputError
 from ..heatmaps import HEATMAP_STRIDE
@@ -100,6 +99,15 @@ class Registrar:
         """Whether the weights were trained on the registered court (else a FIBA-trained
         network reads another court through the shared grid layout, less accurately)."""
         return self.grid.court.name in self.trained_courts
+
+    @property
+    def court_note(self) -> str | None:
+        """What a command tells its user when the weights were not trained on this court."""
+        if self.court_trained:
+            return None
+        return (f"the weights are trained on {', '.join(self.trained_courts)} only: the "
+                f"{self.grid.court.name} court is read through the shared grid layout, less "
+                "accurately")
 
     def preprocess(self, images) -> np.ndarray:
         """List of (H, W, 3) BGR uint8 images → (B, 3, h, w) float32 network input."""

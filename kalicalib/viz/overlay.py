@@ -108,7 +108,7 @@ def overlay_image(image_bgr: np.ndarray, registration) -> np.ndarray:
     A fallback says so in a caption with its reason, and the inliers of its rejected fit
     are orange: the lines are then the fallback camera's, not a fit to these points.
     """
-    out = draw_court(image_bgr, registration.camera, getattr(registration, "court", FIBA))
+    out = draw_court(image_bgr, registration.camera, registration.court)
     inlier = INLIER_BGR if registration.ok else REJECTED_BGR
     colors = np.where(registration.inliers[:, None], inlier,
                       np.where(registration.used[:, None], OUTLIER_BGR, UNUSED_BGR))
