@@ -156,6 +156,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --sequence: camera shots per sequence, S-1 cuts (default 3)")
     p.add_argument("--fps", type=_count, metavar="R",
                    help="with --sequence: frames per second of the video (default 25)")
+    p.add_argument("--arena-seed", type=int, metavar="A",
+                   help="with --sequence: draw the arena (floor, stands, boards, kits) from "
+                        "seed A, so that sequences of other seeds are games in one venue "
+                        "(default: each sequence its own arena)")
     p.add_argument("--repeat", type=_count, default=1, metavar="K",
                    help="with --poses: render each pose K times (default 1)")
     p.add_argument("--flip", action="store_true", help="with --poses: mirror half the views")

@@ -98,6 +98,25 @@ def test_refinement_abstains_without_visible_markings(frame):
     assert not result.accepted and "found a painted line" in result.reason
 
 
+def test_a_round_that_loses_every_line_sample_abstains(frame, monkeypatch):
+    """A first round can move the fit until no sample is in view: the next round says so
+    instead of failing inside OpenCV (an empty remap)."""
+    image, truth = frame
+    search = LineSearch(image)
+    assert [len(a) for a in search.ridges(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                                          4.0)] == [0, 0]
+    visible, calls = LineSearch.visible, []
+
+    def none_after_the_first_round(self, H, margin_px):
+        calls.append(margin_px)
+        out = visible(self, H, margin_px)
+        return out if len(calls) <= 2 else tuple(a[:0] for a in out)
+
+    monkeypatch.setattr(LineSearch, "visible", none_after_the_first_round)
+    result = refine_homography(image, _perturbed(truth, 8.0), search=search)
+    assert not result.accepted and "only 0 of 0 line samples" in result.reason
+
+
 def _horizon_view() -> Camera:
     """A real-looking main camera tilted up to the far stands: the floor distance of
     (W/4, H/2)–(3W/4, H/2) is far above the 1800 cm the plain check allows."""

@@ -3,6 +3,7 @@ in view, no flicker, and ``kalicalib render --sequence`` on disk."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 
@@ -17,7 +18,8 @@ from kalicalib.synthetic.appearance import AppearanceConfig
 from kalicalib.synthetic.photometry import (apply_held_photometry, apply_photometry,
                                             sample_held_photometry)
 from kalicalib.synthetic.sequence import (SequenceConfig, cuts_of, follow, plan_sequence,
-                                          render_sequence, sequence_cameras, view_problem)
+                                          render_sequence, sequence_arena, sequence_cameras,
+                                          view_problem)
 from kalicalib.video.io import FrameSource
 from kalicalib.views import px_per_m_at, visible_sideline_x_range
 
@@ -52,6 +54,17 @@ def test_a_sequence_is_a_pure_function_of_its_seed(frames):
     assert not np.allclose(a[0].P, c[0].P)
     again = itertools.islice(render_sequence(7, CLIP), 3)
     assert all(np.array_equal(x[1], f[1]) for x, f in zip(again, frames))
+
+
+def test_sequences_sharing_an_arena_seed_are_games_in_one_venue():
+    venue = dataclasses.replace(CLIP, arena_seed=99)
+    a, b, own = sequence_arena(7, venue), sequence_arena(12, venue), sequence_arena(7, CLIP)
+    look = (lambda arena: (arena.team_bgr, arena.wall_bgr, arena.board_far_cm,
+                           arena.stand_depth_cm))
+    assert look(a) == look(b) and look(a) != look(own)
+    assert np.array_equal(a.floor.image, b.floor.image)
+    # the games differ: other camera plans
+    assert not np.allclose(sequence_cameras(7, venue)[0][0].P, sequence_cameras(12, venue)[0][0].P)
 
 
 @pytest.mark.parametrize("n_shots, n_frames, min_shot", [(3, 40, 12), (1, 30, 30), (4, 90, 20)])
@@ -228,6 +241,7 @@ def test_the_cli_writes_video_ground_truth_and_sequence_json(written):
     (["--sequence", "1", "--size", "321x180"], "even"),
     (["--sequence", "1", "--write-instants"], "do not apply to --sequence"),
     (["--random", "2", "--frames", "30"], "--sequence only"),
+    (["--random", "2", "--arena-seed", "3"], "--sequence only"),
     (["--sequence", "1", "--fps", "0"], "--fps: must be ≥ 1"),
 ])
 def test_bad_sequence_options_are_one_line_errors(tmp_path, capsys, argv, message):

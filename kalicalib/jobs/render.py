@@ -119,7 +119,8 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def sequence_config(frames: int | None = None, shots: int | None = None,
                     fps: int | None = None, size: tuple[int, int] = CHALLENGE_SIZE,
-                    families: str | None = None) -> SequenceConfig:
+                    families: str | None = None, arena_seed: int | None = None
+                    ) -> SequenceConfig:
     """The :class:`SequenceConfig` of ``kalicalib render --sequence``'s options (None: the
     default); shots are ≥ 30 frames, or an equal share of ``frames`` when that is less."""
     frames, shots, fps = frames or 200, shots or 3, fps or 25
@@ -130,7 +131,7 @@ def sequence_config(frames: int | None = None, shots: int | None = None,
                          f"{size[0]}x{size[1]}")
     return SequenceConfig(n_frames=frames, fps=float(fps), size=size, n_shots=shots,
                           min_shot_frames=min(30, frames // shots),
-                          families=families or "holdout")
+                          families=families or "holdout", arena_seed=arena_seed)
 
 
 def run_sequences(args) -> int:
@@ -141,7 +142,7 @@ def run_sequences(args) -> int:
     if args.court != "fiba":
         raise InputError(f"--court {args.court}: sequences draw a FIBA court only")
     config = sequence_config(args.frames, args.shots, args.fps, parse_size(args.size),
-                             args.appearance)
+                             args.appearance, args.arena_seed)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
@@ -157,8 +158,8 @@ def run(args) -> int:
     """``kalicalib render``."""
     if args.sequence:
         return run_sequences(args)
-    if args.frames or args.shots or args.fps:
-        raise InputError("--frames, --shots and --fps apply to --sequence only")
+    if args.frames or args.shots or args.fps or args.arena_seed is not None:
+        raise InputError("--frames, --shots, --fps and --arena-seed apply to --sequence only")
     renderer, n = renderer_for(poses_path=args.poses, random_frames=args.random,
                                seed=args.seed, size=parse_size(args.size),
                                distortion=not args.no_distortion, repeat=args.repeat,

@@ -117,20 +117,30 @@ def _decode_argmax(p: np.ndarray, n_keypoints: int, min_score: float, window_hm:
     winning = p.reshape(len(p), -1)[cell_labels, cells]
     order = np.lexsort((winning, cell_labels))
     last = np.flatnonzero(np.diff(cell_labels[order], append=-1))
-    peaks = dict(zip(cell_labels[order][last].tolist(), cells[order][last].tolist()))
-    for k in sorted(peaks):
-        pv, pu = divmod(peaks[k], w)
-        v0, v1 = max(pv - window_hm, 0), min(pv + window_hm + 1, h)
-        u0, u1 = max(pu - window_hm, 0), min(pu + window_hm + 1, w)
-        window = np.where(labels[v0:v1, u0:u1] == k, p[k, v0:v1, u0:u1], 0.0)[None]
-        scores[k] = float(p[k, pv, pu])
-        points[k] = _centre_of_mass(window, u0, v0)[0][0]
-        ring = max(window[0, 0].max() if v0 == 0 else 0, window[0, -1].max() if v1 == h else 0,
-                   window[0, :, 0].max() if u0 == 0 else 0,
-                   window[0, :, -1].max() if u1 == w else 0)
-        touches[k] = ring >= border_fraction * scores[k]
+    ks, peak_cells = cell_labels[order][last], cells[order][last]
+    pv, pu = np.divmod(peak_cells, w)
+    # every peak's window at once: the maps padded by the window, so windows cut by the
+    # border hold zeros there (no mass, no effect on the centre of mass or the ring)
+    r = window_hm
+    mine = np.pad(labels, r, constant_values=-1)
+    heat = np.pad(p[:n_keypoints], ((0, 0), (r, r), (r, r)))
+    dv, du = np.mgrid[0: 2 * r + 1, 0: 2 * r + 1]
+    rows, cols = pv[:, None, None] + dv, pu[:, None, None] + du  # padded coordinates
+    windows = np.where(mine[rows, cols] == ks[:, None, None],
+                       heat[ks[:, None, None], rows, cols], 0.0)
+    scores[ks] = p[ks, pv, pu]
+    points[ks] = _centre_of_mass(windows, pu - r, pv - r)[0]
+    # the window's cells on the image border: row 0 sits at window row r − pv, and so on
+    k = np.arange(len(ks))
+    ring = np.zeros(len(ks))
+    for on, line in ((pv <= r, windows[k, np.clip(r - pv, 0, 2 * r)]),
+                     (pv >= h - 1 - r, windows[k, np.clip(h - 1 - pv + r, 0, 2 * r)]),
+                     (pu <= r, windows[k, :, np.clip(r - pu, 0, 2 * r)]),
+                     (pu >= w - 1 - r, windows[k, :, np.clip(w - 1 - pu + r, 0, 2 * r)])):
+        ring = np.where(on, np.maximum(ring, line.max(axis=1)), ring)
+    touches[ks] = ring >= border_fraction * scores[ks]
     won = np.zeros(n_keypoints, bool)
-    won[list(peaks)] = True
+    won[ks] = True
     detected = won & (scores >= min_score)
     points[~detected] = np.nan
     return Keypoints(points, np.clip(scores, 0, 1), detected, touches & detected)

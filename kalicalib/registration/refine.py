@@ -162,6 +162,8 @@ class LineSearch:
         stands above (or below) the values one line width to either side — both sides, so a
         step edge scores zero — less half their difference, so the two sides must look alike.
         """
+        if len(points) == 0:  # cv2.remap refuses empty maps
+            return np.zeros(0, np.float32), np.zeros(0, np.float32)
         step = 0.5 if radius_px <= 4 * self.scale else 1.0  # wide searches need less detail
         offsets = np.arange(-radius_px, radius_px + step / 2, step, dtype=np.float32)
         side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float32)[:, None]

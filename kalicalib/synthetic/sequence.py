@@ -28,14 +28,14 @@ from ..errors import DegenerateGeometryError, InputError, check_config
 from ..files import write_json
 from ..video.io import VideoWriter
 from ..views import px_per_m_at, visible_sideline_x_range
-from .appearance import FAMILIES, AppearanceConfig, jitter
+from .appearance import FAMILIES, AppearanceConfig
 from .photometry import (apply_held_photometry, draw_broadcast_graphics, draw_score_bar,
                          sample_held_photometry)
 from .poses import PoseConfig, _rotation, _skewed
 from .render import render_frame
-from .scene import Ball, Player, build_arena
+from .runners import cast_players
+from .scene import Ball, build_arena
 from .seeding import stream_rng
-from .textures import SKINS_BGR
 
 _LEAD_S = 0.3  # the operator anticipates: the head aims where the play will be 0.3 s later
 _SHOT_TRIES = 40  # camera centres / zoom plans tried per shot before giving up
@@ -52,7 +52,9 @@ class SequenceConfig:
     pan and tilt speed (deg/s), angular acceleration (deg/s²), zoom rate ``|d ln f / dt|``
     (1/s); ``px_per_m`` at the view centre at 960 px width; a constant roll within
     ±``max_roll_deg`` per shot; play-point speed (cm/s); consecutive shots' camera centres at
-    least ``min_camera_move_cm`` apart; camera centres from ``rig``'s ranges.
+    least ``min_camera_move_cm`` apart; camera centres from ``rig``'s ranges. The arena
+    (floor, lines, stands, boards, kits) is drawn from ``arena_seed`` when it is set, else
+    from the sequence's own seed: sequences sharing an ``arena_seed`` are games in one venue.
     """
 
     n_frames: int = 200
@@ -71,6 +73,7 @@ class SequenceConfig:
     max_play_speed_cm_s: float = 600.0
     min_camera_move_cm: float = 400.0
     rig: PoseConfig = PoseConfig()
+    arena_seed: int | None = None
 
     def __post_init__(self):
         (w, h), (lo, hi), n = self.size, self.px_per_m, self.n_shots * self.min_shot_frames
@@ -288,48 +291,11 @@ def sequence_cameras(seed: int, config: SequenceConfig = SequenceConfig()
     return plan.cameras, plan.shots
 
 
-@dataclass(frozen=True, eq=False)
-class _Runner:
-    """A player's look and how he moves around the play point: a formation ``offset_cm``
-    (2,) plus two sways of ``sway_cm`` (2 waves, x y) with ``period_s`` (2,) and ``phase``."""
-
-    look: Player
-    offset_cm: np.ndarray
-    sway_cm: np.ndarray
-    period_s: np.ndarray
-    phase: np.ndarray
-
-    def at(self, play_cm: np.ndarray, t: float, court: CourtSpec) -> Player:
-        """The player at time ``t`` s when the play is at ``play_cm`` (2,)."""
-        wave = np.sin(2 * np.pi * t / self.period_s[:, None] + self.phase)
-        foot = _soft_clip(play_cm + self.offset_cm + (self.sway_cm * wave).sum(axis=0),
-                          np.array([-100.0, -80.0]),
-                          np.array([court.length_cm + 100.0, court.width_cm + 80.0]))
-        step = 0.5 + 0.5 * abs(np.sin(2 * np.pi * 1.6 * t + self.phase[0, 0]))
-        return replace(self.look, foot_cm=foot, stride_cm=self.look.stride_cm * step)
-
-
-def _soft_clip(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, soft: float = 150.0) -> np.ndarray:
-    """``v`` unchanged inside [lo + soft, hi - soft], smoothly saturating toward lo and hi."""
-    a, b = lo + soft, hi - soft
-    return np.where(v < a, a + soft * np.tanh((v - a) / soft),
-                    np.where(v > b, b + soft * np.tanh((v - b) / soft), v))
-
-
-def _cast(rng: np.random.Generator, team_bgr, n: int) -> list[_Runner]:
-    """``n`` players (the last a referee when n > 4) spread around the play point."""
-    runners = []
-    for i in range(n):
-        referee = i == n - 1 and n > 4
-        look = Player(np.zeros(2), rng.uniform(180, 215),
-                      jitter((60, 60, 60) if referee else team_bgr[i % 2], rng, 12),
-                      SKINS_BGR[rng.integers(len(SKINS_BGR))],
-                      jitter((25, 25, 25) if rng.uniform() < 0.6 else (230, 230, 230), rng),
-                      rng.uniform(20, 45), rng.uniform(0, 1), jitter((20, 20, 25), rng, 15),
-                      int(rng.integers(0, 100)))
-        runners.append(_Runner(look, rng.normal(0, [350, 300]), rng.uniform(40, 160, (2, 2)),
-                               rng.uniform(2.5, 7.0, 2), rng.uniform(0, 2 * np.pi, (2, 2))))
-    return runners
+def sequence_arena(seed: int, config: SequenceConfig = SequenceConfig(),
+                   court: CourtSpec = FIBA):
+    """The arena of sequence ``seed``: drawn from ``config.arena_seed`` when set."""
+    venue = seed if config.arena_seed is None else config.arena_seed
+    return build_arena(stream_rng(venue, "sequence-arena"), config.appearance, court)
 
 
 def render_sequence(seed: int, config: SequenceConfig = SequenceConfig(),
@@ -337,8 +303,8 @@ def render_sequence(seed: int, config: SequenceConfig = SequenceConfig(),
     """(frame index, (H, W, 3) BGR uint8 image, exact camera, shot id), frame by frame."""
     plan = plan_sequence(seed, config, court)
     appearance = config.appearance
-    arena = build_arena(stream_rng(seed, "sequence-arena"), appearance, court)
-    runners = _cast(stream_rng(seed, "sequence-players"), arena.team_bgr, config.players)
+    arena = sequence_arena(seed, config, court)
+    runners = cast_players(stream_rng(seed, "sequence-players"), arena.team_bgr, config.players)
     # the geometry only: render_frame's photometry switched off, applied here per shot
     geometry = replace(appearance, lighting=False, vignetting=False, motion_blur=False,
                        noise=False, jpeg=False, score_bar=False, families="train")
@@ -371,6 +337,7 @@ def sequence_record(seed: int, config: SequenceConfig, cameras: list[Camera],
     """The ``sequence.json`` of a rendered sequence: timing, cuts, per-frame cameras."""
     return {"fps": config.fps, "size": list(config.size), "n_frames": len(cameras),
             "cuts": cuts_of(shots), "seed": int(seed), "families": config.families,
+            "arena_seed": int(seed if config.arena_seed is None else config.arena_seed),
             "frames": [{"frame": i, "time_s": i / config.fps, "shot": s,
                         "camera": camera_to_entry(c)}
                        for i, (c, s) in enumerate(zip(cameras, shots))]}

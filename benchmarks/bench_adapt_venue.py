@@ -1,0 +1,124 @@
+"""Venue adaptation on video of one arena: adapt on one game, evaluate on another game there.
+
+A user's venue is one arena: one floor, one set of lines, boards and kits, seen again game
+after game. Per venue (an arena seed, fixed before any result was seen):
+
+1. two games rendered in it (``kalicalib render --sequence 1 --arena-seed A``, appearance
+   hold-out families, other seeds: other cameras, shots and players): game A (600 frames,
+   8 shots) is the user's footage, game B (300 frames, 6 shots) the evaluation;
+2. ``kalicalib adapt`` on game A's video (its labels are never read), default budget;
+3. game B registered frame by frame (every ``--every``-th frame, default post-processing)
+   by the bundled and by the adapted model, against its exact cameras;
+4. the adapted model on the in-distribution set of ``eval_ood.py`` (the 164 dsr_val poses in
+   the training families), against the bundled model's figure there, for forgetting.
+
+Usage: python benchmarks/bench_adapt_venue.py [--venues 424242 515151 606060]
+       [--budget-minutes 15] [--every 3] [--work DIR]
+Writes benchmarks/results/adapt_venue.json and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from kalicalib.challenge import read_ground_truth_P
+from kalicalib.metric import per_image_errors_cm
+from kalicalib.registration import Registrar
+from kalicalib.video.io import FrameSource
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+VENUES = (424242, 515151, 606060)
+GAMES = {"A": (71000, 600, 8), "B": (72000, 300, 6)}  # seed base, frames, shots
+IN_DISTRIBUTION = "in-distribution"
+
+
+def cli(*args: str) -> None:
+    subprocess.run([sys.executable, "-m", "kalicalib.cli", *args], check=True)
+
+
+def render_game(out: Path, venue: int, k: int, game: str) -> Path:
+    seed, frames, shots = GAMES[game]
+    folder = out / f"game{game}"
+    if not (folder / "seq_000" / "ground_truth.json").is_file():
+        cli("render", "--sequence", "1", "--arena-seed", str(venue), "--seed", str(seed + k),
+            "--frames", str(frames), "--shots", str(shots), "--out", str(folder), "--quiet")
+    return folder / "seq_000"
+
+
+def evaluate_game(sequence: Path, weights: str | None, every: int) -> dict:
+    """Frame-by-frame registration of every ``every``-th frame against the exact cameras."""
+    registrar = Registrar.from_checkpoint(weights)
+    size, gt = read_ground_truth_P(sequence / "ground_truth.json")
+    P, frames, fallbacks = [], [], 0
+    for frame in tqdm(FrameSource(sequence / "sequence.mp4").frames(), total=len(gt),
+                      desc=f"{sequence.parent.name} {'adapted' if weights else 'bundled'}",
+                      leave=False):
+        if frame.index % every == 0:
+            reg = registrar.register(frame.image)
+            P.append(reg.camera.P)
+            frames.append(frame.index)
+            fallbacks += reg.status == "fallback"
+    errors = per_image_errors_cm(np.stack(P), gt[frames], *size)
+    return {"n": len(errors), "mean_cm": float(errors.mean()),
+            "median_cm": float(np.median(errors)), "p90_cm": float(np.percentile(errors, 90)),
+            "fallbacks": fallbacks}
+
+
+def in_distribution(weights: str | None, out: Path) -> dict:
+    if not out.is_file():
+        cmd = [sys.executable, str(REPO / "benchmarks" / "eval_ood.py"), "--configs",
+               "vote+refine", "--sets", IN_DISTRIBUTION, "--out", str(out)]
+        subprocess.run(cmd + (["--weights", weights] if weights else []), check=True)
+    row = json.loads(out.read_text())["sets"][IN_DISTRIBUTION]["vote+refine"]
+    return {"mean_cm": row["mse_cm"], "median_cm": row["median_cm"], "fallbacks": row["fallbacks"]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--venues", type=int, nargs="+", default=list(VENUES))
+    parser.add_argument("--budget-minutes", type=float, default=15.0)
+    parser.add_argument("--every", type=int, default=3)
+    parser.add_argument("--work", default="/tmp/kalicalib-adapt-venue")
+    args = parser.parse_args()
+    work = Path(args.work)
+    base_in = in_distribution(None, work / "in_distribution_bundled.json")
+    result = {"budget_minutes": args.budget_minutes, "every": args.every, "games": GAMES,
+              "bundled_in_distribution": base_in, "venues": {}}
+    for k, venue in enumerate(args.venues):
+        out = work / f"venue_{venue}"
+        game_a, game_b = render_game(out, venue, k, "A"), render_game(out, venue, k, "B")
+        run = out / "adapted"
+        if not (run / "model.pt").is_file():
+            cli("adapt", str(game_a / "sequence.mp4"), "--out", str(run), "--budget-minutes",
+                str(args.budget_minutes), "--quiet")
+        report = json.loads((run / "report.json").read_text())
+        row = {"bundled": evaluate_game(game_b, None, args.every),
+               "adapted": evaluate_game(game_b, str(run / "model.pt"), args.every),
+               "in_distribution": in_distribution(str(run / "model.pt"),
+                                                  out / "in_distribution_adapted.json"),
+               "kept": [r["kept"] for r in report["rounds"]],
+               "training_images": [r["training_images"] for r in report["rounds"]]}
+        row["game_b_change"] = row["adapted"]["mean_cm"] / row["bundled"]["mean_cm"] - 1
+        row["in_distribution_change"] = row["in_distribution"]["mean_cm"] / base_in["mean_cm"] - 1
+        result["venues"][str(venue)] = row
+        (RESULTS / "adapt_venue.json").write_text(json.dumps(result, indent=1) + "\n")
+    print("| arena seed | game B bundled mean / median cm | adapted mean / median cm | change "
+          "| in-distribution change | kept per round |")
+    print("|---|---|---|---|---|---|")
+    for venue, r in result["venues"].items():
+        print(f"| {venue} | {r['bundled']['mean_cm']:.1f} / {r['bundled']['median_cm']:.2f} | "
+              f"{r['adapted']['mean_cm']:.1f} / {r['adapted']['median_cm']:.2f} | "
+              f"{100 * r['game_b_change']:+.1f} % | {100 * r['in_distribution_change']:+.1f} % | "
+              f"{r['kept']} |")
+
+
+if __name__ == "__main__":
+    main()
