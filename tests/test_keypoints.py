@@ -84,6 +84,46 @@ def test_empty_channels_are_not_detected(method):
     np.testing.assert_allclose(kp.points_hm[1], [21, 11], atol=1e-6)
 
 
+def _argmax_reference(p: np.ndarray, n: int, window: int = 12, border: float = 0.5):
+    """The argmax decoder written plainly, one keypoint at a time: (points, scores, touches)."""
+    labels = p.argmax(axis=0)
+    h, w = labels.shape
+    points, scores, touches = np.full((n, 2), np.nan), np.zeros(n), np.zeros(n, bool)
+    for k in range(n):
+        won = labels == k
+        if not won.any():
+            continue
+        pv, pu = np.unravel_index(np.argmax(np.where(won, p[k], -1.0)), won.shape)
+        v0, v1, u0, u1 = max(pv - window, 0), min(pv + window + 1, h), max(pu - window, 0), \
+            min(pu + window + 1, w)
+        cells = np.where(won[v0:v1, u0:u1], p[k, v0:v1, u0:u1], 0.0).astype(float)
+        vv, uu = np.mgrid[v0:v1, u0:u1]
+        points[k] = [(cells * uu).sum() / cells.sum(), (cells * vv).sum() / cells.sum()]
+        scores[k] = p[k, pv, pu]
+        edge = [cells[0] if v0 == 0 else 0, cells[-1] if v1 == h else 0,
+                cells[:, 0] if u0 == 0 else 0, cells[:, -1] if u1 == w else 0]
+        touches[k] = max(np.max(e) for e in edge) >= border * scores[k]
+    return points, scores, touches
+
+
+@pytest.mark.parametrize("shape", [(34, 60), (10, 14)])  # (10, 14): windows past both borders
+def test_the_argmax_decoder_matches_a_plain_per_keypoint_loop(shape):
+    rng = np.random.default_rng(5)
+    n = 12
+    for _ in range(5):
+        logits = rng.normal(0, 1.5, (n + 1, *shape)).astype(np.float32)
+        logits[-1] += 2.0
+        for k in range(n):  # peaks anywhere, corners and edges included
+            v, u = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+            logits[k, v, u] += 8.0
+        probs = softmax(logits)
+        kp = decode_keypoints(probs, n, method="argmax", min_score=0.0)
+        points, scores, touches = _argmax_reference(probs, n)
+        np.testing.assert_allclose(kp.points_hm, points, rtol=0, atol=1e-5)  # float32 sums
+        np.testing.assert_allclose(kp.scores, scores, rtol=0, atol=1e-7)
+        assert kp.touches_border.tolist() == (touches & kp.detected).tolist()
+
+
 def test_bad_inputs_raise_one_line_errors():
     probs = np.ones((3, 8, 8), np.float32) / 3
     with pytest.raises(InputError, match="decoder: method"):

@@ -237,8 +237,9 @@ def run(args) -> int:
     report = adapt(args.inputs, args.out, weights=args.weights, court=args.court,
                    labels=args.labels, rounds=args.rounds, budget_minutes=args.budget_minutes,
                    max_frames=args.max_frames, device=args.device, progress=not args.quiet)
+    kept = " → ".join(str(r["kept"]) for r in report["rounds"])
     print(f"adapted on {report['frames']} frames in {len(report['rounds'])} rounds (kept "
-          f"{report['rounds'][0]['kept']}; after: {report['kept_after']} of "
+          f"{kept} per round; after: {report['kept_after']} of "
           f"{report['check_frames']} checked) → {Path(args.out) / 'model.pt'}"
           + (f"; stopped early: {report['stopped']}" if report["stopped"] else ""))
     return 0
