@@ -14,7 +14,8 @@ after game. Per venue (an arena seed, fixed before any result was seen):
 
 Usage: python benchmarks/bench_adapt_venue.py [--venues 424242 515151 606060]
        [--budget-minutes 15] [--every 3] [--work DIR]
-Writes benchmarks/results/adapt_venue.json and prints a Markdown table.
+Writes benchmarks/results/adapt_venue.json and docs/adapt_venue.png (game B's error frame by
+frame) and prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -26,12 +27,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from kalicalib.challenge import read_ground_truth_P
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import Registrar
 from kalicalib.video.io import FrameSource
+from kalicalib.viz.plots import save_figure
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
@@ -69,7 +72,25 @@ def evaluate_game(sequence: Path, weights: str | None, every: int) -> dict:
     errors = per_image_errors_cm(np.stack(P), gt[frames], *size)
     return {"n": len(errors), "mean_cm": float(errors.mean()),
             "median_cm": float(np.median(errors)), "p90_cm": float(np.percentile(errors, 90)),
-            "fallbacks": fallbacks}
+            "fallbacks": fallbacks, "frames": frames,
+            "per_frame_cm": [round(float(e), 2) for e in errors]}
+
+
+def plot(result: dict, out: Path) -> None:
+    """Game B's error frame by frame, bundled against adapted, one panel per venue."""
+    venues = result["venues"]
+    fig = Figure(figsize=(9, 2.4 * len(venues)))
+    axes = fig.subplots(len(venues), 1, squeeze=False)[:, 0]
+    for ax, (venue, row) in zip(axes, venues.items()):
+        for name, colour in (("bundled", "tab:red"), ("adapted", "tab:green")):
+            r = row[name]
+            ax.semilogy(r["frames"], np.maximum(r["per_frame_cm"], 0.05), ".-", ms=3, lw=0.7,
+                        color=colour, label=f"{name}: mean {r['mean_cm']:.1f} cm")
+        ax.set_title(f"arena {venue}: game B, another game than the one adapted on", fontsize=9)
+        ax.set_ylabel("error cm")
+        ax.legend(fontsize=8, loc="upper left")
+    axes[-1].set_xlabel("frame of game B")
+    save_figure(fig, out, dpi=110)
 
 
 def in_distribution(weights: str | None, out: Path) -> dict:
@@ -110,6 +131,7 @@ def main() -> None:
         row["in_distribution_change"] = row["in_distribution"]["mean_cm"] / base_in["mean_cm"] - 1
         result["venues"][str(venue)] = row
         (RESULTS / "adapt_venue.json").write_text(json.dumps(result, indent=1) + "\n")
+    plot(result, REPO / "docs" / "adapt_venue.png")
     print("| arena seed | game B bundled mean / median cm | adapted mean / median cm | change "
           "| in-distribution change | kept per round |")
     print("|---|---|---|---|---|---|")
