@@ -10,7 +10,10 @@ after game. Per venue (an arena seed, fixed before any result was seen):
 3. game B registered frame by frame (every ``--every``-th frame, default post-processing)
    by the bundled and by the adapted model, against its exact cameras;
 4. the adapted model on the in-distribution set of ``eval_ood.py`` (the 164 dsr_val poses in
-   the training families), against the bundled model's figure there, for forgetting.
+   the training families), against the bundled model's figure there, for forgetting;
+5. game C (300 frames, 6 shots, another seed) in tight zooms, 100–200 px/m instead of
+   40–120 (the views the bundled model reads worst), bundled against adapted — the
+   adaptation saw only game A's default zooms.
 
 Usage: python benchmarks/bench_adapt_venue.py [--venues 424242 515151 606060]
        [--budget-minutes 15] [--every 3] [--work DIR]
@@ -33,6 +36,7 @@ from tqdm import tqdm
 from kalicalib.challenge import read_ground_truth_P
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import Registrar
+from kalicalib.synthetic.sequence import SequenceConfig, write_sequence
 from kalicalib.video.io import FrameSource
 from kalicalib.viz.plots import save_figure
 
@@ -40,6 +44,7 @@ REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 VENUES = (424242, 515151, 606060)
 GAMES = {"A": (71000, 600, 8), "B": (72000, 300, 6)}  # seed base, frames, shots
+TIGHT = (73000, 300, 6, (100.0, 200.0))  # game C: seed base, frames, shots, px/m at 960 wide
 IN_DISTRIBUTION = "in-distribution"
 
 
@@ -54,6 +59,18 @@ def render_game(out: Path, venue: int, k: int, game: str) -> Path:
         cli("render", "--sequence", "1", "--arena-seed", str(venue), "--seed", str(seed + k),
             "--frames", str(frames), "--shots", str(shots), "--out", str(folder), "--quiet")
     return folder / "seq_000"
+
+
+def render_tight_game(out: Path, venue: int, k: int) -> Path:
+    """Game C: the venue in tight zooms (100–200 px/m instead of the default 40–120), the
+    views where the bundled model is weakest. The CLI has no zoom option: the Python API."""
+    seed, frames, shots, px_per_m = TIGHT
+    folder = out / "gameC_tight" / "seq_000"
+    if not (folder / "ground_truth.json").is_file():
+        config = SequenceConfig(n_frames=frames, n_shots=shots, px_per_m=px_per_m,
+                                arena_seed=venue)
+        write_sequence(folder, seed + k, config, progress=False)
+    return folder
 
 
 def evaluate_game(sequence: Path, weights: str | None, every: int) -> dict:
@@ -121,25 +138,33 @@ def main() -> None:
             cli("adapt", str(game_a / "sequence.mp4"), "--out", str(run), "--budget-minutes",
                 str(args.budget_minutes), "--quiet")
         report = json.loads((run / "report.json").read_text())
+        game_c = render_tight_game(out, venue, k)
         row = {"bundled": evaluate_game(game_b, None, args.every),
                "adapted": evaluate_game(game_b, str(run / "model.pt"), args.every),
+               "tight_bundled": evaluate_game(game_c, None, args.every),
+               "tight_adapted": evaluate_game(game_c, str(run / "model.pt"), args.every),
                "in_distribution": in_distribution(str(run / "model.pt"),
                                                   out / "in_distribution_adapted.json"),
                "kept": [r["kept"] for r in report["rounds"]],
                "training_images": [r["training_images"] for r in report["rounds"]]}
         row["game_b_change"] = row["adapted"]["mean_cm"] / row["bundled"]["mean_cm"] - 1
+        row["tight_change"] = (row["tight_adapted"]["mean_cm"] / row["tight_bundled"]["mean_cm"]
+                               - 1)
         row["in_distribution_change"] = row["in_distribution"]["mean_cm"] / base_in["mean_cm"] - 1
         result["venues"][str(venue)] = row
         (RESULTS / "adapt_venue.json").write_text(json.dumps(result, indent=1) + "\n")
     plot(result, REPO / "docs" / "adapt_venue.png")
     print("| arena seed | game B bundled mean / median cm | adapted mean / median cm | change "
-          "| in-distribution change | kept per round |")
-    print("|---|---|---|---|---|---|")
+          "| in-distribution change | kept per round | game C (tight) bundled → adapted mean cm, "
+          "fallbacks |")
+    print("|---|---|---|---|---|---|---|")
     for venue, r in result["venues"].items():
+        b, a = r["tight_bundled"], r["tight_adapted"]
         print(f"| {venue} | {r['bundled']['mean_cm']:.1f} / {r['bundled']['median_cm']:.2f} | "
               f"{r['adapted']['mean_cm']:.1f} / {r['adapted']['median_cm']:.2f} | "
               f"{100 * r['game_b_change']:+.1f} % | {100 * r['in_distribution_change']:+.1f} % | "
-              f"{r['kept']} |")
+              f"{r['kept']} | {b['mean_cm']:.1f} → {a['mean_cm']:.1f} "
+              f"({100 * r['tight_change']:+.1f} %), {b['fallbacks']} → {a['fallbacks']} |")
 
 
 if __name__ == "__main__":
