@@ -27,8 +27,8 @@ class Runner:
         """The player at time ``t`` s when the play is at ``play_cm`` (2,)."""
         wave = np.sin(2 * np.pi * t / self.period_s[:, None] + self.phase)
         foot = soft_clip(play_cm + self.offset_cm + (self.sway_cm * wave).sum(axis=0),
-                          np.array([-100.0, -80.0]),
-                          np.array([court.length_cm + 100.0, court.width_cm + 80.0]))
+                         np.array([-100.0, -80.0]),
+                         np.array([court.length_cm + 100.0, court.width_cm + 80.0]))
         step = 0.5 + 0.5 * abs(np.sin(2 * np.pi * 1.6 * t + self.phase[0, 0]))
         return replace(self.look, foot_cm=foot, stride_cm=self.look.stride_cm * step)
 

@@ -96,6 +96,10 @@ class SequenceConfig:
              "max_roll_deg must be in 0–10 and min_camera_move_cm ≥ 0"),
         ], "sequence")
 
+    def venue_seed(self, seed: int) -> int:
+        """The seed the arena of sequence ``seed`` is drawn from."""
+        return int(seed if self.arena_seed is None else self.arena_seed)
+
     @property
     def appearance(self) -> AppearanceConfig:
         """The appearance of the sequence's frames (never lens distortion)."""
@@ -293,9 +297,9 @@ def sequence_cameras(seed: int, config: SequenceConfig = SequenceConfig()
 
 def sequence_arena(seed: int, config: SequenceConfig = SequenceConfig(),
                    court: CourtSpec = FIBA):
-    """The arena of sequence ``seed``: drawn from ``config.arena_seed`` when set."""
-    venue = seed if config.arena_seed is None else config.arena_seed
-    return build_arena(stream_rng(venue, "sequence-arena"), config.appearance, court)
+    """The arena of sequence ``seed`` (from ``config.arena_seed`` when that is set)."""
+    return build_arena(stream_rng(config.venue_seed(seed), "sequence-arena"), config.appearance,
+                       court)
 
 
 def render_sequence(seed: int, config: SequenceConfig = SequenceConfig(),
@@ -337,7 +341,7 @@ def sequence_record(seed: int, config: SequenceConfig, cameras: list[Camera],
     """The ``sequence.json`` of a rendered sequence: timing, cuts, per-frame cameras."""
     return {"fps": config.fps, "size": list(config.size), "n_frames": len(cameras),
             "cuts": cuts_of(shots), "seed": int(seed), "families": config.families,
-            "arena_seed": int(seed if config.arena_seed is None else config.arena_seed),
+            "arena_seed": config.venue_seed(seed),
             "frames": [{"frame": i, "time_s": i / config.fps, "shot": s,
                         "camera": camera_to_entry(c)}
                        for i, (c, s) in enumerate(zip(cameras, shots))]}
