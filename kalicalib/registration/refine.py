@@ -127,8 +127,8 @@ class LineSearch:
                  config: RefineConfig = RefineConfig(), exact: bool = True):
         """``exact`` False keeps the channels as uint8 (remapped values rounded to whole
         grey levels): cheaper to build, for the frame-to-frame line lock of video."""
-        split = cv2.split(image_bgr)
-        self.channels = [c.astype(np.float32) for c in split] if exact else list(split)
+        # all channels in one image: one remap samples the three at once
+        self.image = image_bgr.astype(np.float32) if exact else np.ascontiguousarray(image_bgr)
         self.size = (image_bgr.shape[1], image_bgr.shape[0])
         self.scale = self.size[0] / CHALLENGE_SIZE[0]
         self.court, self.config = court, config
@@ -167,20 +167,25 @@ class LineSearch:
         step = 0.5 if radius_px <= 4 * self.scale else 1.0  # wide searches need less detail
         offsets = np.arange(-radius_px, radius_px + step / 2, step, dtype=np.float32)
         side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float32)[:, None]
-        base = points.astype(np.float32)[:, None, :] + offsets[None, :, None] * normals.astype(
-            np.float32)[:, None, :]
-        n = normals.astype(np.float32)[:, None, :]
-        maps = [base, base - side[..., None] * n, base + side[..., None] * n]
-        best = np.full(base.shape[:2], -np.inf, np.float32)
-        for channel in self.channels:
-            centre, left, right = (cv2.remap(channel, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
-                                             borderMode=cv2.BORDER_REPLICATE).astype(
-                                                 np.float32, copy=False) for m in maps)
-            # symmetric: the two sides alike (a player or a board edge on one side is not)
-            asymmetry = 0.5 * np.abs(left - right)
-            bright = np.minimum(centre - left, centre - right) - asymmetry
-            dark = np.minimum(left - centre, right - centre) - asymmetry
-            np.maximum(best, np.maximum(bright, dark), out=best)
+        p, n = points.astype(np.float32), normals.astype(np.float32)
+        o = len(offsets)
+        maps = []  # x then y: the samples, then one side's, then the other's
+        for c in (0, 1):
+            base = p[:, c:c + 1] + offsets[None, :] * n[:, c:c + 1]
+            across = side * n[:, c:c + 1]
+            maps.append(np.concatenate([base, base - across, base + across], axis=1))
+        values = cv2.remap(self.image, maps[0], maps[1], cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE).astype(np.float32, copy=False)
+        values = values.reshape(len(points), 3 * o, -1)
+        centre, left, right = values[:, :o], values[:, o:2 * o], values[:, 2 * o:]
+        to_left, to_right = centre - left, centre - right
+        # bright: above both sides; dark: below both; less the asymmetry, since a player or
+        # a board edge on one side makes the sides differ
+        response = np.maximum(np.minimum(to_left, to_right), -np.maximum(to_left, to_right))
+        response -= 0.5 * np.abs(left - right)
+        best = response[..., 0]  # the best channel (slices: a reduction over 3 is slow)
+        for k in range(1, response.shape[2]):
+            best = np.maximum(best, response[..., k])
         k = best.argmax(axis=1)
         rows = np.arange(len(k))
         contrast = best[rows, k]
