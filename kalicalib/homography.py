@@ -16,8 +16,10 @@ from .errors import DegenerateGeometryError, as_array
 def _check_spread(points: np.ndarray, name: str) -> None:
     """Raise unless ``points`` (N, 2) span a 2-D region (not all on one line)."""
     centred = points - points.mean(axis=0)
-    singular = np.linalg.svd(centred, compute_uv=False)
-    if singular[0] == 0 or singular[-1] / singular[0] < 1e-6:
+    (sxx, sxy), (_, syy) = centred.T @ centred
+    # the scatter's eigenvalues are the squared singular values: λmin·λmax = det, λmax ≈ trace
+    trace, det = sxx + syy, sxx * syy - sxy * sxy
+    if trace == 0 or det < 1e-12 * trace * trace:  # singular-value ratio below ~1e-6
         raise DegenerateGeometryError(f"{name}: the {len(points)} points are collinear")
 
 
@@ -74,6 +76,12 @@ def _pixel_normalizer(centre_px, scale_px: float) -> np.ndarray:
     return np.array([[1 / s, 0, -cx / s], [0, 1 / s, -cy / s], [0, 0, 1.0]])
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two (3,) vectors (np.cross costs ~12× more on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def _iac_line(Hn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Solutions (a, b, c) = p0 + t d of the two orthonormality constraints on ω.
 
@@ -88,7 +96,7 @@ def _iac_line(Hn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
          h1[2] ** 2 - h2[2] ** 2],
     ])
     r = np.array([h1[0] * h2[0] + h1[1] * h2[1], h1[0] ** 2 + h1[1] ** 2 - h2[0] ** 2 - h2[1] ** 2])
-    direction = np.cross(A[0], A[1])
+    direction = _cross(A[0], A[1])
     if np.linalg.norm(direction) < 1e-12 * max(np.abs(A).max() ** 2, 1e-300):
         raise DegenerateGeometryError("homography: the floor is seen fronto-parallel or edge-on")
     p0 = -np.linalg.pinv(A) @ r
@@ -123,18 +131,17 @@ class PlanarCameras:
         self.visible_px = np.array([[w / 2, h]], float) if visible_px is None else as_array(
             visible_px, (None, 2), "visible_px")
         self._N = _pixel_normalizer(((w - 1) / 2, (h - 1) / 2), max(w, h))
+        self._N_inv = np.linalg.inv(self._N)
         Hn = self._N @ H
         Hn = Hn / max(np.linalg.norm(Hn[:, 0]), np.linalg.norm(Hn[:, 1]))
         self._p0, self._d = _iac_line(Hn)
         self.lo, self.hi = _focal_interval(self._p0, self._d)
-        floor = np.column_stack([self.visible_px, np.ones(len(self.visible_px))]) @ np.linalg.inv(
-            H).T
-        self._sign = float(np.sign(np.median(np.sign(floor[:, 2]))) or 1.0)  # floor in front
+        self._sign = _front_sign(H, self.visible_px)
 
     def principal_point(self, t: float) -> np.ndarray:
         """(2,) principal point px of the member at ``t``."""
         a, b, _ = self._p0 + t * self._d
-        return np.linalg.solve(self._N, [-a, -b, 1.0])[:2]
+        return (self._N_inv @ [-a, -b, 1.0])[:2]
 
     def nearest(self, principal_point=None) -> float:
         """``t`` of the member whose principal point is nearest ``principal_point`` (px,
@@ -156,7 +163,7 @@ class PlanarCameras:
         Kn = np.zeros((len(abc), 3, 3))
         Kn[:, 0, 0] = Kn[:, 1, 1] = focal_n
         Kn[:, 0, 2], Kn[:, 1, 2], Kn[:, 2, 2] = -abc[:, 0], -abc[:, 1], 1.0
-        K = np.linalg.inv(self._N)[None] @ Kn
+        K = self._N_inv[None] @ Kn
         return K / K[:, 2:3, 2:3]
 
     def _columns(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -198,8 +205,8 @@ class PlanarCameras:
         a, b, c = self._p0 + t * self._d
         focal_n = np.sqrt(c - a * a - b * b)
         Kn = np.array([[focal_n, 0, -a], [0, focal_n, -b], [0, 0, 1.0]])
-        K = np.linalg.solve(self._N, Kn)
-        return pose_from_homography(self.H, K / K[2, 2], self.image_size, self.visible_px)
+        K = self._N_inv @ Kn
+        return _pose(self.H, K / K[2, 2], self.image_size, self._sign)
 
 
 def homography_to_camera(H, image_size: tuple[int, int], principal_point=None,
@@ -268,14 +275,24 @@ def pose_from_homography(H, K, image_size, visible_px=None) -> Camera:
     w, h = image_size
     probe = np.array([[w / 2, h]], float) if visible_px is None else as_array(
         visible_px, (None, 2), "visible_px")
-    M = np.linalg.solve(K, H)
-    scale = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
-    floor = np.column_stack([probe, np.ones(len(probe))]) @ np.linalg.inv(H).T
+    return _pose(H, K, image_size, _front_sign(H, probe))
+
+
+def _front_sign(H: np.ndarray, visible_px: np.ndarray) -> float:
+    """±1: the sign of the scale of ``K⁻¹H`` that puts the floor seen at ``visible_px``
+    (N, 2) in front of the camera (the majority of them)."""
     # depth of floor point X_h / X_h[2] is scale * H[2]·X / X_h[2] = scale / X_h[2]
-    scale *= np.sign(np.median(np.sign(floor[:, 2]))) or 1.0
+    floor = np.column_stack([visible_px, np.ones(len(visible_px))]) @ np.linalg.inv(H).T
+    return float(np.sign(np.median(np.sign(floor[:, 2]))) or 1.0)
+
+
+def _pose(H: np.ndarray, K: np.ndarray, image_size, sign: float) -> Camera:
+    """:func:`pose_from_homography` with the front ``sign`` known."""
+    M = np.linalg.solve(K, H)
+    scale = sign * 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
     r1, r2 = scale * M[:, 0], scale * M[:, 1]
-    R = _nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)]))
-    camera = Camera(K=K, R=R, T=scale * M[:, 2], image_size=(w, h))
+    R = _nearest_rotation(np.column_stack([r1, r2, _cross(r1, r2)]))
+    camera = Camera(K=K, R=R, T=scale * M[:, 2], image_size=tuple(image_size))
     if camera.C[2] >= 0:
         raise DegenerateGeometryError(
             f"homography: the implied camera is not above the floor (C_z = {camera.C[2]:.1f} cm)")

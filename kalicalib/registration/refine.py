@@ -110,16 +110,6 @@ def line_samples_cm(court: CourtSpec = FIBA, step_cm: float = 20.0) -> tuple[np.
     return np.concatenate(points), np.concatenate(tangents)
 
 
-def _jacobians(H: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Image points (M, 2), depth sign w (M,), and (M, 2, 2) d(u, v)/d(x, y) at court X."""
-    h = np.column_stack([X, np.ones(len(X))]) @ H.T
-    w = h[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = h[:, :2] / w[:, None]
-        J = (H[None, :2, :2] - uv[:, :, None] * H[None, 2:3, :2]) / w[:, None, None]
-    return uv, w, J
-
-
 class LineSearch:
     """Ridge search along the normals of projected line samples in one image."""
 
@@ -133,26 +123,35 @@ class LineSearch:
         self.scale = self.size[0] / CHALLENGE_SIZE[0]
         self.court, self.config = court, config
         self.X, self.T = line_samples_cm(court, config.step_cm)
+        self._x, self._y = (np.ascontiguousarray(c) for c in self.X.T)
+        self._tx, self._ty = (np.ascontiguousarray(c) for c in self.T.T)
 
     def visible(self, H: np.ndarray, margin_px: float):
         """The samples in front of the camera and inside the image: (indices, points px,
         unit normals px, line half-width px)."""
-        uv, w, J = _jacobians(H, self.X)
-        sign = np.sign(np.median(w[np.isfinite(w)])) if np.isfinite(w).any() else 1.0
-        tangent = np.einsum("mij,mj->mi", J, self.T)
-        normal_court = np.column_stack([-self.T[:, 1], self.T[:, 0]])
-        across = np.linalg.norm(np.einsum("mij,mj->mi", J, normal_court), axis=1)
-        length = np.linalg.norm(tangent, axis=1)
+        x, y = self._x, self._y
+        w = H[2, 0] * x + H[2, 1] * y + H[2, 2]
+        # the side of the camera most samples are on is in front
+        sign = 1.0 if np.count_nonzero(w > 0) >= np.count_nonzero(w < 0) else -1.0
         wd, ht = self.size
-        with np.errstate(invalid="ignore"):
-            ok = (w * sign > 0) & np.isfinite(uv).all(1) & (length > 1e-9)
-            ok &= (uv[:, 0] > margin_px) & (uv[:, 0] < wd - 1 - margin_px)
-            ok &= (uv[:, 1] > margin_px) & (uv[:, 1] < ht - 1 - margin_px)
-            half_width = 0.5 * self.court.line_width_cm * across
-            ok &= (half_width > 0.25) & (half_width < 12 * self.scale)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (H[0, 0] * x + H[0, 1] * y + H[0, 2]) / w
+            v = (H[1, 0] * x + H[1, 1] * y + H[1, 2]) / w
+            # NaN and ±inf fail these comparisons
+            ok = (w * sign > 0) & (u > margin_px) & (u < wd - 1 - margin_px)
+            ok &= (v > margin_px) & (v < ht - 1 - margin_px)
         idx = np.flatnonzero(ok)
-        normals = np.column_stack([-tangent[idx, 1], tangent[idx, 0]]) / length[idx, None]
-        return idx, uv[idx], normals, half_width[idx]
+        u, v, w, tx, ty = u[idx], v[idx], w[idx], self._tx[idx], self._ty[idx]
+        # d(u, v)/d(x, y) of the projection, applied to the line's tangent and normal
+        j00, j01 = (H[0, 0] - u * H[2, 0]) / w, (H[0, 1] - u * H[2, 1]) / w
+        j10, j11 = (H[1, 0] - v * H[2, 0]) / w, (H[1, 1] - v * H[2, 1]) / w
+        tangent_u, tangent_v = j00 * tx + j01 * ty, j10 * tx + j11 * ty
+        length = np.sqrt(tangent_u ** 2 + tangent_v ** 2)
+        across = np.sqrt((j01 * tx - j00 * ty) ** 2 + (j11 * tx - j10 * ty) ** 2)
+        half_width = 0.5 * self.court.line_width_cm * across
+        keep = (length > 1e-9) & (half_width > 0.25) & (half_width < 12 * self.scale)
+        normals = np.column_stack([-tangent_v, tangent_u])[keep] / length[keep, None]
+        return idx[keep], np.column_stack([u[keep], v[keep]]), normals, half_width[keep]
 
     def ridges(self, points: np.ndarray, normals: np.ndarray, half_width: np.ndarray,
                radius_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -287,6 +286,37 @@ def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
     return result
 
 
+class _LineTerms:
+    """Point-to-line residuals ``weight · n · (H(X) − q)`` of court points X (M, 2), targets
+    q (M, 2) and unit normals n (M, 2) through the 8-parameter homography (h33 = 1), and their
+    (M, 8) Jacobian, in closed form."""
+
+    def __init__(self, X, q, n, weight: float):
+        self.X, self.q, self.n, self.weight = X, q, n, weight
+        self.x, self.y = np.ascontiguousarray(X[:, 0]), np.ascontiguousarray(X[:, 1])
+        self.n0, self.n1 = np.ascontiguousarray(n[:, 0]), np.ascontiguousarray(n[:, 1])
+        self.along = q[:, 0] * n[:, 0] + q[:, 1] * n[:, 1]
+
+    def subset(self, mask: np.ndarray) -> "_LineTerms":
+        return _LineTerms(self.X[mask], self.q[mask], self.n[mask], self.weight)
+
+    def _uvw(self, h):
+        w = h[6] * self.x + h[7] * self.y + 1.0
+        return (h[0] * self.x + h[1] * self.y + h[2]) / w, \
+            (h[3] * self.x + h[4] * self.y + h[5]) / w, w
+
+    def residuals(self, h) -> np.ndarray:
+        u, v, _ = self._uvw(h)
+        return self.weight * (u * self.n0 + v * self.n1 - self.along)
+
+    def jacobian(self, h) -> np.ndarray:
+        u, v, w = self._uvw(h)
+        a, b = self.weight * self.n0 / w, self.weight * self.n1 / w
+        c = -(a * u + b * v)
+        return np.column_stack([a * self.x, a * self.y, a, b * self.x, b * self.y, b,
+                                c * self.x, c * self.y])
+
+
 def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     """One search-and-fit round → (refined H or None, what happened)."""
     cfg = search.config
@@ -320,35 +350,30 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
         kp_weight = np.sqrt(cfg.keypoint_weight / len(kp_cm)) * unit
 
     keep = np.ones(len(X), bool)  # the line samples in consensus with the fit
-
-    def line_residuals(h):
-        u, v, _ = _project(h, Xn)
-        return unit * ((u - qn[:, 0]) * n[:, 0] + (v - qn[:, 1]) * n[:, 1])
+    terms = _LineTerms(Xn, qn, n, unit)
+    if use_kp:  # a keypoint is two line terms: its u along (1, 0) and its v along (0, 1)
+        ones, zeros = np.ones(len(Kn)), np.zeros(len(Kn))
+        prior = _LineTerms(np.concatenate([Kn, Kn]), np.concatenate([kn, kn]),
+                           np.column_stack([np.r_[ones, zeros], np.r_[zeros, ones]]), kp_weight)
 
     def residuals(h):
-        r = line_residuals(h)[keep]
-        if use_kp:
-            ku, kv, _ = _project(h, Kn)
-            r = np.concatenate([r, kp_weight * (ku - kn[:, 0]), kp_weight * (kv - kn[:, 1])])
-        return r
+        r = fitted.residuals(h)
+        return np.concatenate([r, prior.residuals(h)]) if use_kp else r
 
     def jacobian(h):
-        _, _, du, dv = _point_jacobians(h, Xn[keep])
-        J = unit * (du * n[keep, :1] + dv * n[keep, 1:])
-        if use_kp:
-            _, _, kdu, kdv = _point_jacobians(h, Kn)
-            J = np.concatenate([J, kp_weight * kdu, kp_weight * kdv])
-        return J
+        J = fitted.jacobian(h)
+        return np.concatenate([J, prior.jacobian(h)]) if use_kp else J
 
     try:
-        h = h0
+        h, fitted = h0, terms
         for _ in range(2):  # fit; then refit on the samples that agree with that fit
             h = least_squares(residuals, h, jac=jacobian, loss="soft_l1", f_scale=cfg.soft_px,
-                              method="trf", max_nfev=30).x
-            agree = np.abs(line_residuals(h)) < GATE_PX
+                              method="trf", max_nfev=30, ftol=1e-6, xtol=1e-6).x
+            agree = np.abs(terms.residuals(h)) < GATE_PX
             if agree.sum() < cfg.min_samples or agree.all():
                 break
             keep = agree
+            fitted = terms.subset(keep)
         H_new = np.linalg.inv(Ti) @ np.append(h, 1.0).reshape(3, 3) @ Tc
     except (np.linalg.LinAlgError, ValueError) as exc:
         info["reason"] = f"refinement: the fit failed ({exc})"
@@ -356,7 +381,7 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     if not np.all(np.isfinite(H_new)):
         info["reason"] = "refinement: the fit diverged"
         return None, info
-    line_r = line_residuals(h)[keep]
+    line_r = terms.residuals(h)[keep]
     info["rms_px"] = float(np.sqrt(np.mean(np.minimum(line_r, 3 * cfg.soft_px) ** 2)))
     info["matches"] = (X[keep], target[keep], n[keep])
     return H_new, info
