@@ -69,6 +69,16 @@ def per_image_errors_cm(pred_P, gt_P, width: int = 960, height: int = 540) -> np
     return np.where(np.isfinite(err), err, np.inf)
 
 
+def pairwise_errors_cm(P: np.ndarray, width: int = 960, height: int = 540) -> np.ndarray:
+    """(N, N) official error between every two of N cameras P (N, 3, 4), each taken once as
+    the prediction and once as the truth (the error is symmetric); non-finite → inf."""
+    F = floor_points_cm(np.asarray(P, float), metric_points_px(width, height))
+    d = F[:, None] - F[None, :]
+    with np.errstate(invalid="ignore"):
+        err = np.sqrt(np.sum(d ** 2, axis=(2, 3)) / 18.0)
+    return np.where(np.isfinite(err), err, np.inf)
+
+
 def is_missing(pred_P) -> np.ndarray:
     """(N,) mask of predictions scored as missing: non-finite or singular floor homography."""
     pred = _stack(pred_P, "predictions")

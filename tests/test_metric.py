@@ -5,7 +5,8 @@ import pytest
 
 from kalicalib.challenge import read_ground_truth_P
 from kalicalib.errors import InputError
-from kalicalib.metric import metric_points_px, per_image_errors_cm, summarize
+from kalicalib.metric import (metric_points_px, pairwise_errors_cm, per_image_errors_cm,
+                              summarize)
 
 MEAN_H = np.array([[1.94421059e+03, -2.34553735e+02, 1.61330395e+02, -1.89485410e+06],
                    [-1.72322461e+01, 5.88543639e+02, 1.93678628e+03, 2.69150981e+05],
@@ -33,6 +34,19 @@ def test_metric_formula_by_hand():
     # every metric point moves 50 cm: e = sqrt(6 * 50² / 18)
     assert per_image_errors_cm(pred, gt)[0] == pytest.approx(np.sqrt(6 * 2500 / 18))
     assert metric_points_px().tolist()[3] == [480, 270]
+
+
+def test_pairwise_errors_match_the_official_metric(dsr_val_path):
+    _, gt = read_ground_truth_P(dsr_val_path)
+    P = gt[:12]
+    E = pairwise_errors_cm(P)
+    assert E.shape == (12, 12) and np.allclose(np.diag(E), 0.0, atol=1e-6)
+    i, j = np.triu_indices(12, 1)
+    assert np.allclose(E[i, j], per_image_errors_cm(P[i], P[j]), rtol=1e-9)
+    assert np.allclose(E, E.T)
+    singular = P.copy()
+    singular[0] = 0.0
+    assert np.isinf(pairwise_errors_cm(singular)[0]).all()
 
 
 def test_length_mismatch_is_an_error():

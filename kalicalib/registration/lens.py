@@ -25,7 +25,7 @@ from scipy.optimize import least_squares
 
 from ..errors import check_config
 from ..homography import normalized_homography
-from .refine import LineSearch, _normalizer, _point_jacobians
+from .refine import LineSearch, _normalizer, _point_jacobians, _project
 
 
 @dataclass(frozen=True)
@@ -140,8 +140,11 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
 
     s_img = Ti_inv[0, 0]  # the image normaliser is a similarity: a scale and a shift
 
-    def distorted(params: np.ndarray):
-        u, v, du, dv = _point_jacobians(params[:8], Xn)
+    def distorted(params: np.ndarray, derivatives: bool = False):
+        if derivatives:
+            u, v, du, dv = _point_jacobians(params[:8], Xn)
+        else:
+            (u, v, _), du, dv = _project(params[:8], Xn), None, None
         uv = s_img * np.column_stack([u, v]) + Ti_inv[:2, 2]
         x = (uv - pp) / f
         r2 = np.sum(x * x, axis=1, keepdims=True)
@@ -152,7 +155,7 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
         return np.sum((f * x * (1.0 + params[8] * r2) + pp - q) * n, axis=1) / scale
 
     def jacobian(params: np.ndarray) -> np.ndarray:
-        _, x, r2, du, dv = distorted(params)
+        _, x, r2, du, dv = distorted(params, derivatives=True)
         k1 = params[8]
         # d(distorted)/d(pinhole px) = (1 + k1 r²) I + 2 k1 x xᵀ; its normal component
         m = (1.0 + k1 * r2) * n + 2.0 * k1 * x * np.sum(x * n, axis=1, keepdims=True)

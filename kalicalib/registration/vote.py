@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..court import KeypointGrid
-from ..metric import per_image_errors_cm
+from ..metric import pairwise_errors_cm
 from .fit import Fit, RegistrationConfig, fit_set
 from .keypoints import Keypoints
 from .refine import LineSearch, Refinement, refine_homography
@@ -157,9 +157,10 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
     if not eligible:
         return Vote(None, hypotheses, search=search)
     ranked = sorted(eligible, key=lambda h: (-round(h.evidence, 3), -int(h.fit.inliers.sum())))
+    agrees = _agreements(ranked, size)
     chosen = ranked[0]
     if config.refine_lines:
-        finalists = _distinct(ranked, size)[:REFINE_TOP]
+        finalists = [ranked[i] for i in _distinct(agrees)][:REFINE_TOP]
         if len(finalists) > 1 and finalists[0].evidence - finalists[1].evidence >= CLEAR_LEAD:
             finalists = finalists[:1]
         for i, h in enumerate(finalists):
@@ -177,24 +178,20 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
         if not confirmed:
             return Vote(None, hypotheses, search=search)
         chosen = max(confirmed, key=lambda h: h.final_evidence)
-    return Vote(chosen, hypotheses, _agreement(chosen, eligible, size), search)
+    k = next(i for i, h in enumerate(ranked) if h is chosen)
+    others = np.delete(agrees[k], k)  # the share of the other eligible fits agreeing
+    return Vote(chosen, hypotheses, float(others.mean()) if len(others) else 1.0, search)
 
 
-def _distinct(ranked: list[Hypothesis], size) -> list[Hypothesis]:
-    """The hypotheses in rank order, without those agreeing with a better-ranked one."""
-    kept: list[Hypothesis] = []
-    for h in ranked:
-        if not kept or _agreement(h, kept, size, include_self=True) == 0.0:
-            kept.append(h)
+def _agreements(ranked: list[Hypothesis], size) -> np.ndarray:
+    """(N, N) whether two fits agree: their official-metric distance below ``AGREE_CM``."""
+    return pairwise_errors_cm(np.stack([h.fit.camera.P for h in ranked]), *size) < AGREE_CM
+
+
+def _distinct(agrees: np.ndarray) -> list[int]:
+    """Indices of the ranked fits that agree with no better-ranked kept one."""
+    kept: list[int] = []
+    for i in range(len(agrees)):
+        if not agrees[i, kept].any():
+            kept.append(i)
     return kept
-
-
-def _agreement(chosen: Hypothesis, others: list[Hypothesis], size,
-               include_self: bool = False) -> float:
-    """Share of ``others`` (``chosen`` left out) within ``AGREE_CM`` of ``chosen``."""
-    rest = [h for h in others if include_self or h is not chosen]
-    if not rest:
-        return 1.0
-    errors = per_image_errors_cm(np.stack([h.fit.camera.P for h in rest]),
-                                 np.repeat(chosen.fit.camera.P[None], len(rest), 0), *size)
-    return float(np.mean(errors < AGREE_CM))
