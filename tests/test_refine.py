@@ -149,3 +149,71 @@ def test_the_oracle_with_voting_and_refinement_stays_under_2_cm():
         assert reg.ok and reg.refinement is not None
         errors.append(per_image_errors_cm(reg.camera.P[None], result.camera.P[None], *SIZE)[0])
     assert np.mean(errors) < 2.0
+
+
+def _reference_ridges(image, points, normals, half_width, radius, scale):
+    """The ridge search written plainly: every channel and side remapped on its own."""
+    step = 0.5 if radius <= 4 * scale else 1.0
+    offsets = np.arange(-radius, radius + step / 2, step, dtype=np.float32)
+    side = (half_width + 1.5 * max(scale, 0.5)).astype(np.float32)[:, None, None]
+    n = normals.astype(np.float32)[:, None, :]
+    base = points.astype(np.float32)[:, None, :] + offsets[None, :, None] * n
+    best = np.full(base.shape[:2], -np.inf, np.float32)
+    for channel in cv2.split(image.astype(np.float32)):
+        c, left, right = (cv2.remap(channel, m[..., 0].copy(), m[..., 1].copy(),
+                                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                          for m in (base, base - side * n, base + side * n))
+        asymmetry = 0.5 * np.abs(left - right)
+        bright = np.minimum(c - left, c - right) - asymmetry
+        dark = np.minimum(left - c, right - c) - asymmetry
+        best = np.maximum(best, np.maximum(bright, dark))
+    return best.max(axis=1)
+
+
+@pytest.mark.parametrize("radius", [12.0, 4.0, 1.5])
+def test_the_ridge_search_equals_a_per_channel_reference(frame, radius):
+    image, truth = frame
+    search = LineSearch(image)
+    _, points, normals, half = search.visible(_perturbed(truth, 4.0), 30.0)
+    assert len(points) > 100
+    _, contrast = search.ridges(points, normals, half, radius)
+    np.testing.assert_array_equal(
+        contrast, _reference_ridges(image, points, normals, half, radius, search.scale))
+
+
+def test_visible_samples_are_in_view_with_unit_normals_across_their_lines(frame):
+    image, truth = frame
+    H = normalized_homography(truth.floor_homography)
+    search = LineSearch(image)
+    idx, points, normals, half = search.visible(H, 10.0)
+    assert len(idx) > 100 and (half > 0.25).all()
+    assert ((points > 10) & (points < np.array(SIZE) - 11)).all()
+    np.testing.assert_allclose(points, cv2.perspectiveTransform(
+        search.X[idx][None], H)[0], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-12)
+    # the projected tangent, by finite differences along the court line, is ⊥ the normal
+    ahead = cv2.perspectiveTransform((search.X[idx] + 0.01 * search.T[idx])[None], H)[0]
+    tangent = (ahead - points) / np.linalg.norm(ahead - points, axis=1, keepdims=True)
+    assert np.abs(np.sum(tangent * normals, axis=1)).max() < 1e-4
+    # the half width is the line's half width in pixels: the court normal's image length
+    across = cv2.perspectiveTransform((search.X[idx] + 0.01 * np.column_stack(
+        [-search.T[idx, 1], search.T[idx, 0]]))[None], H)[0]
+    np.testing.assert_allclose(half, 0.5 * search.court.line_width_cm * np.linalg.norm(
+        across - points, axis=1) / 0.01, rtol=1e-3)
+
+
+def test_the_line_terms_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(4)
+    X, q = rng.normal(size=(50, 2)), rng.normal(size=(50, 2))
+    n = rng.normal(size=(50, 2))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    terms = refine._LineTerms(X, q, n, 3.0)
+    h = np.array([1.0, 0.1, 0.2, -0.05, 0.9, -0.1, 0.02, -0.03])
+    u, v, _ = refine._project(h, X)
+    np.testing.assert_allclose(terms.residuals(h), 3.0 * np.sum((np.column_stack([u, v]) - q)
+                                                                * n, axis=1), atol=1e-12)
+    numeric = np.column_stack([(terms.residuals(h + d) - terms.residuals(h - d)) / 2e-6
+                               for d in 1e-6 * np.eye(8)])
+    np.testing.assert_allclose(terms.jacobian(h), numeric, atol=1e-6)
+    sub = terms.subset(np.arange(50) % 2 == 0)
+    np.testing.assert_allclose(sub.residuals(h), terms.residuals(h)[::2])

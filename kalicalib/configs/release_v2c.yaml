@@ -1,0 +1,16 @@
+# Stage c of the second-generation model: stage b (release_v2b.yaml) continued with tighter
+# views — half the frames cut from the real pose pool, re-zoomed 0.7–2.2× (was 0.7–1.4×) — as
+# the hold-out fallbacks are tight crops whose keypoints the network misses.
+#   kalicalib train --config release_v2c --init STAGE_B/last.pt --out RUN --synthetic
+base: release_v2b.yaml
+name: release_v2c
+seed: 31
+optim:
+  epochs: 5
+  lr: 1.0e-4
+  lr_drop_fraction: 0.6
+data:
+  synthetic:
+    train_frames: 1200
+    pool_share: 0.5
+    pool_rezoom: [0.7, 2.2]
