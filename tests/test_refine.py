@@ -10,6 +10,7 @@ import kalicalib.registration.refine as refine
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
+from kalicalib.errors import InputError
 from kalicalib.homography import homography_to_camera, normalized_homography
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import RegistrationConfig, register_heatmaps
@@ -137,6 +138,19 @@ def test_a_true_camera_beyond_the_floor_scale_check_is_accepted_on_evidence():
     # near the horizon the metric's far grid points amplify any error: the mean camera
     # scores thousands of cm here, the plain check's fallback
     assert per_image_errors_cm(voted.camera.P[None], truth.P[None], *SIZE)[0] < 30.0
+
+
+def test_evidence_never_admits_a_fit_beyond_the_evidence_distance_ceiling():
+    """The same true horizon view (3477 cm) as above, with the ceiling set below it: no fit
+    of it is plausible however well its lines align (a wrong fit 189 m off once was)."""
+    truth = _horizon_view()
+    image = RENDERER.render_camera(truth, 0, 0).image
+    probs = frame_targets(truth, PAPER_GRID, SIZE)["target"]
+    capped = register_heatmaps(probs, PAPER_GRID, config=RegistrationConfig(
+        voting=True, max_evidence_distance_cm=3000.0), image_bgr=image)
+    assert capped.status == "fallback" and "implausible homography" in capped.reason
+    with pytest.raises(InputError, match="max_evidence_distance_cm must be ≥ max_distance_cm"):
+        RegistrationConfig(max_evidence_distance_cm=1000.0)
 
 
 def test_the_oracle_with_voting_and_refinement_stays_under_2_cm():

@@ -40,6 +40,11 @@ class RegistrationConfig:
         min_points: fewest grid keypoints for a homography.
         min_distance_cm, max_distance_cm: plausible floor distance between the
             back-projections of (W/4, H/2) and (3W/4, H/2).
+        max_evidence_distance_cm: the farthest that distance may be for a fit that only
+            the image evidence admits (voting's ``min_evidence``). The 260 public real
+            views reach 1723 cm, one real view tilted toward the stands 3080 cm; a wrong fit
+            of a retrained model reached 23 776 cm (a camera 5 m up, 189 m off in the
+            metric) with its lines found, so beyond this a fit is never plausible.
         refine_threshold_px: threshold (at 960 px wide) of a second RANSAC pass over the
             first pass's inliers; 0 (default) keeps the paper's single pass. With exact
             keypoints plus 30 % outliers an 8 px pass halves the error (2.1 → 1.2 cm), but
@@ -71,6 +76,7 @@ class RegistrationConfig:
     min_points: int = 4
     min_distance_cm: float = 100.0
     max_distance_cm: float = 1800.0
+    max_evidence_distance_cm: float = 5400.0
     refine_threshold_px: float = 0.0
     camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
     refine_lines: bool = True
@@ -91,6 +97,9 @@ class RegistrationConfig:
             (0 <= self.min_distance_cm < self.max_distance_cm,
              f"need 0 ≤ min_distance_cm < max_distance_cm, got {self.min_distance_cm}, "
              f"{self.max_distance_cm}"),
+            (self.max_evidence_distance_cm >= self.max_distance_cm,
+             f"max_evidence_distance_cm must be ≥ max_distance_cm, got "
+             f"{self.max_evidence_distance_cm} < {self.max_distance_cm}"),
             (self.refine_threshold_px >= 0,
              f"refine_threshold_px must be ≥ 0, got {self.refine_threshold_px}"),
             (self.camera_box_cm is None or (np.shape(self.camera_box_cm) == (3, 2) and all(
@@ -222,14 +231,16 @@ def check_homography(H: np.ndarray, image_size, config: RegistrationConfig,
     """The plausibility checks of a court→image homography and the camera it implies.
 
     Returns ``(reason, camera, floor distance cm, camera ms)``; ``reason`` is empty and
-    ``camera`` set when every check passes (with ``soft_distance``, every check but the
-    floor-distance one). ``visible_px`` (N, 2) are pixels known to show the floor.
+    ``camera`` set when every check passes (with ``soft_distance``, the floor distance need
+    only stay below ``max_evidence_distance_cm``). ``visible_px`` (N, 2) are pixels known to
+    show the floor.
     """
     distance = plausibility_distance_cm(normalized_homography(np.linalg.inv(H)), image_size)
-    if not soft_distance and not config.min_distance_cm <= distance <= config.max_distance_cm:
+    high = config.max_evidence_distance_cm if soft_distance else config.max_distance_cm
+    if distance > high or (not soft_distance and distance < config.min_distance_cm):
         return (f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} cm "
-                f"apart on the floor, outside [{config.min_distance_cm:.0f}, "
-                f"{config.max_distance_cm:.0f}] cm", None, distance, 0.0)
+                f"apart on the floor, outside [{config.min_distance_cm:.0f}, {high:.0f}] cm",
+                None, distance, 0.0)
     t0 = time.perf_counter()
     try:
         camera = homography_to_camera(H, image_size, visible_px=visible_px)
