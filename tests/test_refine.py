@@ -10,7 +10,6 @@ import kalicalib.registration.refine as refine
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
-from kalicalib.errors import InputError
 from kalicalib.homography import homography_to_camera, normalized_homography
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import RegistrationConfig, register_heatmaps
@@ -149,8 +148,10 @@ def test_evidence_never_admits_a_fit_beyond_the_evidence_distance_ceiling():
     capped = register_heatmaps(probs, PAPER_GRID, config=RegistrationConfig(
         voting=True, max_evidence_distance_cm=3000.0), image_bgr=image)
     assert capped.status == "fallback" and "implausible homography" in capped.reason
-    with pytest.raises(InputError, match="max_evidence_distance_cm must be ≥ max_distance_cm"):
-        RegistrationConfig(max_evidence_distance_cm=1000.0)
+    # a plain floor-distance check beyond the ceiling raises the ceiling with it
+    raised = register_heatmaps(probs, PAPER_GRID, config=RegistrationConfig(
+        voting=True, max_evidence_distance_cm=3000.0, max_distance_cm=4000.0), image_bgr=image)
+    assert raised.ok, raised.reason
 
 
 def test_the_oracle_with_voting_and_refinement_stays_under_2_cm():

@@ -44,7 +44,8 @@ class RegistrationConfig:
             the image evidence admits (voting's ``min_evidence``). The 260 public real
             views reach 1723 cm, one real view tilted toward the stands 3080 cm; a wrong fit
             of a retrained model reached 23 776 cm (a camera 5 m up, 189 m off in the
-            metric) with its lines found, so beyond this a fit is never plausible.
+            metric) with its lines found, so beyond this a fit is never plausible. Taken
+            as ``max_distance_cm`` where that is larger.
         refine_threshold_px: threshold (at 960 px wide) of a second RANSAC pass over the
             first pass's inliers; 0 (default) keeps the paper's single pass. With exact
             keypoints plus 30 % outliers an 8 px pass halves the error (2.1 → 1.2 cm), but
@@ -97,9 +98,6 @@ class RegistrationConfig:
             (0 <= self.min_distance_cm < self.max_distance_cm,
              f"need 0 ≤ min_distance_cm < max_distance_cm, got {self.min_distance_cm}, "
              f"{self.max_distance_cm}"),
-            (self.max_evidence_distance_cm >= self.max_distance_cm,
-             f"max_evidence_distance_cm must be ≥ max_distance_cm, got "
-             f"{self.max_evidence_distance_cm} < {self.max_distance_cm}"),
             (self.refine_threshold_px >= 0,
              f"refine_threshold_px must be ≥ 0, got {self.refine_threshold_px}"),
             (self.camera_box_cm is None or (np.shape(self.camera_box_cm) == (3, 2) and all(
@@ -236,7 +234,8 @@ def check_homography(H: np.ndarray, image_size, config: RegistrationConfig,
     show the floor.
     """
     distance = plausibility_distance_cm(normalized_homography(np.linalg.inv(H)), image_size)
-    high = config.max_evidence_distance_cm if soft_distance else config.max_distance_cm
+    high = max(config.max_evidence_distance_cm, config.max_distance_cm) if soft_distance \
+        else config.max_distance_cm
     if distance > high or (not soft_distance and distance < config.min_distance_cm):
         return (f"implausible homography: (W/4, H/2) and (3W/4, H/2) are {distance:.0f} cm "
                 f"apart on the floor, outside [{config.min_distance_cm:.0f}, {high:.0f}] cm",
