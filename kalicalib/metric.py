@@ -64,8 +64,14 @@ def per_image_errors_cm(pred_P, gt_P, width: int = 960, height: int = 540) -> np
         raise InputError(f"predictions: {len(pred)} entries for {len(gt)} ground-truth images")
     pred[is_missing(pred)] = MISSING_P
     pts = metric_points_px(width, height)
-    d = floor_points_cm(pred, pts) - floor_points_cm(gt, pts)
-    err = np.sqrt(np.sum(d ** 2, axis=(1, 2)) / 18.0)
+    return _errors_cm(floor_points_cm(pred, pts) - floor_points_cm(gt, pts))
+
+
+def _errors_cm(d: np.ndarray) -> np.ndarray:
+    """The official error of floor-point differences d (..., 6, 2) cm: the root mean square
+    over 3 × 6 coordinates (the always-zero z rows included); non-finite → inf."""
+    with np.errstate(invalid="ignore"):
+        err = np.sqrt(np.sum(d ** 2, axis=(-2, -1)) / 18.0)
     return np.where(np.isfinite(err), err, np.inf)
 
 
@@ -73,10 +79,7 @@ def pairwise_errors_cm(P: np.ndarray, width: int = 960, height: int = 540) -> np
     """(N, N) official error between every two of N cameras P (N, 3, 4), each taken once as
     the prediction and once as the truth (the error is symmetric); non-finite → inf."""
     F = floor_points_cm(np.asarray(P, float), metric_points_px(width, height))
-    d = F[:, None] - F[None, :]
-    with np.errstate(invalid="ignore"):
-        err = np.sqrt(np.sum(d ** 2, axis=(2, 3)) / 18.0)
-    return np.where(np.isfinite(err), err, np.inf)
+    return _errors_cm(F[:, None] - F[None, :])
 
 
 def is_missing(pred_P) -> np.ndarray:

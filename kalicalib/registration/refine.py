@@ -300,17 +300,12 @@ class _LineTerms:
     def subset(self, mask: np.ndarray) -> "_LineTerms":
         return _LineTerms(self.X[mask], self.q[mask], self.n[mask], self.weight)
 
-    def _uvw(self, h):
-        w = h[6] * self.x + h[7] * self.y + 1.0
-        return (h[0] * self.x + h[1] * self.y + h[2]) / w, \
-            (h[3] * self.x + h[4] * self.y + h[5]) / w, w
-
     def residuals(self, h) -> np.ndarray:
-        u, v, _ = self._uvw(h)
+        u, v, _ = _project(h, self.X)
         return self.weight * (u * self.n0 + v * self.n1 - self.along)
 
     def jacobian(self, h) -> np.ndarray:
-        u, v, w = self._uvw(h)
+        u, v, w = _project(h, self.X)
         a, b = self.weight * self.n0 / w, self.weight * self.n1 / w
         c = -(a * u + b * v)
         return np.column_stack([a * self.x, a * self.y, a, b * self.x, b * self.y, b,
@@ -381,7 +376,7 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     if not np.all(np.isfinite(H_new)):
         info["reason"] = "refinement: the fit diverged"
         return None, info
-    line_r = terms.residuals(h)[keep]
+    line_r = fitted.residuals(h)
     info["rms_px"] = float(np.sqrt(np.mean(np.minimum(line_r, 3 * cfg.soft_px) ** 2)))
     info["matches"] = (X[keep], target[keep], n[keep])
     return H_new, info
