@@ -36,10 +36,12 @@ POSES = REPO.parent / "shared" / "data" / "poses" / "dsr_val.json"
 HELD_OUT_SEED = 990001
 SETS = {"in-distribution": "train", "appearance hold-out": "holdout", "harsh": "harsh"}
 CONFIGS = {
-    "baseline": RegistrationConfig(voting=False, refine_lines=False),
+    # the pipeline as it was when the out-of-distribution issue was filed
+    "baseline": RegistrationConfig(voting=False, refine_lines=False, second_opinion_below=0.0),
     "refine": RegistrationConfig(voting=False, refine_lines=True),
     "vote": RegistrationConfig(voting=True, refine_lines=False),
     "vote+refine": RegistrationConfig(voting=True, refine_lines=True),
+    "vote+refine, no second opinion": RegistrationConfig(second_opinion_below=0.0),
     # the camera before the full-camera stage: floor-exact, nearest the centre, no lens
     "vote+refine, floor-exact camera": RegistrationConfig(
         voting=True, refine_lines=True, lens=LensConfig(enabled=False),

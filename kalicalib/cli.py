@@ -117,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one RANSAC pass instead of hypotheses judged by the painted lines")
     p.add_argument("--no-refine", action="store_true",
                    help="no refinement of the fit against the painted lines")
+    p.add_argument("--no-second-opinion", action="store_true",
+                   help="never register the mirrored image of a frame that falls back or is "
+                        "unsure (confidence < 0.2); by default the more confident is kept")
     p.add_argument("--principal-point", default="auto", metavar="MODE",
                    help="centre (full frames: the image centre), free (crops: placed by the "
                         "backboards and rims in view, else nearest the centre), U,V in px, or "
@@ -214,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time for the whole adaptation (default 15)")
     p.add_argument("--max-frames", type=_count, default=500, metavar="N",
                    help="frames sampled from the inputs (default 500)")
+    p.add_argument("--zoom-share", type=float, default=0.5, metavar="S",
+                   help="share of the confirmed frames also trained on as a tighter view, "
+                        "zoomed 1–2.5× (default 0.5; 0: off)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(job=_job("adapt:run"))

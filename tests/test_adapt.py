@@ -173,3 +173,8 @@ def test_bad_inputs_are_one_line_errors(tmp_path, tiny, capsys):
     assert main(["adapt", str(tmp_path), "--out", str(tmp_path / "o2"), "--weights",
                  str(onnx), "--quiet"]) == 2
     assert "not an ONNX export" in capsys.readouterr().err
+    rc = main(["adapt", str(tmp_path), "--out", str(tmp_path / "o3"), "--weights", str(tiny),
+               "--zoom-share", "1.5", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "share" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o3").exists()

@@ -1,7 +1,9 @@
 """One round of venue adaptation: fine-tune on pseudo-labelled frames plus synthetic replay.
 
 The kept frames become training frames exactly like real labels (their camera → the same
-disk heatmaps, :mod:`kalicalib.datasets.targets`), with the usual augmentation; a share of
+disk heatmaps, :mod:`kalicalib.datasets.targets`), with the usual augmentation, and half of
+them are cut into tighter views (:mod:`kalicalib.datasets.zoom`): the frames a model confirms
+are its wide views, the tight zooms of the same look are where it fails; a share of
 every batch (``replay_share``) is freshly rendered synthetic frames in the training
 appearance families, so that the model does not forget what it knew. The round runs the
 project's training loop (:func:`kalicalib.training.train`): resumable per epoch, release
@@ -21,6 +23,7 @@ from ..camera import Camera
 from ..court import FIBA, CourtSpec
 from ..datasets.base import Frame
 from ..datasets.training import MixedFrames
+from ..datasets.zoom import ZoomConfig, ZoomedViews
 from ..errors import InputError, check_config
 from ..files import read_image
 from ..network.meta import ModelMeta
@@ -38,6 +41,7 @@ class FinetuneConfig:
     epochs: int = 3  # per round; a kill loses at most one
     radius_hm: float = 2.5  # target disk radius, heatmap cells (the bundled model's)
     min_images: int = 64  # a round shorter than this is not worth running
+    zoom: ZoomConfig = ZoomConfig()  # kept frames also cut into tighter views
 
     def __post_init__(self):
         check_config([(0 <= self.replay_share < 1,
@@ -108,7 +112,7 @@ def run_round(meta: dict, weights_in: Path, labelled: LabelledFrames, out_dir: P
     (resuming a killed round there); returns ``out_dir/model.pt``."""
     train_config = round_config(meta, weights_in, images, seed, config, labelled.court.name)
     per_epoch = train_config.data.synthetic.train_frames
-    sources = [labelled]
+    sources = [ZoomedViews(labelled, config.zoom, seed) if config.zoom.share else labelled]
     weights = [1.0 - config.replay_share]
     if config.replay_share > 0:
         sources.append(SyntheticFrames(per_epoch, seed=seed, size=train_config.input_size,

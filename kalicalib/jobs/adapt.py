@@ -28,6 +28,7 @@ from ..adapt.inputs import Sampling, is_video, sample_frames
 from ..adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
 from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
 from ..court import court_named
+from ..datasets.zoom import ZoomConfig
 from ..errors import InputError
 from ..files import (IMAGE_SUFFIXES, folder_lock, load_json, natural_key, read_image,
                      write_image, write_json)
@@ -63,7 +64,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
     identity = {"inputs": [str(Path(i).resolve()) for i in inputs],
                 "weights": weights_identity(weights, "adapt"), "court": court,
                 "labels": str(Path(labels).resolve()) if labels else None, "rounds": rounds,
-                "max_frames": max_frames}
+                "max_frames": max_frames, "zoom_share": finetune.zoom.share}
     with folder_lock(out_dir, "kalicalib adapt"):
         run_file = out_dir / "run.json"
         if run_file.exists() and load_json(run_file, "run file") != identity:
@@ -236,7 +237,8 @@ def run(args) -> int:
     """``kalicalib adapt``: exit 0 with a model, 2 on bad input or too few confirmed frames."""
     report = adapt(args.inputs, args.out, weights=args.weights, court=args.court,
                    labels=args.labels, rounds=args.rounds, budget_minutes=args.budget_minutes,
-                   max_frames=args.max_frames, device=args.device, progress=not args.quiet)
+                   max_frames=args.max_frames, device=args.device, progress=not args.quiet,
+                   finetune=FinetuneConfig(zoom=ZoomConfig(share=args.zoom_share)))
     kept = " → ".join(str(r["kept"]) for r in report["rounds"])
     print(f"adapted on {report['frames']} frames in {len(report['rounds'])} rounds (kept "
           f"{kept} per round; after: {report['kept_after']} of "

@@ -156,7 +156,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             backend: str | None = None, device: str = "cpu", batch_size: int = 1,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
-            refine: bool = True, principal_point="auto", court: str = "fiba") -> PredictSummary:
+            refine: bool = True, principal_point="auto", court: str = "fiba",
+            second_opinion: bool = True) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
@@ -179,7 +180,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     with folder_lock(out_dir, "kalicalib predict"):
         remove_stale_temporaries(out_dir)  # of writes a killed run left; none can be ours
         config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
-                                    camera=CameraConfig(principal_point=principal_point))
+                                    camera=CameraConfig(principal_point=principal_point),
+                                    **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
                            registrar, progress, config, flush_every_s, court_spec)
     summary.notes = notes + summary.notes
@@ -297,6 +299,7 @@ def run(args) -> int:
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
                           progress=not args.quiet, decoder=args.decoder,
                           voting=not args.no_voting, refine=not args.no_refine,
+                          second_opinion=not args.no_second_opinion,
                           principal_point=parse_principal_point(args.principal_point),
                           court=args.court)
     finally:

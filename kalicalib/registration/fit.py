@@ -65,6 +65,12 @@ class RegistrationConfig:
             passes; a hypothesis failing only the floor-distance check needs an alignment
             ``min_evidence`` above that of the same fit moved off the lines (and, with
             ``refine_lines``, a refinement that raises it). Needs the image.
+        second_opinion_below: when a registration falls back or its confidence is below
+            this, :class:`~kalicalib.registration.Registrar` also registers the mirrored
+            image (the network's misreadings of a mirrored view are partly independent) and
+            keeps the more confident of the two; 0: never. On the two tuning sets of hold-out
+            looks (pool poses re-zoomed 0.8–1.25 and 1.4–2.2, 192 frames each) 0.2 asked on
+            4 % and 21 % of the frames and lowered their means 14.0 → 12.4 and 97.1 → 88.9 cm.
         camera: how the full camera (focal length, principal point) is estimated beyond
             the floor homography (:mod:`.calibrate`).
         lens: the radial distortion k1 from the painted straight lines (:mod:`.lens`).
@@ -85,6 +91,7 @@ class RegistrationConfig:
     voting: bool = True
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
     min_evidence: float = 0.25
+    second_opinion_below: float = 0.2
     camera: CameraConfig = CameraConfig()
     lens: LensConfig = LensConfig()
 
@@ -98,6 +105,8 @@ class RegistrationConfig:
             (0 <= self.min_distance_cm < self.max_distance_cm,
              f"need 0 ≤ min_distance_cm < max_distance_cm, got {self.min_distance_cm}, "
              f"{self.max_distance_cm}"),
+            (0 <= self.second_opinion_below <= 1,
+             f"second_opinion_below must be in [0, 1], got {self.second_opinion_below}"),
             (self.refine_threshold_px >= 0,
              f"refine_threshold_px must be ≥ 0, got {self.refine_threshold_px}"),
             (self.camera_box_cm is None or (np.shape(self.camera_box_cm) == (3, 2) and all(

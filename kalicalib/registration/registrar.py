@@ -151,4 +151,37 @@ class Registrar:
                               "network": 1e3 * (t2 - t1) / len(images),
                               "softmax": 1e3 * (t4 - t3), **reg.timings_ms}
             out.append(reg)
+        unsure = [i for i, r in enumerate(out) if self._unsure(r)]
+        if unsure:
+            t5 = time.perf_counter()
+            second = self._mirrored([images[i] for i in unsure])
+            share = 1e3 * (time.perf_counter() - t5) / len(unsure)
+            for i, other in zip(unsure, second):
+                out[i] = self._more_confident(out[i], other, share)
         return out
+
+    def _unsure(self, reg: Registration) -> bool:
+        below = self.config.second_opinion_below
+        return below > 0 and (not reg.ok or reg.confidence < below)
+
+    def _mirrored(self, images) -> list[Registration]:
+        """Registrations of ``images`` from the network's reading of their mirror images: the
+        mirrored heatmaps, flipped back and relabelled, registered with the original image."""
+        logits = np.asarray(self.network(self.preprocess([cv2.flip(im, 1) for im in images])))
+        relabel = np.append(self.grid.mirror_permutation, self.grid.n_channels - 1)
+        # heatmap column j sits at input x = 4j + 1.5: the mirror of column j is w − 1 − j
+        return [register_heatmaps(np.ascontiguousarray(softmax(lg, axis=0)[relabel, :, ::-1]),
+                                  self.grid, (im.shape[1], im.shape[0]), self.config,
+                                  self.fallback_camera, image_bgr=im)
+                for im, lg in zip(images, logits)]
+
+    @staticmethod
+    def _more_confident(first: Registration, other: Registration, ms: float) -> Registration:
+        """The more confident of an image's two registrations (ties: the first), noting the
+        second opinion in it."""
+        kept = other if other.confidence > first.confidence else first
+        note = (f"mirrored image: {other.status}, confidence {other.confidence:.3f} against "
+                f"{first.confidence:.3f} ({first.status}); "
+                + ("the mirrored registration is kept" if kept is other else "the first is kept"))
+        timings = {**first.timings_ms, "second_opinion": ms}
+        return replace(kept, second_opinion=note, timings_ms=timings)

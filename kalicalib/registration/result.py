@@ -39,6 +39,8 @@ class Registration:
             ``{"focal_px", "principal_point_px", "camera_centre_cm"}``, each ``{"value",
             "source", "std"}`` (:mod:`.calibrate`) — or None for a fallback.
         court: the court registered; every court coordinate is in its frame (cm).
+        second_opinion: what the mirrored image's registration gave when it was asked for
+            (:class:`~kalicalib.registration.Registrar`), or None.
     """
 
     status: str
@@ -58,6 +60,7 @@ class Registration:
     refinement: dict | None = None
     camera_provenance: dict | None = None
     court: CourtSpec = FIBA
+    second_opinion: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -133,6 +136,7 @@ class Registration:
             "keypoints": keypoints,
             "refinement": self.refinement,
             "camera_provenance": self.camera_provenance,
+            "second_opinion": self.second_opinion,
             "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
         }
 

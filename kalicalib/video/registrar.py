@@ -144,6 +144,9 @@ class VideoRegistrar:
     def __init__(self, registrar, config: VideoConfig = VideoConfig()):
         if isinstance(registrar, Registrar) and registrar.grid.court != config.court:
             registrar = registrar.for_court(config.court)  # one network serves every court
+        if isinstance(registrar, Registrar):  # keyframes: no mirrored second opinion (the
+            # video figures are measured without it, and it would cost a network call)
+            registrar = registrar.with_config(replace(registrar.config, second_opinion_below=0.0))
         self.registrar = registrar
         self.config = config
         self._one_pass = (registrar.with_config(replace(registrar.config, voting=False))

@@ -1,0 +1,102 @@
+"""The mirrored second opinion of an unsure registration (Registrar)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from kalicalib.camera import Camera, resize_matrix
+from kalicalib.court import FIBA, PAPER_GRID
+from kalicalib.datasets.targets import frame_targets
+from kalicalib.metric import per_image_errors_cm
+from kalicalib.registration import Registrar, RegistrationConfig
+from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
+
+SIZE = (960, 540)
+INPUT = (480, 272)
+
+
+def _logits(camera: Camera) -> np.ndarray:
+    """Oracle logits at the network's input size for a camera of a SIZE image."""
+    at_input = camera.transformed(resize_matrix(SIZE, INPUT), INPUT)
+    return np.log(frame_targets(at_input, PAPER_GRID, INPUT)["target"] + 1e-6)
+
+
+class _Network:
+    """Answers each input with the logits registered for it (matched exactly); anything
+    else gets ``default``. Counts its calls."""
+
+    def __init__(self, answers: list[tuple[np.ndarray, np.ndarray]], default: np.ndarray):
+        self.answers, self.default, self.calls = answers, default, 0
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        return np.stack([next((lg for key, lg in self.answers if np.array_equal(key, xi)),
+                              self.default) for xi in x])
+
+
+@pytest.fixture(scope="module")
+def scene():
+    renderer = SyntheticRenderer(seed=3, appearance=AppearanceConfig(lens_distortion=False))
+    result = renderer.frame(1)
+    return result.image, result.camera
+
+
+def _registrar(network, config=RegistrationConfig()) -> Registrar:
+    return Registrar(network, PAPER_GRID, INPUT, config)
+
+
+def _error(reg, truth: Camera) -> float:
+    return float(per_image_errors_cm(reg.camera.P[None], truth.P[None], *SIZE)[0])
+
+
+def _blank() -> np.ndarray:
+    """Logits of a network that sees nothing: background everywhere."""
+    lg = np.full((PAPER_GRID.n_channels, INPUT[1] // 4, INPUT[0] // 4), -10.0, np.float32)
+    lg[-1] = 10.0
+    return lg
+
+
+def test_the_mirrored_reading_registers_the_image_itself(scene):
+    image, truth = scene
+    probe = _registrar(None)
+    mirrored_input = probe.preprocess([cv2.flip(image, 1)])[0]
+    # the network's reading of the mirror image is the mirrored camera's heatmaps
+    network = _Network([(mirrored_input, _logits(truth.flipped(FIBA.length_cm, SIZE[0])))],
+                       _blank())
+    reg = _registrar(network)._mirrored([image])[0]
+    assert reg.ok, reg.reason
+    assert _error(reg, truth) < 2.0
+
+
+def test_an_unsure_frame_keeps_the_more_confident_mirrored_registration(scene):
+    image, truth = scene
+    probe = _registrar(None)
+    mirrored_input = probe.preprocess([cv2.flip(image, 1)])[0]
+    answers = [(mirrored_input, _logits(truth.flipped(FIBA.length_cm, SIZE[0])))]
+    network = _Network(answers, _blank())  # the direct reading finds nothing
+    reg = _registrar(network).register(image)
+    assert network.calls == 2
+    assert reg.ok and _error(reg, truth) < 2.0
+    assert "mirrored registration is kept" in reg.second_opinion
+    assert "second_opinion" in reg.timings_ms and reg.to_dict()["second_opinion"]
+    # switched off: the fallback stands and the network is asked once
+    network = _Network(answers, _blank())
+    off = _registrar(network, RegistrationConfig(second_opinion_below=0.0)).register(image)
+    assert network.calls == 1 and off.status == "fallback" and off.second_opinion is None
+
+
+def test_a_confident_frame_is_not_asked_twice_and_a_worse_second_opinion_is_not_kept(scene):
+    image, truth = scene
+    probe = _registrar(None)
+    direct = probe.preprocess([image])[0]
+    network = _Network([(direct, _logits(truth))], _blank())
+    reg = _registrar(network).register(image)
+    assert network.calls == 1 and reg.ok and reg.confidence >= 0.2
+    assert reg.second_opinion is None
+    # asked anyway (threshold 1): the mirrored reading finds nothing, the first is kept
+    network = _Network([(direct, _logits(truth))], _blank())
+    asked = _registrar(network, RegistrationConfig(second_opinion_below=1.0)).register(image)
+    assert network.calls == 2 and asked.ok and "the first is kept" in asked.second_opinion
+    np.testing.assert_allclose(asked.camera.P, reg.camera.P)
