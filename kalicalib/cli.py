@@ -217,9 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time for the whole adaptation (default 15)")
     p.add_argument("--max-frames", type=_count, default=500, metavar="N",
                    help="frames sampled from the inputs (default 500)")
-    p.add_argument("--zoom-share", type=float, default=0.5, metavar="S",
-                   help="share of the confirmed frames also trained on as a tighter view, "
-                        "zoomed 1–2.5× (default 0.5; 0: off)")
+    p.add_argument("--zoom-share", type=float, default=0.0, metavar="S",
+                   help="share of the confirmed frames trained on as a tighter view, zoomed "
+                        "1–2.5× (default 0: off; 0.5 did not help on the tuning sets)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(job=_job("adapt:run"))

@@ -1,9 +1,8 @@
 """One round of venue adaptation: fine-tune on pseudo-labelled frames plus synthetic replay.
 
 The kept frames become training frames exactly like real labels (their camera → the same
-disk heatmaps, :mod:`kalicalib.datasets.targets`), with the usual augmentation, and half of
-them are cut into tighter views (:mod:`kalicalib.datasets.zoom`): the frames a model confirms
-are its wide views, the tight zooms of the same look are where it fails; a share of
+disk heatmaps, :mod:`kalicalib.datasets.targets`), with the usual augmentation (optionally
+a share of them cut into tighter views, :mod:`kalicalib.datasets.zoom`); a share of
 every batch (``replay_share``) is freshly rendered synthetic frames in the training
 appearance families, so that the model does not forget what it knew. The round runs the
 project's training loop (:func:`kalicalib.training.train`): resumable per epoch, release
@@ -41,7 +40,9 @@ class FinetuneConfig:
     epochs: int = 3  # per round; a kill loses at most one
     radius_hm: float = 2.5  # target disk radius, heatmap cells (the bundled model's)
     min_images: int = 64  # a round shorter than this is not worth running
-    zoom: ZoomConfig = ZoomConfig()  # kept frames also cut into tighter views
+    # kept frames also cut into tighter views; off: on the tuning sets it did not help
+    # (docs/ADAPT.md)
+    zoom: ZoomConfig = ZoomConfig(share=0.0)
 
     def __post_init__(self):
         check_config([(0 <= self.replay_share < 1,

@@ -3,8 +3,9 @@
 A frame whose camera is known (a real label, a confirmed pseudo-label) labels every crop of
 it too: the crop's camera is ``(A K, R, T, kc)`` with ``A`` the crop's scale + translation
 (:meth:`~kalicalib.camera.Camera.transformed`). Self-training can only keep the frames the
-model already registers, and in an unseen look those are the wide views; cutting tighter
-views of them is how the tight zooms of that look get labels (docs/ADAPT.md).
+model already registers, and in an unseen look those are the wide views; tighter views cut
+from them are labelled tight zooms of that look (``kalicalib adapt --zoom-share``; measured
+in docs/ADAPT.md: it did not help there, so it is off by default).
 
 The zoom is relative to the frame (1 = the whole frame) and the crop window always lies
 inside the image, so no view has an empty border. A network that reads 480×272 loses no

@@ -2,7 +2,9 @@
 
 ``Registrar.from_checkpoint()`` loads the bundled model (or a ``.pt`` / ``.onnx`` file);
 ``register`` / ``register_batch`` take BGR images of any size and record the time of each
-stage in ``Registration.timings_ms``.
+stage in ``Registration.timings_ms``. A registration that falls back or is unsure
+(``RegistrationConfig.second_opinion_below``) gets a second opinion: the network reads the
+mirrored image, and the more confident of the two registrations is kept.
 """
 
 from __future__ import annotations
