@@ -4,7 +4,9 @@ hypothesis voting and line refinement, on frames of the held-out appearance fami
 The network runs once per frame (its time is reported apart); each post-processing
 configuration then registers the same cached heatmaps with the image. Targets: voting +
 refinement ≤ 40 ms per frame; the full camera (principal point from the backboards, k1
-from the lines: :mod:`kalicalib.registration.calibrate`) ≤ 5 ms more.
+from the lines: :mod:`kalicalib.registration.calibrate`) ≤ 5 ms more. Last, the second
+opinion (the mirrored image's network pass and post-processing, on the frames the default
+leaves unsure) averaged over all frames.
 
 Usage: python benchmarks/bench_postprocess.py [--frames 40] [--seed 20]
 → prints the figures, writes results/postprocess.json.
@@ -76,6 +78,21 @@ def main() -> dict:
     result["full_camera_added_ms"] = (post["vote + refine + full camera (default)"]["mean"]
                                       - post["vote + refine, floor-exact camera"]["mean"])
     print(f"{'added by the full camera':34s} {result['full_camera_added_ms']:6.1f} ms")
+    # the second opinion: the mirrored image through network and post-processing, on the
+    # frames the default leaves unsure; its cost averaged over every frame
+    asked, second_ms = 0, 0.0
+    for image, probs in items:
+        reg = register_heatmaps(probs, registrar.grid, image_bgr=image,
+                                fallback_camera=registrar.fallback_camera)
+        if registrar._unsure(reg):
+            start = time.perf_counter()
+            registrar._register(registrar._mirrored_probs([image])[0], image)
+            second_ms += 1e3 * (time.perf_counter() - start)
+            asked += 1
+    result["second_opinion"] = {"asked": asked, "of": len(items),
+                                "added_ms_per_frame": second_ms / len(items)}
+    print(f"{'second opinion, per frame':34s} {second_ms / len(items):6.1f} ms "
+          f"(asked on {asked} of {len(items)})")
     out = Path(__file__).resolve().parent / "results" / "postprocess.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
     return result

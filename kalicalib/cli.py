@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-second-opinion", action="store_true",
                    help="never register the mirrored image of a frame that falls back or is "
                         "unsure (confidence < 0.2); by default the more confident is kept")
+    p.add_argument("--tta", action="store_true",
+                   help="test-time augmentation: read every image and its mirror, register "
+                        "the mean heatmaps (twice the network time; more accurate)")
     p.add_argument("--principal-point", default="auto", metavar="MODE",
                    help="centre (full frames: the image centre), free (crops: placed by the "
                         "backboards and rims in view, else nearest the centre), U,V in px, or "

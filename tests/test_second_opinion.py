@@ -65,7 +65,8 @@ def test_the_mirrored_reading_registers_the_image_itself(scene):
     # the network's reading of the mirror image is the mirrored camera's heatmaps
     network = _Network([(mirrored_input, _logits(truth.flipped(FIBA.length_cm, SIZE[0])))],
                        _blank())
-    reg = _registrar(network)._mirrored([image])[0]
+    registrar = _registrar(network)
+    reg = registrar._register(registrar._mirrored_probs([image])[0], image)
     assert reg.ok, reg.reason
     assert _error(reg, truth) < 2.0
 
@@ -79,7 +80,7 @@ def test_an_unsure_frame_keeps_the_more_confident_mirrored_registration(scene):
     reg = _registrar(network).register(image)
     assert network.calls == 2
     assert reg.ok and _error(reg, truth) < 2.0
-    assert "mirrored registration is kept" in reg.second_opinion
+    assert "the mirrored image is kept" in reg.second_opinion
     assert "second_opinion" in reg.timings_ms and reg.to_dict()["second_opinion"]
     # switched off: the fallback stands and the network is asked once
     network = _Network(answers, _blank())
@@ -100,3 +101,22 @@ def test_a_confident_frame_is_not_asked_twice_and_a_worse_second_opinion_is_not_
     asked = _registrar(network, RegistrationConfig(second_opinion_below=1.0)).register(image)
     assert network.calls == 2 and asked.ok and "the first is kept" in asked.second_opinion
     np.testing.assert_allclose(asked.camera.P, reg.camera.P)
+
+
+def test_mirror_average_registers_the_mean_reading_and_compares_each_alone_when_unsure(scene):
+    image, truth = scene
+    probe = _registrar(None)
+    direct, mirrored = probe.preprocess([image])[0], probe.preprocess([cv2.flip(image, 1)])[0]
+    answers = [(direct, _logits(truth)),
+               (mirrored, _logits(truth.flipped(FIBA.length_cm, SIZE[0])))]
+    config = RegistrationConfig(mirror_average=True)
+    network = _Network(answers, _blank())
+    reg = _registrar(network, config).register(image)
+    assert network.calls == 2 and reg.ok and _error(reg, truth) < 2.0
+    assert reg.second_opinion is None and "mirror" in reg.timings_ms
+    # the direct reading sees nothing: the mean is unsure, the mirrored reading alone wins
+    network = _Network(answers[1:], _blank())
+    reg = _registrar(network, config).register(image)
+    assert network.calls == 2, "a second opinion reuses both readings"
+    assert reg.ok and _error(reg, truth) < 2.0
+    assert "the mirrored image alone is kept" in reg.second_opinion

@@ -157,12 +157,13 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
             refine: bool = True, principal_point="auto", court: str = "fiba",
-            second_opinion: bool = True) -> PredictSummary:
+            second_opinion: bool = True, tta: bool = False) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
-    ``decoder``, ``voting`` and ``refine`` (:class:`~kalicalib.registration.RegistrationConfig`'s
-    ``voting`` and ``refine_lines``; ``principal_point`` is
+    ``decoder``, ``voting``, ``refine``, ``second_opinion`` and ``tta``
+    (:class:`~kalicalib.registration.RegistrationConfig`'s ``voting``, ``refine_lines``,
+    ``second_opinion_below`` — 0 when False — and ``mirror_average``; ``principal_point`` is
     :class:`~kalicalib.registration.calibrate.CameraConfig`'s); it is loaded only when some
     item still needs work. ``court`` (``fiba``, ``nba``, ``ncaa``) is the court registered:
     cameras, homographies and overlays are in its frame. ``predictions.json`` is
@@ -181,6 +182,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
         remove_stale_temporaries(out_dir)  # of writes a killed run left; none can be ours
         config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
                                     camera=CameraConfig(principal_point=principal_point),
+                                    mirror_average=tta,
                                     **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
                            registrar, progress, config, flush_every_s, court_spec)
@@ -299,7 +301,7 @@ def run(args) -> int:
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
                           progress=not args.quiet, decoder=args.decoder,
                           voting=not args.no_voting, refine=not args.no_refine,
-                          second_opinion=not args.no_second_opinion,
+                          second_opinion=not args.no_second_opinion, tta=args.tta,
                           principal_point=parse_principal_point(args.principal_point),
                           court=args.court)
     finally:

@@ -70,7 +70,12 @@ class RegistrationConfig:
             image (the network's misreadings of a mirrored view are partly independent) and
             keeps the more confident of the two; 0: never. On the two tuning sets of hold-out
             looks (pool poses re-zoomed 0.8–1.25 and 1.4–2.2, 192 frames each) 0.2 asked on
-            4 % and 21 % of the frames and lowered their means 14.0 → 12.4 and 97.1 → 88.9 cm.
+            4 % and 25 % of the frames and lowered their means 14.0 → 12.4 and 97.1 → 86.2 cm.
+        mirror_average: test-time augmentation: the network reads every image and its
+            mirror, and the mean of the two heatmaps is registered; the second opinion then
+            compares an unsure result with each reading alone. Twice the network's time
+            (one batch of two on a GPU); on the same tuning sets 14.0 → 8.4 and 97.1 → 69.8
+            cm with the second opinion. Off by default (``kalicalib predict --tta``).
         camera: how the full camera (focal length, principal point) is estimated beyond
             the floor homography (:mod:`.calibrate`).
         lens: the radial distortion k1 from the painted straight lines (:mod:`.lens`).
@@ -92,6 +97,7 @@ class RegistrationConfig:
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
     min_evidence: float = 0.25
     second_opinion_below: float = 0.2
+    mirror_average: bool = False
     camera: CameraConfig = CameraConfig()
     lens: LensConfig = LensConfig()
 

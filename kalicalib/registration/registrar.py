@@ -4,7 +4,9 @@
 ``register`` / ``register_batch`` take BGR images of any size and record the time of each
 stage in ``Registration.timings_ms``. A registration that falls back or is unsure
 (``RegistrationConfig.second_opinion_below``) gets a second opinion: the network reads the
-mirrored image, and the more confident of the two registrations is kept.
+mirrored image, and the more confident of the two registrations is kept. With
+``mirror_average`` the network reads every image and its mirror, the mean of the two
+heatmaps is registered, and an unsure result is compared with each reading alone.
 """
 
 from __future__ import annotations
@@ -142,48 +144,65 @@ class Registrar:
         if logits.shape != expected:
             raise InputError(f"network: output shape {logits.shape}, expected {expected} for "
                              f"{w}x{h} inputs")
-        out = []
-        for image, lg in zip(images, logits):
+        t_mirror = time.perf_counter()
+        mirror = self._mirrored_probs(images) if self.config.mirror_average else None
+        mirror_ms = 1e3 * (time.perf_counter() - t_mirror) / len(images)
+        out, readings = [], []
+        for k, (image, lg) in enumerate(zip(images, logits)):
             t3 = time.perf_counter()
             probs = softmax(lg, axis=0)
             t4 = time.perf_counter()
-            reg = register_heatmaps(probs, self.grid, (image.shape[1], image.shape[0]),
-                                    self.config, self.fallback_camera, image_bgr=image)
+            if mirror is not None:  # the two readings alone stay for a second opinion
+                readings.append([probs, mirror[k]])
+                probs = 0.5 * (probs + mirror[k])
+            reg = self._register(probs, image)
             reg.timings_ms = {"preprocess": 1e3 * (t1 - t0) / len(images),
                               "network": 1e3 * (t2 - t1) / len(images),
                               "softmax": 1e3 * (t4 - t3), **reg.timings_ms}
+            if mirror is not None:
+                reg.timings_ms["mirror"] = mirror_ms
             out.append(reg)
         unsure = [i for i, r in enumerate(out) if self._unsure(r)]
         if unsure:
             t5 = time.perf_counter()
-            second = self._mirrored([images[i] for i in unsure])
+            if mirror is None:
+                names = ("the mirrored image",)
+                others = [[self._register(p, images[i])] for i, p in zip(
+                    unsure, self._mirrored_probs([images[i] for i in unsure]))]
+            else:
+                names = ("the image alone", "the mirrored image alone")
+                others = [[self._register(p, images[i]) for p in readings[i]] for i in unsure]
             share = 1e3 * (time.perf_counter() - t5) / len(unsure)
-            for i, other in zip(unsure, second):
-                out[i] = self._more_confident(out[i], other, share)
+            for i, alternatives in zip(unsure, others):
+                out[i] = self._most_confident(out[i], alternatives, names, share)
         return out
+
+    def _register(self, probs: np.ndarray, image: np.ndarray) -> Registration:
+        return register_heatmaps(probs, self.grid, (image.shape[1], image.shape[0]),
+                                 self.config, self.fallback_camera, image_bgr=image)
 
     def _unsure(self, reg: Registration) -> bool:
         below = self.config.second_opinion_below
         return below > 0 and (not reg.ok or reg.confidence < below)
 
-    def _mirrored(self, images) -> list[Registration]:
-        """Registrations of ``images`` from the network's reading of their mirror images: the
-        mirrored heatmaps, flipped back and relabelled, registered with the original image."""
+    def _mirrored_probs(self, images) -> list[np.ndarray]:
+        """The network's reading of the mirror images of ``images``, flipped back and
+        relabelled: (C, h, w) softmax heatmaps of each original image."""
         logits = np.asarray(self.network(self.preprocess([cv2.flip(im, 1) for im in images])))
         relabel = np.append(self.grid.mirror_permutation, self.grid.n_channels - 1)
         # heatmap column j sits at input x = 4j + 1.5: the mirror of column j is w − 1 − j
-        return [register_heatmaps(np.ascontiguousarray(softmax(lg, axis=0)[relabel, :, ::-1]),
-                                  self.grid, (im.shape[1], im.shape[0]), self.config,
-                                  self.fallback_camera, image_bgr=im)
-                for im, lg in zip(images, logits)]
+        return [np.ascontiguousarray(softmax(lg, axis=0)[relabel, :, ::-1]) for lg in logits]
 
     @staticmethod
-    def _more_confident(first: Registration, other: Registration, ms: float) -> Registration:
-        """The more confident of an image's two registrations (ties: the first), noting the
-        second opinion in it."""
-        kept = other if other.confidence > first.confidence else first
-        note = (f"mirrored image: {other.status}, confidence {other.confidence:.3f} against "
-                f"{first.confidence:.3f} ({first.status}); "
-                + ("the mirrored registration is kept" if kept is other else "the first is kept"))
+    def _most_confident(first: Registration, others: list[Registration], names, ms: float
+                        ) -> Registration:
+        """The most confident of an image's registrations (ties: the first), noting the
+        second opinion in it; ``names`` say where each of ``others`` comes from."""
+        kept = max([first, *others], key=lambda r: r.confidence)
+        heard = "; ".join(f"{name}: {r.status}, confidence {r.confidence:.3f}"
+                          for name, r in zip(names, others))
+        chosen = "the first" if kept is first else names[others.index(kept)]
+        note = (f"{heard} (the first: {first.status}, confidence {first.confidence:.3f}); "
+                f"{chosen} is kept")
         timings = {**first.timings_ms, "second_opinion": ms}
         return replace(kept, second_opinion=note, timings_ms=timings)
