@@ -42,6 +42,7 @@ CONFIGS = {
     "vote": RegistrationConfig(voting=True, refine_lines=False),
     "vote+refine": RegistrationConfig(voting=True, refine_lines=True),
     "vote+refine, no second opinion": RegistrationConfig(second_opinion_below=0.0),
+    "vote+refine, mirror average (--tta)": RegistrationConfig(mirror_average=True),
     # the camera before the full-camera stage: floor-exact, nearest the centre, no lens
     "vote+refine, floor-exact camera": RegistrationConfig(
         voting=True, refine_lines=True, lens=LensConfig(enabled=False),

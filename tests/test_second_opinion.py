@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -120,3 +122,15 @@ def test_mirror_average_registers_the_mean_reading_and_compares_each_alone_when_
     assert network.calls == 2, "a second opinion reuses both readings"
     assert reg.ok and _error(reg, truth) < 2.0
     assert "the mirrored image alone is kept" in reg.second_opinion
+
+
+def test_the_most_confident_of_several_ok_registrations_is_named(scene):
+    image, truth = scene
+    direct = _registrar(None).preprocess([image])[0]
+    reg = _registrar(_Network([(direct, _logits(truth))], _blank())).register(image)
+    weak, strong = (replace(reg, confidence=c) for c in (0.1, 0.9))
+    first = replace(reg, confidence=0.05)
+    kept = Registrar._most_confident(first, [weak, strong], ("a", "b"), 1.0)
+    assert kept.confidence == 0.9 and kept.second_opinion.endswith("b is kept")
+    assert Registrar._most_confident(strong, [weak], ("a",), 1.0).second_opinion.endswith(
+        "the first is kept")

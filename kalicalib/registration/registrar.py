@@ -201,7 +201,7 @@ class Registrar:
         kept = max([first, *others], key=lambda r: r.confidence)
         heard = "; ".join(f"{name}: {r.status}, confidence {r.confidence:.3f}"
                           for name, r in zip(names, others))
-        chosen = "the first" if kept is first else names[others.index(kept)]
+        chosen = next((name for name, r in zip(names, others) if r is kept), "the first")
         note = (f"{heard} (the first: {first.status}, confidence {first.confidence:.3f}); "
                 f"{chosen} is kept")
         timings = {**first.timings_ms, "second_opinion": ms}
