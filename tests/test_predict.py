@@ -278,3 +278,22 @@ def test_inputs_expand_in_natural_order_with_unique_stems(tmp_path):
     paths = collect_inputs([str(tmp_path), str(tmp_path / "sub" / "*.png"), "missing.png"])
     assert [p.name for p in paths] == ["1.png", "2.png", "10.png", "1.png", "missing.png"]
     assert unique_stems(paths) == ["1", "2", "10", "1-2", "missing"]
+
+
+def test_second_opinion_and_tta_flags_reach_the_registration(tiny_checkpoint, frames,
+                                                            tmp_path, capsys):
+    """The tiny untrained model falls back everywhere: by default each frame gets the
+    mirrored second opinion; --no-second-opinion skips it; --tta reads every mirror."""
+    runs = {"default": [], "off": ["--no-second-opinion"], "tta": ["--tta"]}
+    seen = {}
+    for name, flags in runs.items():
+        rc, _, _ = _run(capsys, "predict", frames, "--weights", tiny_checkpoint, "--out",
+                        tmp_path / name, "--quiet", *flags)
+        assert rc == 0
+        entry = json.loads(sorted((tmp_path / name).glob("*.json"))[0].read_text())
+        assert entry["status"] == "fallback"
+        seen[name] = entry
+    assert "mirrored image" in seen["default"]["second_opinion"]
+    assert seen["off"]["second_opinion"] is None and "second_opinion" not in \
+        seen["off"]["timings_ms"]
+    assert "mirror" in seen["tta"]["timings_ms"] and "alone" in seen["tta"]["second_opinion"]
