@@ -21,7 +21,7 @@ from kalicalib.jobs.predict import (
     unique_stems,
     weights_identity,
 )
-from kalicalib.registration import Registrar, mean_camera
+from kalicalib.registration import Registrar, RegistrationConfig, mean_camera
 from kalicalib.synthetic.blank import broadcast_camera, render_blank_court
 
 FRAME_SIZE = (192, 108)
@@ -136,7 +136,9 @@ def test_predict_output_scores_under_3_cm_with_exact_heatmaps(tmp_path, capsys):
     folder = tmp_path / "frames"
     for name in ("b.png", "a.png", "c.jpg"):
         write_image(folder / name, render_blank_court(camera, size))
-    registrar = Registrar(_OracleNetwork(camera), PAPER_GRID, size)
+    # this oracle answers a mirrored image with the same heatmaps: no second opinion
+    registrar = Registrar(_OracleNetwork(camera), PAPER_GRID, size,
+                          RegistrationConfig(second_opinion_below=0.0))
     summary = predict([str(folder / "*.*")], tmp_path / "out", registrar=registrar,
                       progress=False)
     assert (summary.n, summary.ok, summary.error) == (3, 3, 0)

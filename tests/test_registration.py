@@ -254,7 +254,9 @@ def test_registrar_maps_keypoints_back_to_the_original_image_size():
     sx, sy = 480 / 960, 272 / 540
     A = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
     net = _OracleNetwork(original.transformed(A, (480, 272)))
-    registrar = Registrar(net, GRID, (480, 272))
+    # a blank image gives no line evidence, so the frames are unsure: no second opinion,
+    # since this oracle answers the mirrored image with the same heatmaps
+    registrar = Registrar(net, GRID, (480, 272), RegistrationConfig(second_opinion_below=0.0))
     image = np.zeros((540, 960, 3), np.uint8)
     regs = registrar.register_batch([image, image])
     assert net.calls == [(2, 3, 272, 480)]

@@ -162,19 +162,26 @@ class Registrar:
             if mirror is not None:
                 reg.timings_ms["mirror"] = mirror_ms
             out.append(reg)
+        return self._second_opinions(out, images, readings if mirror is not None else None)
+
+    def _second_opinions(self, out: list[Registration], images, readings) -> list[Registration]:
+        """``out`` with each unsure registration replaced by the most confident of it and its
+        alternatives: the mirrored image's reading, or with ``readings`` (mirror averaging)
+        each of the image's two readings alone."""
         unsure = [i for i, r in enumerate(out) if self._unsure(r)]
-        if unsure:
-            t5 = time.perf_counter()
-            if mirror is None:
-                names = ("the mirrored image",)
-                others = [[self._register(p, images[i])] for i, p in zip(
-                    unsure, self._mirrored_probs([images[i] for i in unsure]))]
-            else:
-                names = ("the image alone", "the mirrored image alone")
-                others = [[self._register(p, images[i]) for p in readings[i]] for i in unsure]
-            share = 1e3 * (time.perf_counter() - t5) / len(unsure)
-            for i, alternatives in zip(unsure, others):
-                out[i] = self._most_confident(out[i], alternatives, names, share)
+        if not unsure:
+            return out
+        t0 = time.perf_counter()
+        if readings is None:
+            names = ("the mirrored image",)
+            others = [[self._register(p, images[i])] for i, p in zip(
+                unsure, self._mirrored_probs([images[i] for i in unsure]))]
+        else:
+            names = ("the image alone", "the mirrored image alone")
+            others = [[self._register(p, images[i]) for p in readings[i]] for i in unsure]
+        share = 1e3 * (time.perf_counter() - t0) / len(unsure)
+        for i, alternatives in zip(unsure, others):
+            out[i] = self._most_confident(out[i], alternatives, names, share)
         return out
 
     def _register(self, probs: np.ndarray, image: np.ndarray) -> Registration:
