@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("ground_truth", help="challenge ground-truth JSON")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--per-image", metavar="FILE", help="write per-image errors (.csv or .json)")
+    p.add_argument("--against", metavar="OTHER.json",
+                   help="another predictions file of the same frames: the paired mean "
+                        "difference with its 95 %% bootstrap interval, frames won and lost")
     p.set_defaults(job=_job("evaluate:run"))
 
     p = sub.add_parser("overlay", help="draw a camera's court lines over an image")

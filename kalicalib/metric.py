@@ -126,3 +126,49 @@ def summarize(errors_cm: np.ndarray, missing: int) -> MetricSummary:
         missing=int(missing),
         n=int(errors.size),
     )
+
+
+SAME_CM = 0.5  # two errors of one frame closer than this count as a tie
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two predictions of the same frames: the mean of their per-frame error differences
+    (first − second, cm) with its 95 % bootstrap interval, and how many frames each wins."""
+
+    mean_difference_cm: float
+    ci95_cm: tuple[float, float] | None  # None when an error is infinite
+    better: int  # frames where the first is lower by more than SAME_CM
+    worse: int
+    n: int
+
+    def as_dict(self) -> dict:
+        return {"mean_difference_cm": self.mean_difference_cm,
+                "ci95_cm": None if self.ci95_cm is None else list(self.ci95_cm),
+                "better": self.better, "worse": self.worse, "n": self.n}
+
+
+def compare_paired(errors_cm, other_cm, resamples: int = 10000,
+                   seed: int = 0) -> PairedComparison:
+    """Paired comparison of per-frame errors (N,) of two predictions of the same N frames.
+
+    The means of this metric hang on a few frames whose error swings between ~1 and several
+    hundred cm, so a difference of means needs its interval: a paired percentile bootstrap
+    over frames (``resamples`` draws, seeded; a few lines of numpy rather than a
+    ``scipy.stats`` import for every command that scores).
+    """
+    a, b = np.asarray(errors_cm, float), np.asarray(other_cm, float)
+    if a.ndim != 1 or a.shape != b.shape or a.size < 2:
+        raise InputError(f"compare: need two (N,) error arrays of the same N ≥ 2, got "
+                         f"{a.shape} and {b.shape}")
+    d = a - b
+    ci = None
+    if np.all(np.isfinite(d)):
+        rng = np.random.default_rng(seed)
+        means = np.concatenate([d[rng.integers(0, d.size, (min(1000, resamples - k), d.size))]
+                                .mean(axis=1) for k in range(0, resamples, 1000)])
+        low, high = np.percentile(means, [2.5, 97.5])
+        ci = (float(low), float(high))
+    with np.errstate(invalid="ignore"):
+        return PairedComparison(float(np.mean(d)), ci, int(np.sum(d < -SAME_CM)),
+                                int(np.sum(d > SAME_CM)), int(a.size))

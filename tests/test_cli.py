@@ -136,3 +136,26 @@ def test_ci_runs_the_readme_test_command():
     commands = [line for line in readme if line.startswith("python3 -m pip install")]
     assert len(commands) >= 2 and "kalicalib demo" in commands[0] and "pytest" in commands[1]
     assert commands[1] in (REPO / ".ci" / "run").read_text()
+
+
+def test_evaluate_against_another_prediction_of_the_same_frames(files, tmp_path, capsys):
+    gt, pred = files
+    cams = _cams()
+    exact = tmp_path / "exact.json"
+    write_predictions(exact, cams)
+    assert main(["evaluate", str(pred), str(gt), "--against", str(exact), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    versus = out["against"]
+    assert versus["mse_cm"] == 0 and versus["n"] == 4
+    # pred is worse on frames 1 and 3, equal on 0 and 2
+    assert (versus["better"], versus["worse"]) == (0, 2)
+    assert versus["mean_difference_cm"] == pytest.approx(out["mse_cm"])
+    low, high = versus["ci95_cm"]
+    assert 0 <= low <= versus["mean_difference_cm"] <= high
+    assert main(["evaluate", str(pred), str(gt), "--against", str(exact)]) == 0
+    text = capsys.readouterr().out
+    assert "mean difference" in text and "bootstrap interval" in text and "2 worse" in text
+    short = tmp_path / "short.json"
+    write_predictions(short, _cams(3))
+    assert main(["evaluate", str(pred), str(gt), "--against", str(short)]) == 2
+    assert "short.json" in capsys.readouterr().err

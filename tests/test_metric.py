@@ -5,7 +5,7 @@ import pytest
 
 from kalicalib.challenge import read_ground_truth_P
 from kalicalib.errors import InputError
-from kalicalib.metric import (metric_points_px, pairwise_errors_cm, per_image_errors_cm,
+from kalicalib.metric import (compare_paired, metric_points_px, pairwise_errors_cm, per_image_errors_cm,
                               summarize)
 
 MEAN_H = np.array([[1.94421059e+03, -2.34553735e+02, 1.61330395e+02, -1.89485410e+06],
@@ -68,3 +68,22 @@ def test_summary():
     assert s.as_dict() == {"mse_cm": 57.5, "median_cm": 50.0, "under_50": 0.5, "under_100": 0.75,
                            "missing": 1, "n": 4}
     json.dumps(s.as_dict())
+
+
+def test_paired_comparison_interval_covers_the_truth_and_counts_frames():
+    rng = np.random.default_rng(0)
+    base = rng.exponential(10.0, 300)
+    shifted = compare_paired(base - 2.0, base)
+    assert shifted.mean_difference_cm == pytest.approx(-2.0)
+    assert shifted.better == 300 and shifted.worse == 0
+    noisy = compare_paired(base + rng.normal(0.0, 5.0, 300), base)
+    low, high = noisy.ci95_cm
+    assert low < 0 < high and high - low < 2.0  # no real difference: 0 is inside
+    # one catastrophic frame moves the mean but the interval shows how little it says
+    tail = base.copy()
+    tail[0] += 600.0
+    spike = compare_paired(tail, base)
+    assert spike.mean_difference_cm == pytest.approx(2.0) and spike.ci95_cm[0] < 0.5
+    assert compare_paired(np.r_[base[:-1], np.inf], base).ci95_cm is None
+    with pytest.raises(InputError, match="same N"):
+        compare_paired(base, base[:-1])
