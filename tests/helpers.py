@@ -6,6 +6,7 @@ hypothesis strategies for broadcast cameras. No test lives here.
   keyed by view key, so readers can be checked against them.
 - ``BlankCourtFrames``: a frame source of a blank court with its lines drawn, seen by seeded
   broadcast-like cameras (no dependence on the synthetic engine or real data).
+- ``ListFrames``: an in-memory frame source that records the epochs it is given.
 - ``broadcast_cameras``: cameras in the ranges of the 344 public calibrations (centre x
   1300–1500, y 2400–4200, z −1600…−600 cm; roll ±7°; principal point anywhere they put it).
 """
@@ -171,3 +172,19 @@ def tiny_raw(**over) -> dict:
 def tiny_sources(n_train=4, n_val=2, size=(64, 48)):
     """(train, val) blank-court frame sources for :func:`tiny_raw` runs."""
     return BlankCourtFrames(n_train, size, seed=1), BlankCourtFrames(n_val, size, seed=2)
+
+
+class ListFrames:
+    """A tiny in-memory FrameSource that records the epochs it is given."""
+
+    def __init__(self, frames, split="train"):
+        self.frames, self.split, self.epochs = frames, split, []
+
+    def __len__(self):
+        return len(self.frames)
+
+    def __getitem__(self, i):
+        return self.frames[i]
+
+    def set_epoch(self, epoch):
+        self.epochs.append(epoch)

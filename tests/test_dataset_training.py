@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from helpers import fixture_camera, write_kaggle_fixture
+from helpers import ListFrames, fixture_camera, write_kaggle_fixture
 from torch.utils.data import DataLoader
 
 from kalicalib.camera import Camera
@@ -22,22 +22,6 @@ from kalicalib.synthetic.blank import render_blank_court
 from kalicalib.views import resize_frame
 
 INPUT = (320, 180)
-
-
-class ListFrames:
-    """A tiny in-memory FrameSource that counts set_epoch calls."""
-
-    def __init__(self, frames, split="train"):
-        self.frames, self.split, self.epochs = frames, split, []
-
-    def __len__(self):
-        return len(self.frames)
-
-    def __getitem__(self, i):
-        return self.frames[i]
-
-    def set_epoch(self, epoch):
-        self.epochs.append(epoch)
 
 
 def _frames(n=4, size=(400, 225), tag="f"):

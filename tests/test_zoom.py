@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from helpers import ListFrames
 from kalicalib.camera import Camera
 from kalicalib.court import FIBA
 from kalicalib.datasets.base import Frame
@@ -29,20 +30,6 @@ def _texture(seed: int = 0) -> np.ndarray:
     return (20 + 215 * smooth).astype(np.uint8)
 
 
-class _Frames:
-    def __init__(self, frames):
-        self.frames, self.epochs = frames, []
-
-    def __len__(self):
-        return len(self.frames)
-
-    def __getitem__(self, i):
-        return self.frames[i]
-
-    def set_epoch(self, epoch):
-        self.epochs.append(epoch)
-
-
 def _sample(image: np.ndarray, px: np.ndarray) -> np.ndarray:
     m = px.astype(np.float32).reshape(-1, 1, 2)
     return cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR).reshape(-1, 3).astype(float)
@@ -50,7 +37,7 @@ def _sample(image: np.ndarray, px: np.ndarray) -> np.ndarray:
 
 def test_a_zoomed_view_shows_each_court_point_where_its_camera_projects_it():
     frame = Frame(_texture(), _camera(), "f")
-    source = ZoomedViews(_Frames([frame]), ZoomConfig(share=1.0, zoom_range=(2.0, 2.0)), seed=3)
+    source = ZoomedViews(ListFrames([frame]), ZoomConfig(share=1.0, zoom_range=(2.0, 2.0)), seed=3)
     view = source[0]
     assert view.camera.K[0, 0] == pytest.approx(2 * frame.camera.K[0, 0])
     np.testing.assert_allclose(view.camera.kc, KC)
@@ -70,7 +57,7 @@ def test_a_zoomed_view_shows_each_court_point_where_its_camera_projects_it():
 def test_views_stay_inside_the_image_within_the_zoom_range_and_are_seeded():
     frame = Frame(_texture(1), _camera(), "f")
     config = ZoomConfig(share=1.0, zoom_range=(1.0, 2.5))
-    source = ZoomedViews(_Frames([frame] * 12), config, seed=7)
+    source = ZoomedViews(ListFrames([frame] * 12), config, seed=7)
     zooms = []
     for i in range(12):
         view = source[i]
@@ -80,22 +67,22 @@ def test_views_stay_inside_the_image_within_the_zoom_range_and_are_seeded():
         assert view.key.startswith("f@zoom")
     assert min(zooms) >= 1.0 and max(zooms) <= 2.5 and np.ptp(zooms) > 0.3
     np.testing.assert_array_equal(source[5].image, ZoomedViews(
-        _Frames([frame] * 12), config, seed=7)[5].image)
+        ListFrames([frame] * 12), config, seed=7)[5].image)
     source.set_epoch(1)
     assert source.source.epochs == [1]
     assert not np.array_equal(source[5].camera.K, ZoomedViews(
-        _Frames([frame] * 12), config, seed=7)[5].camera.K)
+        ListFrames([frame] * 12), config, seed=7)[5].camera.K)
 
 
 def test_share_zero_passes_frames_and_a_courtless_frame_is_left_whole():
     frame = Frame(_texture(2), _camera(), "f")
-    assert ZoomedViews(_Frames([frame]), ZoomConfig(share=0.0))[0] is frame
+    assert ZoomedViews(ListFrames([frame]), ZoomConfig(share=0.0))[0] is frame
     away = Camera.look_at([1400, 3300, -1100], [1400, 9000, -3000], focal_px=900.0,
                           image_size=SIZE)  # looks away from the court, over the stands
     assert sample_zoom_matrix(away, FIBA, np.random.default_rng(0), (1.5, 2.0)) is None
     lone = Frame(_texture(3), away, "g")
-    assert ZoomedViews(_Frames([lone]), ZoomConfig(share=1.0))[0] is lone
-    shares = [ZoomedViews(_Frames([frame] * 200), ZoomConfig(share=0.5))[i] is frame
+    assert ZoomedViews(ListFrames([lone]), ZoomConfig(share=1.0))[0] is lone
+    shares = [ZoomedViews(ListFrames([frame] * 200), ZoomConfig(share=0.5))[i] is frame
               for i in range(200)]
     assert 70 < sum(shares) < 130
 

@@ -37,3 +37,18 @@ class FrameSource(Protocol):
     def __getitem__(self, index: int) -> Frame: ...
 
     def set_epoch(self, epoch: int) -> None: ...
+
+
+class DerivedFrames:
+    """Base of a frame source whose items are computed one by one from ``source``'s: the
+    same length, and the epoch passed on (kept in ``self.epoch`` for seeding)."""
+
+    def __init__(self, source: FrameSource):
+        self.source, self.epoch = source, 0
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+        self.source.set_epoch(epoch)

@@ -26,7 +26,7 @@ from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec
 from ..errors import DegenerateGeometryError, InputError
 from ..views import crop_matrix, cut_view, visible_sideline_x_range
-from .base import Frame, FrameSource
+from .base import DerivedFrames, Frame, FrameSource
 
 PX_PER_M_RANGE = (40.0, 120.0)
 Y_RANGE_CM = (375.0, 1125.0)
@@ -91,7 +91,7 @@ def key_seed(key: str) -> int:
     return zlib.crc32(key.encode("utf-8"))
 
 
-class ChallengeViews:
+class ChallengeViews(DerivedFrames):
     """A :class:`FrameSource` of challenge views cut from the raw frames of ``source``.
 
     Args:
@@ -111,7 +111,7 @@ class ChallengeViews:
             raise InputError(f"distortion: expected one of {DISTORTION_MODES}, got {distortion!r}")
         if not 0 < px_per_m_range[0] <= px_per_m_range[1]:
             raise InputError(f"px_per_m_range: expected 0 < low <= high, got {px_per_m_range}")
-        self.source = source
+        super().__init__(source)
         self.out_size = (int(out_size[0]), int(out_size[1]))
         self.distortion = distortion
         split = getattr(source, "split", "train")
@@ -120,14 +120,6 @@ class ChallengeViews:
         self.px_per_m_range = px_per_m_range
         self.y_range_cm = y_range_cm
         self.court = court
-        self.epoch = 0
-
-    def __len__(self) -> int:
-        return len(self.source)
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
-        self.source.set_epoch(epoch)
 
     def rng_for(self, index: int, key: str) -> np.random.Generator:
         if self.fixed:

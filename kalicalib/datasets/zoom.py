@@ -22,7 +22,7 @@ from ..camera import Camera, crop_scale_matrix
 from ..court import CourtSpec
 from ..errors import check_config
 from ..views import cut_view
-from .base import Frame, FrameSource
+from .base import DerivedFrames, Frame, FrameSource
 
 _CENTRE_TRIES = 64  # court points drawn to find one that the frame shows
 
@@ -65,22 +65,15 @@ def sample_zoom_matrix(camera: Camera, court: CourtSpec, rng: np.random.Generato
     return crop_scale_matrix(x0, y0, zoom)
 
 
-class ZoomedViews:
+class ZoomedViews(DerivedFrames):
     """A :class:`FrameSource` of ``source``'s frames, ``config.share`` of them zoomed in.
 
     Each item is a pure function of (seed, epoch, index): a new view every epoch.
     """
 
     def __init__(self, source: FrameSource, config: ZoomConfig = ZoomConfig(), seed: int = 0):
-        self.source, self.config, self.seed = source, config, int(seed)
-        self.epoch = 0
-
-    def __len__(self) -> int:
-        return len(self.source)
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
-        self.source.set_epoch(epoch)
+        super().__init__(source)
+        self.config, self.seed = config, int(seed)
 
     def __getitem__(self, index: int) -> Frame:
         frame = self.source[index]

@@ -64,7 +64,9 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
     identity = {"inputs": [str(Path(i).resolve()) for i in inputs],
                 "weights": weights_identity(weights, "adapt"), "court": court,
                 "labels": str(Path(labels).resolve()) if labels else None, "rounds": rounds,
-                "max_frames": max_frames, "zoom_share": finetune.zoom.share}
+                "max_frames": max_frames}
+    if finetune.zoom.share:  # absent when off, so that earlier runs still resume
+        identity["zoom_share"] = finetune.zoom.share
     with folder_lock(out_dir, "kalicalib adapt"):
         run_file = out_dir / "run.json"
         if run_file.exists() and load_json(run_file, "run file") != identity:

@@ -73,8 +73,8 @@ class RegistrationConfig:
             4 % and 25 % of the frames and lowered their means 14.0 → 12.4 and 97.1 → 86.2 cm.
         mirror_average: test-time augmentation: the network reads every image and its
             mirror, and the mean of the two heatmaps is registered; the second opinion then
-            compares an unsure result with each reading alone. Twice the network's time
-            (one batch of two on a GPU); on the same tuning sets 14.0 → 8.4 and 97.1 → 69.8
+            compares an unsure result with each reading alone. A second network call per
+            batch, twice the network's time; on the same tuning sets 14.0 → 8.4 and 97.1 → 69.8
             cm with the second opinion. Off by default (``kalicalib predict --tta``).
         camera: how the full camera (focal length, principal point) is estimated beyond
             the floor homography (:mod:`.calibrate`).

@@ -147,7 +147,7 @@ class Registrar:
         t_mirror = time.perf_counter()
         mirror = self._mirrored_probs(images) if self.config.mirror_average else None
         mirror_ms = 1e3 * (time.perf_counter() - t_mirror) / len(images)
-        out, readings = [], []
+        out, readings = [], None if mirror is None else []
         for k, (image, lg) in enumerate(zip(images, logits)):
             t3 = time.perf_counter()
             probs = softmax(lg, axis=0)
@@ -162,7 +162,7 @@ class Registrar:
             if mirror is not None:
                 reg.timings_ms["mirror"] = mirror_ms
             out.append(reg)
-        return self._second_opinions(out, images, readings if mirror is not None else None)
+        return self._second_opinions(out, images, readings)
 
     def _second_opinions(self, out: list[Registration], images, readings) -> list[Registration]:
         """``out`` with each unsure registration replaced by the most confident of it and its
