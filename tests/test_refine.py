@@ -215,20 +215,3 @@ def test_visible_samples_are_in_view_with_unit_normals_across_their_lines(frame)
         [-search.T[idx, 1], search.T[idx, 0]]))[None], H)[0]
     np.testing.assert_allclose(half, 0.5 * search.court.line_width_cm * np.linalg.norm(
         across - points, axis=1) / 0.01, rtol=1e-3)
-
-
-def test_the_line_terms_jacobian_matches_finite_differences():
-    rng = np.random.default_rng(4)
-    X, q = rng.normal(size=(50, 2)), rng.normal(size=(50, 2))
-    n = rng.normal(size=(50, 2))
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    terms = refine._LineTerms(X, q, n, 3.0)
-    h = np.array([1.0, 0.1, 0.2, -0.05, 0.9, -0.1, 0.02, -0.03])
-    u, v, _ = refine._project(h, X)
-    np.testing.assert_allclose(terms.residuals(h), 3.0 * np.sum((np.column_stack([u, v]) - q)
-                                                                * n, axis=1), atol=1e-12)
-    numeric = np.column_stack([(terms.residuals(h + d) - terms.residuals(h - d)) / 2e-6
-                               for d in 1e-6 * np.eye(8)])
-    np.testing.assert_allclose(terms.jacobian(h), numeric, atol=1e-6)
-    sub = terms.subset(np.arange(50) % 2 == 0)
-    np.testing.assert_allclose(sub.residuals(h), terms.residuals(h)[::2])

@@ -5,7 +5,7 @@ The stages, in the order the data flows:
 - :mod:`.keypoints` — heatmaps → one sub-pixel keypoint and score per channel;
 - :mod:`.fit` — keypoints → RANSAC homography → plausibility → camera (``RegistrationConfig``);
 - :mod:`.vote`, :mod:`.refine` — hypotheses judged by the painted lines, and the fit refined
-  against them;
+  against them (:mod:`.linefit`: the point-to-line least squares);
 - :mod:`.calibrate` — the full camera beyond the floor: principal point and focal length
   (:mod:`.offfloor`: the backboards and rims of the image), lens k1 (:mod:`.lens`);
 - :mod:`.fallback` — the mean camera returned when no fit is plausible;

@@ -25,7 +25,8 @@ from scipy.optimize import least_squares
 
 from ..errors import check_config
 from ..homography import normalized_homography
-from .refine import LineSearch, _normalizer, _point_jacobians, _project
+from .linefit import normalizer, point_jacobians, project
+from .refine import LineSearch
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,7 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
     X = search.X[idx[keep]]
     q = points[keep] + offsets[keep, None] * normals[keep]
     n = normals[keep]
-    Tc, Ti = _normalizer(X), _normalizer(q)
+    Tc, Ti = normalizer(X), normalizer(q)
     Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
     Ti_inv = np.linalg.inv(Ti)
     Hn = Ti @ H @ np.linalg.inv(Tc)
@@ -142,9 +143,9 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
 
     def distorted(params: np.ndarray, derivatives: bool = False):
         if derivatives:
-            u, v, du, dv = _point_jacobians(params[:8], Xn)
+            u, v, du, dv = point_jacobians(params[:8], Xn)
         else:
-            (u, v, _), du, dv = _project(params[:8], Xn), None, None
+            (u, v, _), du, dv = project(params[:8], Xn), None, None
         uv = s_img * np.column_stack([u, v]) + Ti_inv[:2, 2]
         x = (uv - pp) / f
         r2 = np.sum(x * x, axis=1, keepdims=True)

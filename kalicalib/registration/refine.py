@@ -6,7 +6,7 @@ visible at full resolution: from the fitted homography, every court marking is s
 ``step_cm`` on the floor and searched for along its image normal for a thin ridge — brighter
 or darker than *both* sides at the line's own projected width, in any colour channel, so a
 step edge such as the bottom of an advertising board does not answer. The homography is then
-refined by robust least squares (``scipy.optimize.least_squares``, trf, soft-L1) on the
+refined by robust least squares (soft-L1, :func:`.linefit.soft_l1_fit`) on the
 point-to-line distances of the found ridges, with the keypoints as a weak prior, coarse to
 fine. The result is kept only when the alignment score — the share of visible line samples
 that lie on a ridge — improves.
@@ -23,12 +23,12 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec, court_markings_cm
 from ..errors import check_config
 from ..homography import normalized_homography
+from .linefit import LineTerms, normalizer, soft_l1_fit
 
 
 @dataclass(frozen=True)
@@ -202,42 +202,28 @@ class LineSearch:
         """Alignment of ``H``: the share of visible samples with a ridge within
         ``radius_px`` (default ``score_radius_px``), and how many samples were visible;
         ``every`` > 1 looks at every n-th visible sample only (a quicker estimate)."""
+        return self.scores([H], radius_px, every)[0]
+
+    def scores(self, Hs, radius_px: float | None = None,
+               every: int = 1) -> list[tuple[float, int]]:
+        """:meth:`score` of each homography of ``Hs``, in one ridge search: a sample's
+        ridge does not depend on the other samples, so the figures are the same."""
         radius = (radius_px or self.config.score_radius_px) * self.scale
-        idx, points, normals, half = self.visible(H, radius + 20 * self.scale)
-        if len(idx) == 0:
-            return 0.0, 0
-        points, normals, half = points[::every], normals[::every], half[::every]
-        _, contrast = self.ridges(points, normals, half, radius)
-        return float(np.mean(contrast >= self.config.min_contrast)), len(idx)
+        if len(Hs) == 0:
+            return []
+        counts, points, normals, half = [], [], [], []
+        for H in Hs:
+            idx, p, n, w = self.visible(H, radius + 20 * self.scale)
+            counts.append(len(idx))
+            points.append(p[::every]), normals.append(n[::every]), half.append(w[::every])
+        _, contrast = self.ridges(np.concatenate(points), np.concatenate(normals),
+                                  np.concatenate(half), radius)
+        aligned = np.split(contrast >= self.config.min_contrast,
+                           np.cumsum([len(p) for p in points])[:-1])
+        return [(float(np.mean(a)) if n else 0.0, n) for a, n in zip(aligned, counts)]
 
 
 GATE_PX = 2.0  # a line sample this far from the first fit sits out the second (at 960)
-
-
-def _normalizer(points: np.ndarray) -> np.ndarray:
-    """(3, 3) similarity taking ``points`` (N, 2) to zero mean and unit RMS radius (H&Z §4.4)."""
-    centre = points.mean(axis=0)
-    scale = np.sqrt(np.mean(np.sum((points - centre) ** 2, axis=1))) or 1.0
-    return np.array([[1 / scale, 0, -centre[0] / scale], [0, 1 / scale, -centre[1] / scale],
-                     [0, 0, 1.0]])
-
-
-def _project(h: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points (N, 2) through the homography of 8 parameters (h33 = 1): (u, v, w)."""
-    w = h[6] * X[:, 0] + h[7] * X[:, 1] + 1.0
-    u = (h[0] * X[:, 0] + h[1] * X[:, 1] + h[2]) / w
-    v = (h[3] * X[:, 0] + h[4] * X[:, 1] + h[5]) / w
-    return u, v, w
-
-
-def _point_jacobians(h: np.ndarray, X: np.ndarray):
-    """(N, 8) derivatives of u and of v with respect to the 8 parameters."""
-    u, v, w = _project(h, X)
-    x, y = X[:, 0] / w, X[:, 1] / w
-    zero, inv = np.zeros_like(x), 1.0 / w
-    du = np.stack([x, y, inv, zero, zero, zero, -u * x, -u * y], axis=1)
-    dv = np.stack([zero, zero, zero, x, y, inv, -v * x, -v * y], axis=1)
-    return u, v, du, dv
 
 
 def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
@@ -286,32 +272,6 @@ def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
     return result
 
 
-class _LineTerms:
-    """Point-to-line residuals ``weight · n · (H(X) − q)`` of court points X (M, 2), targets
-    q (M, 2) and unit normals n (M, 2) through the 8-parameter homography (h33 = 1), and their
-    (M, 8) Jacobian, in closed form."""
-
-    def __init__(self, X, q, n, weight: float):
-        self.X, self.q, self.n, self.weight = X, q, n, weight
-        self.x, self.y = np.ascontiguousarray(X[:, 0]), np.ascontiguousarray(X[:, 1])
-        self.n0, self.n1 = np.ascontiguousarray(n[:, 0]), np.ascontiguousarray(n[:, 1])
-        self.along = q[:, 0] * n[:, 0] + q[:, 1] * n[:, 1]
-
-    def subset(self, mask: np.ndarray) -> "_LineTerms":
-        return _LineTerms(self.X[mask], self.q[mask], self.n[mask], self.weight)
-
-    def residuals(self, h) -> np.ndarray:
-        u, v, _ = _project(h, self.X)
-        return self.weight * (u * self.n0 + v * self.n1 - self.along)
-
-    def jacobian(self, h) -> np.ndarray:
-        u, v, w = _project(h, self.X)
-        a, b = self.weight * self.n0 / w, self.weight * self.n1 / w
-        c = -(a * u + b * v)
-        return np.column_stack([a * self.x, a * self.y, a, b * self.x, b * self.y, b,
-                                c * self.x, c * self.y])
-
-
 def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     """One search-and-fit round → (refined H or None, what happened)."""
     cfg = search.config
@@ -328,7 +288,7 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     target = points[found] + offsets[found, None] * normals[found]
     n = normals[found]
     # fit in normalised coordinates (H&Z §4.4): court and image points near unit scale
-    Tc, Ti = _normalizer(X), _normalizer(target)
+    Tc, Ti = normalizer(X), normalizer(target)
     s_img = 1.0 / Ti[0, 0]
     Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
     qn = target @ Ti[:2, :2].T + Ti[:2, 2]
@@ -345,25 +305,17 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
         kp_weight = np.sqrt(cfg.keypoint_weight / len(kp_cm)) * unit
 
     keep = np.ones(len(X), bool)  # the line samples in consensus with the fit
-    terms = _LineTerms(Xn, qn, n, unit)
+    terms = LineTerms(Xn, qn, n, unit)
+    prior = None
     if use_kp:  # a keypoint is two line terms: its u along (1, 0) and its v along (0, 1)
         ones, zeros = np.ones(len(Kn)), np.zeros(len(Kn))
-        prior = _LineTerms(np.concatenate([Kn, Kn]), np.concatenate([kn, kn]),
+        prior = LineTerms(np.concatenate([Kn, Kn]), np.concatenate([kn, kn]),
                            np.column_stack([np.r_[ones, zeros], np.r_[zeros, ones]]), kp_weight)
-
-    def residuals(h):
-        r = fitted.residuals(h)
-        return np.concatenate([r, prior.residuals(h)]) if use_kp else r
-
-    def jacobian(h):
-        J = fitted.jacobian(h)
-        return np.concatenate([J, prior.jacobian(h)]) if use_kp else J
-
     try:
         h, fitted = h0, terms
         for _ in range(2):  # fit; then refit on the samples that agree with that fit
-            h = least_squares(residuals, h, jac=jacobian, loss="soft_l1", f_scale=cfg.soft_px,
-                              method="trf", max_nfev=30, ftol=1e-6, xtol=1e-6).x
+            solved = fitted + prior if prior is not None else fitted
+            h = soft_l1_fit(solved.residuals, solved.jacobian, h, cfg.soft_px, max_nfev=30)
             agree = np.abs(terms.residuals(h)) < GATE_PX
             if agree.sum() < cfg.min_samples or agree.all():
                 break

@@ -144,11 +144,14 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
                 mask = fit.inliers
     shift = np.array([[1, 0, NULL_SHIFT_PX * search.scale],
                       [0, 1, NULL_SHIFT_PX * search.scale], [0, 0, 1]])
-    for h in hypotheses:
-        if h.plausible:
-            h.evidence = search.score(h.fit.H, COARSE_RADIUS_PX, COARSE_EVERY)[0]
-            if not (h.primary and h.fit.distance_ok):  # judged against chance
-                h.chance = search.score(shift @ h.fit.H, COARSE_RADIUS_PX, COARSE_EVERY)[0]
+    plausible = [h for h in hypotheses if h.plausible]
+    against_chance = [h for h in plausible if not (h.primary and h.fit.distance_ok)]
+    scores = search.scores([h.fit.H for h in plausible] + [shift @ h.fit.H for h in against_chance],
+                           COARSE_RADIUS_PX, COARSE_EVERY)
+    for h, (score, _) in zip(plausible, scores):
+        h.evidence = score
+    for h, (score, _) in zip(against_chance, scores[len(plausible):]):
+        h.chance = score
     # a fit one RANSAC pass would make stands as it is; any other must beat chance, and an
     # unusual floor scale by ``min_evidence``
     eligible = [h for h in hypotheses if h.plausible and (

@@ -17,8 +17,8 @@ import numpy as np
 
 from ..court import FIBA, CourtSpec
 from ..errors import check_config
-from ..registration.refine import (LineSearch, RefineConfig, _normalizer, _point_jacobians,
-                                   _project)
+from ..registration.linefit import normalizer, point_jacobians, project
+from ..registration.refine import LineSearch, RefineConfig
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,7 @@ def _gauss_newton(H: np.ndarray, X: np.ndarray, target: np.ndarray, normals: np.
     near-singular (conditioning, their smallest / largest eigenvalue, ≈ 0) a damping of
     ``1e-4`` × the largest eigenvalue keeps the unseen motion at the prediction's.
     """
-    Tc, Ti = _normalizer(X), _normalizer(target)
+    Tc, Ti = normalizer(X), normalizer(target)
     unit = 1.0 / Ti[0, 0]  # px per normalised image unit
     Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
     qn = target @ Ti[:2, :2].T + Ti[:2, 2]
@@ -118,7 +118,7 @@ def _gauss_newton(H: np.ndarray, X: np.ndarray, target: np.ndarray, normals: np.
     h = (Hn / Hn[2, 2]).ravel()[:8]
     conditioning = 0.0
     for _ in range(iterations):
-        u, v, du, dv = _point_jacobians(h, Xn)
+        u, v, du, dv = point_jacobians(h, Xn)
         r = unit * ((u - qn[:, 0]) * normals[:, 0] + (v - qn[:, 1]) * normals[:, 1])
         J = unit * (du * normals[:, :1] + dv * normals[:, 1:])
         w = np.sqrt(np.minimum(1.0, soft_px / np.maximum(np.abs(r), 1e-9)))  # Huber
@@ -130,7 +130,7 @@ def _gauss_newton(H: np.ndarray, X: np.ndarray, target: np.ndarray, normals: np.
         h = h + step
         if not np.isfinite(h).all():
             return None, None, 0.0
-    u, v, _ = _project(h, Xn)
+    u, v, _ = project(h, Xn)
     residual = unit * ((u - qn[:, 0]) * normals[:, 0] + (v - qn[:, 1]) * normals[:, 1])
     H_new = np.linalg.inv(Ti) @ np.append(h, 1.0).reshape(3, 3) @ Tc
     return H_new / H_new[2, 2], residual, conditioning
