@@ -64,6 +64,17 @@ class Camera:
 
     # ------------------------------------------------------------------ construction
     @classmethod
+    def built(cls, K: np.ndarray, R: np.ndarray, T: np.ndarray, image_size) -> "Camera":
+        """A camera from values this package computed and knows valid — float arrays, K
+        with positive focal lengths and ``K[2] = (0, 0, 1)``, R a proper rotation — without
+        the checks of the constructor (a tenth of a millisecond, paid per hypothesis)."""
+        camera = object.__new__(cls)
+        for name, value in (("K", K), ("R", R), ("T", T), ("kc", np.zeros(5)),
+                            ("image_size", tuple(int(round(float(v))) for v in image_size))):
+            object.__setattr__(camera, name, value)
+        return camera
+
+    @classmethod
     def from_projection(cls, P, image_size=None) -> "Camera":
         """Decompose a (3, 4) projection matrix into K, R, T (RQ decomposition, H&Z §6.2.4)."""
         P = as_array(P, (3, 4), "P")

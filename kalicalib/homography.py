@@ -99,8 +99,10 @@ def _iac_line(Hn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     direction = _cross(A[0], A[1])
     if np.linalg.norm(direction) < 1e-12 * max(np.abs(A).max() ** 2, 1e-300):
         raise DegenerateGeometryError("homography: the floor is seen fronto-parallel or edge-on")
-    p0 = -np.linalg.pinv(A) @ r
-    return p0, direction / np.linalg.norm(direction)
+    d = direction / np.linalg.norm(direction)
+    # the least-norm solution: the one orthogonal to the null direction d (pinv's, cheaper)
+    p0 = -np.linalg.solve(np.vstack([A, np.abs(A).max() * d]), np.append(r, 0.0))
+    return p0, d
 
 
 class PlanarCameras:
@@ -275,24 +277,28 @@ def pose_from_homography(H, K, image_size, visible_px=None) -> Camera:
     w, h = image_size
     probe = np.array([[w / 2, h]], float) if visible_px is None else as_array(
         visible_px, (None, 2), "visible_px")
-    return _pose(H, K, image_size, _front_sign(H, probe))
+    return _pose(H, K, image_size, _front_sign(H, probe), checked=True)
 
 
 def _front_sign(H: np.ndarray, visible_px: np.ndarray) -> float:
     """±1: the sign of the scale of ``K⁻¹H`` that puts the floor seen at ``visible_px``
     (N, 2) in front of the camera (the majority of them)."""
     # depth of floor point X_h / X_h[2] is scale * H[2]·X / X_h[2] = scale / X_h[2]
-    floor = np.column_stack([visible_px, np.ones(len(visible_px))]) @ np.linalg.inv(H).T
-    return float(np.sign(np.median(np.sign(floor[:, 2]))) or 1.0)
+    g = np.linalg.inv(H)[2]
+    w = g[0] * visible_px[:, 0] + g[1] * visible_px[:, 1] + g[2]
+    return -1.0 if np.count_nonzero(w < 0) > np.count_nonzero(w > 0) else 1.0
 
 
-def _pose(H: np.ndarray, K: np.ndarray, image_size, sign: float) -> Camera:
-    """:func:`pose_from_homography` with the front ``sign`` known."""
+def _pose(H: np.ndarray, K: np.ndarray, image_size, sign: float,
+          checked: bool = False) -> Camera:
+    """:func:`pose_from_homography` with the front ``sign`` known; ``checked`` validates K
+    (a caller's), else K is one this module built."""
     M = np.linalg.solve(K, H)
     scale = sign * 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
     r1, r2 = scale * M[:, 0], scale * M[:, 1]
     R = _nearest_rotation(np.column_stack([r1, r2, _cross(r1, r2)]))
-    camera = Camera(K=K, R=R, T=scale * M[:, 2], image_size=tuple(image_size))
+    camera = Camera(K=K, R=R, T=scale * M[:, 2], image_size=tuple(image_size)) if checked \
+        else Camera.built(K, R, scale * M[:, 2], image_size)
     if camera.C[2] >= 0:
         raise DegenerateGeometryError(
             f"homography: the implied camera is not above the floor (C_z = {camera.C[2]:.1f} cm)")

@@ -119,15 +119,15 @@ def _decode_argmax(p: np.ndarray, n_keypoints: int, min_score: float, window_hm:
     last = np.flatnonzero(np.diff(cell_labels[order], append=-1))
     ks, peak_cells = cell_labels[order][last], cells[order][last]
     pv, pu = np.divmod(peak_cells, w)
-    # every peak's window at once: the maps padded by the window, so windows cut by the
+    # every peak's window at once: the labels padded by the window, so windows cut by the
     # border hold zeros there (no mass, no effect on the centre of mass or the ring)
     r = window_hm
     mine = np.pad(labels, r, constant_values=-1)
-    heat = np.pad(p[:n_keypoints], ((0, 0), (r, r), (r, r)))
     dv, du = np.mgrid[0: 2 * r + 1, 0: 2 * r + 1]
     rows, cols = pv[:, None, None] + dv, pu[:, None, None] + du  # padded coordinates
-    windows = np.where(mine[rows, cols] == ks[:, None, None],
-                       heat[ks[:, None, None], rows, cols], 0.0)
+    # cells outside the map are labelled -1 in ``mine``: their (clipped) heat is never read
+    heat = p[ks[:, None, None], np.clip(rows - r, 0, h - 1), np.clip(cols - r, 0, w - 1)]
+    windows = np.where(mine[rows, cols] == ks[:, None, None], heat, 0.0)
     scores[ks] = p[ks, pv, pu]
     points[ks] = _centre_of_mass(windows, pu - r, pv - r)[0]
     # the window's cells on the image border: row 0 sits at window row r − pv, and so on
