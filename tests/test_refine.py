@@ -110,7 +110,7 @@ def test_a_round_that_loses_every_line_sample_abstains(frame, monkeypatch):
     def none_after_the_first_round(self, H, margin_px):
         calls.append(margin_px)
         out = visible(self, H, margin_px)
-        return out if len(calls) <= 2 else tuple(a[:0] for a in out)
+        return out if len(calls) <= 1 else tuple(a[:0] for a in out)  # (scores do not ask)
 
     monkeypatch.setattr(LineSearch, "visible", none_after_the_first_round)
     result = refine_homography(image, _perturbed(truth, 8.0), search=search)

@@ -129,29 +129,38 @@ class LineSearch:
     def visible(self, H: np.ndarray, margin_px: float):
         """The samples in front of the camera and inside the image: (indices, points px,
         unit normals px, line half-width px)."""
-        x, y = self._x, self._y
-        w = H[2, 0] * x + H[2, 1] * y + H[2, 2]
+        return self.visible_many(H[None], margin_px)[0]
+
+    def visible_many(self, Hs: np.ndarray, margin_px: float) -> list[tuple]:
+        """:meth:`visible` of each homography of ``Hs`` (k, 3, 3), computed together."""
+        H = np.asarray(Hs, float).reshape(-1, 3, 3)
+        x, y = self._x[None], self._y[None]
+        w = H[:, 2, 0, None] * x + H[:, 2, 1, None] * y + H[:, 2, 2, None]
         # the side of the camera most samples are on is in front
-        sign = 1.0 if np.count_nonzero(w > 0) >= np.count_nonzero(w < 0) else -1.0
+        sign = np.where(np.count_nonzero(w > 0, axis=1) >= np.count_nonzero(w < 0, axis=1),
+                        1.0, -1.0)[:, None]
         wd, ht = self.size
         with np.errstate(divide="ignore", invalid="ignore"):
-            u = (H[0, 0] * x + H[0, 1] * y + H[0, 2]) / w
-            v = (H[1, 0] * x + H[1, 1] * y + H[1, 2]) / w
+            u = (H[:, 0, 0, None] * x + H[:, 0, 1, None] * y + H[:, 0, 2, None]) / w
+            v = (H[:, 1, 0, None] * x + H[:, 1, 1, None] * y + H[:, 1, 2, None]) / w
             # NaN and ±inf fail these comparisons
             ok = (w * sign > 0) & (u > margin_px) & (u < wd - 1 - margin_px)
             ok &= (v > margin_px) & (v < ht - 1 - margin_px)
-        idx = np.flatnonzero(ok)
-        u, v, w, tx, ty = u[idx], v[idx], w[idx], self._tx[idx], self._ty[idx]
+        rows, idx = np.nonzero(ok)
+        u, v, w, tx, ty = u[rows, idx], v[rows, idx], w[rows, idx], self._tx[idx], self._ty[idx]
+        h = H[rows]
         # d(u, v)/d(x, y) of the projection, applied to the line's tangent and normal
-        j00, j01 = (H[0, 0] - u * H[2, 0]) / w, (H[0, 1] - u * H[2, 1]) / w
-        j10, j11 = (H[1, 0] - v * H[2, 0]) / w, (H[1, 1] - v * H[2, 1]) / w
+        j00, j01 = (h[:, 0, 0] - u * h[:, 2, 0]) / w, (h[:, 0, 1] - u * h[:, 2, 1]) / w
+        j10, j11 = (h[:, 1, 0] - v * h[:, 2, 0]) / w, (h[:, 1, 1] - v * h[:, 2, 1]) / w
         tangent_u, tangent_v = j00 * tx + j01 * ty, j10 * tx + j11 * ty
         length = np.sqrt(tangent_u ** 2 + tangent_v ** 2)
         across = np.sqrt((j01 * tx - j00 * ty) ** 2 + (j11 * tx - j10 * ty) ** 2)
         half_width = 0.5 * self.court.line_width_cm * across
         keep = (length > 1e-9) & (half_width > 0.25) & (half_width < 12 * self.scale)
         normals = np.column_stack([-tangent_v, tangent_u])[keep] / length[keep, None]
-        return idx[keep], np.column_stack([u[keep], v[keep]]), normals, half_width[keep]
+        cut = np.cumsum(np.bincount(rows[keep], minlength=len(H)))[:-1]
+        return list(zip(np.split(idx[keep], cut), np.split(np.column_stack([u[keep], v[keep]]), cut),
+                        np.split(normals, cut), np.split(half_width[keep], cut)))
 
     def ridges(self, points: np.ndarray, normals: np.ndarray, half_width: np.ndarray,
                radius_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -212,8 +221,7 @@ class LineSearch:
         if len(Hs) == 0:
             return []
         counts, points, normals, half = [], [], [], []
-        for H in Hs:
-            idx, p, n, w = self.visible(H, radius + 20 * self.scale)
+        for idx, p, n, w in self.visible_many(np.stack(Hs), radius + 20 * self.scale):
             counts.append(len(idx))
             points.append(p[::every]), normals.append(n[::every]), half.append(w[::every])
         _, contrast = self.ridges(np.concatenate(points), np.concatenate(normals),
