@@ -318,7 +318,7 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     if use_kp:  # a keypoint is two line terms: its u along (1, 0) and its v along (0, 1)
         ones, zeros = np.ones(len(Kn)), np.zeros(len(Kn))
         prior = LineTerms(np.concatenate([Kn, Kn]), np.concatenate([kn, kn]),
-                           np.column_stack([np.r_[ones, zeros], np.r_[zeros, ones]]), kp_weight)
+                          np.column_stack([np.r_[ones, zeros], np.r_[zeros, ones]]), kp_weight)
     try:
         h, fitted = h0, terms
         for _ in range(2):  # fit; then refit on the samples that agree with that fit

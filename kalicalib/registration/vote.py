@@ -128,13 +128,17 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
     """
     size = (image_bgr.shape[1], image_bgr.shape[0])
     search = LineSearch(image_bgr, grid.court, config.refine)
-    hypotheses, seen = [], set()
+    hypotheses, seen, fits = [], set(), {}
     for name, mask in point_sets(kp, grid, config):
         # loosest threshold first; each tighter one refits the previous inliers (quick)
         for k, threshold in enumerate(sorted(config.voting_thresholds_px, reverse=True)):
-            cfg = dataclasses.replace(config, ransac_threshold_px=threshold)
-            fit = fit_set(points_px, mask, grid, size, cfg, soft_distance=True,
-                          max_iters=VOTING_RANSAC_ITERS)
+            # RANSAC is seeded: the same points at the same threshold give the same fit
+            fit = fits.get((mask.tobytes(), threshold))
+            if fit is None:
+                cfg = dataclasses.replace(config, ransac_threshold_px=threshold)
+                fit = fits[mask.tobytes(), threshold] = fit_set(
+                    points_px, mask, grid, size, cfg, soft_distance=True,
+                    max_iters=VOTING_RANSAC_ITERS)
             key = None if fit.inliers is None else fit.inliers.tobytes()
             if key not in seen or key is None:  # the same inliers give the same fit
                 primary = k == 0 and name in PRIMARY_SETS
