@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from kalicalib.camera import Camera, crop_scale_matrix
 from kalicalib.court import FIBA, PAPER_GRID
 from kalicalib.errors import DegenerateGeometryError, InputError
+from kalicalib.homography import homography_to_camera
 
 
 def test_real_cameras_reproduce_their_P(pose_files):
@@ -140,3 +141,20 @@ def test_flip_matches_cv2_flip():
     (fu, fv), = cam.flipped(FIBA.length_cm).world_to_image([[2800 - 580.0, 750.0, 0.0]])[0]
     ys, xs = np.nonzero(flipped_image)
     assert abs(xs.mean() - fu) < 0.6 and abs(ys.mean() - fv) < 0.6
+
+
+def test_a_built_camera_is_the_checked_one_without_the_checks():
+    cam = Camera.look_at([1400, 4500, -800], [1400, 750, 0], 1200, (960, 540))
+    built = Camera.built(cam.K, cam.R, cam.T, (960.0, 540.0))
+    assert built.image_size == (960, 540) and not built.has_distortion
+    for name in ("K", "R", "T", "kc"):
+        np.testing.assert_array_equal(getattr(built, name), getattr(cam, name))
+    X = np.array([[0.0, 0, 0], [1400, 750, -305]])
+    np.testing.assert_array_equal(built.world_to_image(X)[0], cam.world_to_image(X)[0])
+    # the cameras the homography module builds this way pass every check of the constructor
+    for centre, target, focal in (([1400, 4500, -800], [1400, 750, 0], 1200),
+                                  ([300, 3000, -1500], [2000, 900, 0], 2500),
+                                  ([2600, 2500, -600], [500, 300, 0], 900)):
+        made = homography_to_camera(Camera.look_at(centre, target, focal, SIZE).floor_homography,
+                                    SIZE)
+        Camera(K=made.K, R=made.R, T=made.T, image_size=made.image_size)

@@ -215,3 +215,24 @@ def test_visible_samples_are_in_view_with_unit_normals_across_their_lines(frame)
         [-search.T[idx, 1], search.T[idx, 0]]))[None], H)[0]
     np.testing.assert_allclose(half, 0.5 * search.court.line_width_cm * np.linalg.norm(
         across - points, axis=1) / 0.01, rtol=1e-3)
+
+
+def test_many_homographies_are_searched_together_as_each_alone(frame):
+    """Voting scores all its hypotheses in one pass: every member gets what it would alone,
+    in order, also around one with no sample in view."""
+    image, truth = frame
+    search = LineSearch(image)
+    H = normalized_homography(truth.floor_homography)
+    away = np.array([[1, 0, 5000.0], [0, 1, 0], [0, 0, 1]]) @ H  # everything out of view
+    # shrunk 5×: the whole court in view, but half of its lines too thin to search
+    shrunk = np.array([[0.2, 0, 0.8 * 480], [0, 0.2, 0.8 * 270], [0, 0, 1]]) @ H
+    Hs = [H, away, _perturbed(truth, 6.0), shrunk, _perturbed(truth, 12.0, seed=3)]
+    together = search.visible_many(np.stack(Hs), 20.0)
+    assert len(together[1][0]) == 0 and all(len(t[0]) > 100 for t in together[::2])
+    assert len(together[3][0]) < 0.6 * len(search.X)
+    for both, H_one in zip(together, Hs):
+        for a, b in zip(both, search.visible_many(H_one[None], 20.0)[0]):
+            np.testing.assert_array_equal(a, b)
+    scores = search.scores(Hs, 6.0, every=3)
+    assert scores == [search.scores([H_one], 6.0, every=3)[0] for H_one in Hs]
+    assert scores[1] == (0.0, 0) and scores[0][0] > scores[4][0]

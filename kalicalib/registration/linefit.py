@@ -12,7 +12,6 @@ on the square roots of the loss, r̃ = s·sign(r)·√ρ((r/s)²) with ρ(z) = 2
 rule, dr̃/dr = ρ'(z)·|r| / (s·√ρ(z)) (→ 1 as r → 0), applied row-wise (:func:`_soft_l1`).
 """
 
-
 from __future__ import annotations
 
 from typing import Callable

@@ -159,8 +159,9 @@ class LineSearch:
         keep = (length > 1e-9) & (half_width > 0.25) & (half_width < 12 * self.scale)
         normals = np.column_stack([-tangent_v, tangent_u])[keep] / length[keep, None]
         cut = np.cumsum(np.bincount(rows[keep], minlength=len(H)))[:-1]
-        return list(zip(np.split(idx[keep], cut), np.split(np.column_stack([u[keep], v[keep]]), cut),
-                        np.split(normals, cut), np.split(half_width[keep], cut)))
+        points = np.column_stack([u[keep], v[keep]])
+        return list(zip(np.split(idx[keep], cut), np.split(points, cut), np.split(normals, cut),
+                        np.split(half_width[keep], cut)))
 
     def ridges(self, points: np.ndarray, normals: np.ndarray, half_width: np.ndarray,
                radius_px: float) -> tuple[np.ndarray, np.ndarray]:

@@ -150,7 +150,8 @@ def vote(image_bgr: np.ndarray, points_px: np.ndarray, kp: Keypoints, grid: Keyp
                       [0, 1, NULL_SHIFT_PX * search.scale], [0, 0, 1]])
     plausible = [h for h in hypotheses if h.plausible]
     against_chance = [h for h in plausible if not (h.primary and h.fit.distance_ok)]
-    scores = search.scores([h.fit.H for h in plausible] + [shift @ h.fit.H for h in against_chance],
+    scores = search.scores([h.fit.H for h in plausible]
+                           + [shift @ h.fit.H for h in against_chance],
                            COARSE_RADIUS_PX, COARSE_EVERY)
     for h, (score, _) in zip(plausible, scores):
         h.evidence = score
