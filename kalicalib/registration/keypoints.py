@@ -125,7 +125,7 @@ def _decode_argmax(p: np.ndarray, n_keypoints: int, min_score: float, window_hm:
     mine = np.pad(labels, r, constant_values=-1)
     dv, du = np.mgrid[0: 2 * r + 1, 0: 2 * r + 1]
     rows, cols = pv[:, None, None] + dv, pu[:, None, None] + du  # padded coordinates
-    # cells outside the map are labelled -1 in ``mine``: their (clipped) heat is never read
+    # cells outside the map are labelled -1 in ``mine``: their (clipped) heat is masked out
     heat = p[ks[:, None, None], np.clip(rows - r, 0, h - 1), np.clip(cols - r, 0, w - 1)]
     windows = np.where(mine[rows, cols] == ks[:, None, None], heat, 0.0)
     scores[ks] = p[ks, pv, pu]
