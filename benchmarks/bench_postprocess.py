@@ -2,8 +2,9 @@
 hypothesis voting and line refinement, on frames of the held-out appearance families.
 
 The network runs once per frame (its time is reported apart); each post-processing
-configuration then registers the same cached heatmaps with the image. Targets: voting +
-refinement ≤ 40 ms per frame; the full camera (principal point from the backboards, k1
+configuration then registers the same cached heatmaps with the image, all configurations on
+one frame before the next (the machine's speed drifts within minutes; this way every row
+sees the same drift). Targets: voting + refinement ≤ 40 ms per frame; the full camera (principal point from the backboards, k1
 from the lines: :mod:`kalicalib.registration.calibrate`) ≤ 5 ms more. Last, the second
 opinion (the mirrored image's network pass and post-processing, on the frames the default
 leaves unsure) averaged over all frames.
@@ -60,24 +61,34 @@ def main() -> dict:
     result = {"frames": args.frames, "threads": 1, "size": list(items[0][0].shape[1::-1]),
               "network_ms": float(np.mean(network_ms)), "load_average": list(os.getloadavg()),
               "post_ms": {}}
-    for name, config in CONFIGS.items():
-        times, stages = [], {}
-        for image, probs in items:
+    # every configuration on a frame before the next frame: the machine's speed drifts by
+    # more than the differences between rows within minutes, and this way they share it
+    times = {name: [] for name in CONFIGS}
+    stages = {name: {} for name in CONFIGS}
+    for image, probs in items:
+        for name, config in CONFIGS.items():
             start = time.perf_counter()
             reg = register_heatmaps(probs, registrar.grid, config=config, image_bgr=image,
                                     fallback_camera=registrar.fallback_camera)
-            times.append(1e3 * (time.perf_counter() - start))
+            times[name].append(1e3 * (time.perf_counter() - start))
             for key, value in reg.timings_ms.items():
-                stages.setdefault(key, []).append(value)
-        result["post_ms"][name] = {"mean": float(np.mean(times)),
-                                   "p90": float(np.percentile(times, 90)),
-                                   "stages": {k: float(np.mean(v)) for k, v in stages.items()}}
-        print(f"{name:34s} {np.mean(times):6.1f} ms (p90 {np.percentile(times, 90):5.1f})")
+                stages[name].setdefault(key, []).append(value)
+    for name in CONFIGS:
+        result["post_ms"][name] = {
+            "mean": float(np.mean(times[name])), "p90": float(np.percentile(times[name], 90)),
+            "stages": {k: float(np.mean(v)) for k, v in stages[name].items()}}
+        print(f"{name:34s} {np.mean(times[name]):6.1f} ms "
+              f"(p90 {np.percentile(times[name], 90):5.1f})")
     print(f"{'network (480×272 input)':34s} {result['network_ms']:6.1f} ms")
     post = result["post_ms"]
     result["full_camera_added_ms"] = (post["vote + refine + full camera (default)"]["mean"]
                                       - post["vote + refine, floor-exact camera"]["mean"])
-    print(f"{'added by the full camera':34s} {result['full_camera_added_ms']:6.1f} ms")
+    # the camera stage's own timer, the same frames: a steadier figure than the rows' difference
+    result["full_camera_stage_added_ms"] = (
+        post["vote + refine + full camera (default)"]["stages"]["calibrate"]
+        - post["vote + refine, floor-exact camera"]["stages"]["calibrate"])
+    print(f"{'added by the full camera':34s} {result['full_camera_added_ms']:6.1f} ms "
+          f"(its stage alone: {result['full_camera_stage_added_ms']:.1f} ms)")
     # the second opinion: the mirrored image through network and post-processing, on the
     # frames the default leaves unsure; its cost averaged over every frame
     asked, second_ms = 0, 0.0
