@@ -69,11 +69,7 @@ class LineTerms:
 
     def _projection(self, h):
         if self._h is None or not np.array_equal(h, self._h):
-            w = h[6] * self.x + h[7] * self.y + 1.0
-            inv = 1.0 / w
-            self._uvw = ((h[0] * self.x + h[1] * self.y + h[2]) * inv,
-                         (h[3] * self.x + h[4] * self.y + h[5]) * inv, inv)
-            self._h = np.array(h, float)
+            self._uvw, self._h = project(h, self.X), np.array(h, float)
         return self._uvw
 
     def residuals(self, h) -> np.ndarray:
@@ -81,8 +77,8 @@ class LineTerms:
         return u * self.a0 + v * self.a1 - self.along
 
     def jacobian(self, h) -> np.ndarray:
-        u, v, inv = self._projection(h)
-        a, b = self.a0 * inv, self.a1 * inv
+        u, v, w = self._projection(h)
+        a, b = self.a0 / w, self.a1 / w
         c = -(a * u + b * v)
         J = np.empty((len(u), 8))
         J[:, 0], J[:, 1], J[:, 2] = a * self.x, a * self.y, a
