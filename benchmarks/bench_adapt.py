@@ -10,8 +10,10 @@
    families, seed 990001) and the in-distribution set (the same poses, training families).
 
 Usage: python benchmarks/bench_adapt.py [--frames 400] [--budget-minutes 15] [--rounds 2]
-       [--work DIR] [--skip-adapt]
-Writes benchmarks/results/adapt.json (and the two eval_ood files it reads).
+       [--work DIR] [--skip-adapt] [--tag T]
+Writes benchmarks/results/adapt.json (and the two eval_ood files it reads); with ``--tag T``
+adapt_T.json, adapt_eval_bundled_T.json and adapt_eval_adapted_T.json, so that a run under
+other settings or another post-processing measures the bundled model afresh.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--work", default="/tmp/adapt")
     parser.add_argument("--skip-adapt", action="store_true", help="reuse WORK/run")
+    parser.add_argument("--tag", default="", help="suffix of the result files")
     args = parser.parse_args()
     work = Path(args.work)
     target = work / "target_holdout"
@@ -64,8 +67,9 @@ def main() -> None:
     else:
         wall = None
     report = json.loads((run / "report.json").read_text())
-    base = evaluate(None, RESULTS / "adapt_eval_bundled.json")
-    adapted = evaluate(str(run / "model.pt"), RESULTS / "adapt_eval_adapted.json")
+    tag = f"_{args.tag}" if args.tag else ""
+    base = evaluate(None, RESULTS / f"adapt_eval_bundled{tag}.json")
+    adapted = evaluate(str(run / "model.pt"), RESULTS / f"adapt_eval_adapted{tag}.json")
     change = {name: adapted[name]["mse_cm"] / base[name]["mse_cm"] - 1 for name in SETS}
     rounds = report["rounds"]
     result = {"target": {"frames": args.frames, "seed": TARGET_SEED, "appearance": "holdout"},
@@ -76,7 +80,7 @@ def main() -> None:
                                          for r in rounds],
               "kept_after_of_checked": [report["kept_after"], report["check_frames"]],
               "bundled": base, "adapted": adapted, "mean_change": change}
-    (RESULTS / "adapt.json").write_text(json.dumps(result, indent=1) + "\n")
+    (RESULTS / f"adapt{tag}.json").write_text(json.dumps(result, indent=1) + "\n")
     print("| set | bundled mean / median cm | adapted mean / median cm | mean change |")
     print("|---|---|---|---|")
     for name in SETS:
