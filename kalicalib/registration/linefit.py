@@ -110,7 +110,7 @@ def soft_l1_fit(residuals: Callable[[np.ndarray], np.ndarray],
         return _soft_l1(residuals(x), scale)[1][:, None] * jacobian(x)
 
     # leastsq calls MINPACK's lmder with exactly the settings of least_squares(method="lm")
-    # (diag None, factor 100, gtol 1e-8) without its per-evaluation wrappers: 2× quicker at
-    # these sizes; full_output keeps it from warning when max_nfev ends the search
+    # (diag None, factor 100, gtol 1e-8) without its per-evaluation wrappers (a fit ~¼
+    # quicker here); full_output keeps it from warning when max_nfev ends the search
     return leastsq(fun, np.asarray(x0, float), Dfun=jac, full_output=True, ftol=1e-6,
                    xtol=1e-6, gtol=1e-8, maxfev=max_nfev)[0]
