@@ -1,0 +1,106 @@
+"""Models and post-processing choices judged on the tuning sets, never on the held-out poses.
+
+The tuning sets are frames of the *training* pose pool (``dsr_val_2022-04.json``; the
+held-out ``dsr_val.json`` is never read), flipped at random and re-zoomed, 192 frames each:
+
+- ``pool 0.8–1.25, hold-out looks`` (seed 101) and ``pool 1.4–2.2, hold-out looks`` (seed
+  102): the appearance families training never draws, at challenge-like and tight zooms;
+- ``pool 0.8–1.25, training looks`` (seed 103): the training families, for forgetting.
+
+Each model registers every frame through :class:`~kalicalib.registration.Registrar` with
+the default post-processing and again without the second opinion. Frames are rendered once
+into ``--work``.
+
+Usage: python benchmarks/eval_tuning_sets.py [--weights W ...] [--frames 192] [--out F]
+→ prints a table, writes results/tuning_sets.json (per-frame errors included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from kalicalib.challenge import read_ground_truth_P, write_ground_truth
+from kalicalib.files import read_image, write_image
+from kalicalib.metric import per_image_errors_cm
+from kalicalib.registration import Registrar
+from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
+from kalicalib.synthetic.poses import PosePool
+
+REPO = Path(__file__).resolve().parents[1]
+POOL = REPO.parent / "shared" / "data" / "poses" / "dsr_val_2022-04.json"
+SETS = {  # name: (re-zoom range, appearance families, seed)
+    "pool 0.8–1.25, hold-out looks": ((0.8, 1.25), "holdout", 101),
+    "pool 1.4–2.2, hold-out looks": ((1.4, 2.2), "holdout", 102),
+    "pool 0.8–1.25, training looks": ((0.8, 1.25), "train", 103),
+}
+
+
+def render_set(folder: Path, rezoom, families: str, seed: int, frames: int) -> None:
+    """The set's frames as ``folder/images/<i>.png`` and ``folder/ground_truth.json``."""
+    if (folder / "ground_truth.json").is_file():
+        return
+    pool = PosePool.from_file(POOL, seed=seed, flip=True, rezoom=rezoom)
+    renderer = SyntheticRenderer(seed=seed, poses=pool,
+                                 appearance=AppearanceConfig(families=families))
+    (folder / "images").mkdir(parents=True, exist_ok=True)
+    cameras = []
+    for i in tqdm(range(frames), desc=f"render {folder.name}", unit="img", leave=False):
+        frame = renderer.frame(i)
+        write_image(folder / "images" / f"{i}.png", frame.image)
+        cameras.append(frame.camera)
+    write_ground_truth(folder / "ground_truth.json", cameras)
+
+
+def evaluate(folder: Path, registrar: Registrar, desc: str) -> dict:
+    size, gt = read_ground_truth_P(folder / "ground_truth.json")
+    P, fallbacks = [], 0
+    for i in tqdm(range(len(gt)), desc=desc, unit="img", leave=False):
+        reg = registrar.register(read_image(folder / "images" / f"{i}.png"))
+        P.append(reg.camera.P)
+        fallbacks += not reg.ok
+    errors = per_image_errors_cm(np.stack(P), gt, *size)
+    return {"mean_cm": float(errors.mean()), "median_cm": float(np.median(errors)),
+            "fallbacks": fallbacks, "per_image_cm": [round(float(e), 4) for e in errors]}
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", nargs="+", default=["bundled"],
+                        help="release files; 'bundled' is the bundled model")
+    parser.add_argument("--frames", type=int, default=192)
+    parser.add_argument("--work", default="/tmp/kalicalib-tuning-sets")
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "tuning_sets.json"))
+    args = parser.parse_args()
+    if not POOL.is_file():
+        sys.exit(f"{POOL}: the training pose pool is not available")
+    work = Path(args.work) / str(args.frames)
+    for name, (rezoom, families, seed) in SETS.items():
+        render_set(work / f"seed{seed}", rezoom, families, seed, args.frames)
+    result = {"pool": POOL.name, "frames": args.frames, "sets": {}}
+    for weights in args.weights:
+        for second_opinion in (True, False):
+            registrar = Registrar.from_checkpoint(None if weights == "bundled" else weights)
+            if not second_opinion:
+                registrar.config = dataclasses.replace(registrar.config, second_opinion_below=0.0)
+            row = f"{weights}{'' if second_opinion else ', no second opinion'}"
+            for name, (_, _, seed) in SETS.items():
+                figures = evaluate(work / f"seed{seed}", registrar, f"{name} / {row}")
+                result["sets"].setdefault(name, {})[row] = figures
+                print(f"| {name} | {row} | {figures['mean_cm']:.2f} | {figures['median_cm']:.2f} "
+                      f"| {figures['fallbacks']} |", flush=True)
+    out = Path(args.out)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    tmp.replace(out)
+    return result
+
+
+if __name__ == "__main__":
+    main()
