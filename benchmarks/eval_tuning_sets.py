@@ -23,15 +23,12 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-from tqdm import tqdm
-
-from kalicalib.challenge import read_ground_truth_P, write_ground_truth
-from kalicalib.files import read_image, write_image
-from kalicalib.metric import per_image_errors_cm
+from kalicalib.jobs.render import render_dataset
 from kalicalib.registration import Registrar
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 from kalicalib.synthetic.poses import PosePool
+
+import eval_ood  # the held-out evaluation beside this script: the same measurement
 
 REPO = Path(__file__).resolve().parents[1]
 POOL = REPO.parent / "shared" / "data" / "poses" / "dsr_val_2022-04.json"
@@ -43,31 +40,21 @@ SETS = {  # name: (re-zoom range, appearance families, seed)
 
 
 def render_set(folder: Path, rezoom, families: str, seed: int, frames: int) -> None:
-    """The set's frames as ``folder/images/<i>.png`` and ``folder/ground_truth.json``."""
+    """The set's frames as ``kalicalib render`` writes them (``images/<i>.png``,
+    ``ground_truth.json``), once."""
     if (folder / "ground_truth.json").is_file():
         return
     pool = PosePool.from_file(POOL, seed=seed, flip=True, rezoom=rezoom)
     renderer = SyntheticRenderer(seed=seed, poses=pool,
                                  appearance=AppearanceConfig(families=families))
-    (folder / "images").mkdir(parents=True, exist_ok=True)
-    cameras = []
-    for i in tqdm(range(frames), desc=f"render {folder.name}", unit="img", leave=False):
-        frame = renderer.frame(i)
-        write_image(folder / "images" / f"{i}.png", frame.image)
-        cameras.append(frame.camera)
-    write_ground_truth(folder / "ground_truth.json", cameras)
+    render_dataset(folder, renderer, frames)
 
 
 def evaluate(folder: Path, registrar: Registrar, desc: str) -> dict:
-    size, gt = read_ground_truth_P(folder / "ground_truth.json")
-    P, fallbacks = [], 0
-    for i in tqdm(range(len(gt)), desc=desc, unit="img", leave=False):
-        reg = registrar.register(read_image(folder / "images" / f"{i}.png"))
-        P.append(reg.camera.P)
-        fallbacks += not reg.ok
-    errors = per_image_errors_cm(np.stack(P), gt, *size)
-    return {"mean_cm": float(errors.mean()), "median_cm": float(np.median(errors)),
-            "fallbacks": fallbacks, "per_image_cm": [round(float(e), 4) for e in errors]}
+    """eval_ood.py's measurement of one folder, in this file's fields."""
+    r = eval_ood.evaluate(folder, registrar, desc)
+    return {"mean_cm": r["mse_cm"], "median_cm": r["median_cm"], "fallbacks": r["fallbacks"],
+            "per_image_cm": [round(e, 4) for e in r["per_image_cm"]]}
 
 
 def main() -> dict:

@@ -25,7 +25,7 @@ from scipy.optimize import least_squares
 
 from ..errors import check_config
 from ..homography import normalized_homography
-from .linefit import normalizer, point_jacobians, project
+from .linefit import denormalized, normalized, point_jacobians, project
 from .refine import LineSearch
 
 
@@ -133,11 +133,11 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
     X = search.X[idx[keep]]
     q = points[keep] + offsets[keep, None] * normals[keep]
     n = normals[keep]
-    Tc, Ti = normalizer(X), normalizer(q)
-    Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
+    Tc, Ti, Xn, _, h0 = normalized(H, X, q)
+    if h0 is None:
+        return LensEstimate(0.0, None, int(found.sum()),
+                            "assumed: 0 (the homography sends the lines to infinity)")
     Ti_inv = np.linalg.inv(Ti)
-    Hn = Ti @ H @ np.linalg.inv(Tc)
-    h0 = (Hn / Hn[2, 2]).ravel()[:8]
 
     s_img = Ti_inv[0, 0]  # the image normaliser is a similarity: a scale and a shift
 
@@ -195,7 +195,7 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
         std = float(np.sqrt(cov[8, 8]))
     except np.linalg.LinAlgError:
         std = None
-    H_u = Ti_inv @ np.append(lens.x[:8], 1.0).reshape(3, 3) @ Tc
+    H_u = denormalized(lens.x[:8], Tc, Ti)
     return LensEstimate(k1, std, int(found.sum()), (
         f"estimated: the painted lines, straight and where the court puts them "
         f"({int(found.sum())} samples; misfit −{100 * gain:.0f} % against no lens)"),

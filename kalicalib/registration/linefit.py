@@ -28,6 +28,24 @@ def normalizer(points: np.ndarray) -> np.ndarray:
                      [0, 0, 1.0]])
 
 
+def normalized(H: np.ndarray, X: np.ndarray, q: np.ndarray):
+    """A fit of ``H`` (3, 3) to court points X (M, 2) and image points q (M, 2) in the
+    normalised coordinates of H&Z §4.4 → (Tc, Ti, Xn, qn, h0): the two (3, 3) normalisers,
+    the normalised points and the 8 parameters (h33 = 1) of Ti H Tc⁻¹, or None for h0 when
+    that homography sends the points to infinity (h33 ≈ 0)."""
+    Tc, Ti = normalizer(X), normalizer(q)
+    Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
+    qn = q @ Ti[:2, :2].T + Ti[:2, 2]
+    Hn = Ti @ H @ np.linalg.inv(Tc)
+    h0 = None if abs(Hn[2, 2]) < 1e-12 else (Hn / Hn[2, 2]).ravel()[:8]
+    return Tc, Ti, Xn, qn, h0
+
+
+def denormalized(h: np.ndarray, Tc: np.ndarray, Ti: np.ndarray) -> np.ndarray:
+    """(3, 3) court → image homography of the 8 normalised parameters ``h``."""
+    return np.linalg.inv(Ti) @ np.append(h, 1.0).reshape(3, 3) @ Tc
+
+
 def project(h: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points (N, 2) through the homography of 8 parameters (h33 = 1): (u, v, w)."""
     w = h[6] * X[:, 0] + h[7] * X[:, 1] + 1.0

@@ -28,7 +28,7 @@ from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec, court_markings_cm
 from ..errors import check_config
 from ..homography import normalized_homography
-from .linefit import LineTerms, normalizer, soft_l1_fit
+from .linefit import LineTerms, denormalized, normalized, soft_l1_fit
 
 
 @dataclass(frozen=True)
@@ -297,15 +297,11 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     target = points[found] + offsets[found, None] * normals[found]
     n = normals[found]
     # fit in normalised coordinates (H&Z §4.4): court and image points near unit scale
-    Tc, Ti = normalizer(X), normalizer(target)
-    s_img = 1.0 / Ti[0, 0]
-    Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
-    qn = target @ Ti[:2, :2].T + Ti[:2, 2]
-    Hn = Ti @ H @ np.linalg.inv(Tc)
-    if abs(Hn[2, 2]) < 1e-12:
+    Tc, Ti, Xn, qn, h0 = normalized(H, X, target)
+    if h0 is None:
         info["reason"] = "refinement: the fitted homography sends the lines to infinity"
         return None, info
-    h0 = (Hn / Hn[2, 2]).ravel()[:8]
+    s_img = 1.0 / Ti[0, 0]
     unit = s_img / search.scale  # normalised image units → px at 960 wide
     use_kp = kp_cm is not None and kp_px is not None and len(kp_cm) > 0
     if use_kp:
@@ -330,7 +326,7 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
                 break
             keep = agree
             fitted = terms.subset(keep)
-        H_new = np.linalg.inv(Ti) @ np.append(h, 1.0).reshape(3, 3) @ Tc
+        H_new = denormalized(h, Tc, Ti)
     except (np.linalg.LinAlgError, ValueError) as exc:
         info["reason"] = f"refinement: the fit failed ({exc})"
         return None, info

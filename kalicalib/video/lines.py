@@ -17,7 +17,7 @@ import numpy as np
 
 from ..court import FIBA, CourtSpec
 from ..errors import check_config
-from ..registration.linefit import normalizer, point_jacobians, project
+from ..registration.linefit import denormalized, normalized, point_jacobians, project
 from ..registration.refine import LineSearch, RefineConfig
 
 
@@ -108,14 +108,10 @@ def _gauss_newton(H: np.ndarray, X: np.ndarray, target: np.ndarray, normals: np.
     near-singular (conditioning, their smallest / largest eigenvalue, ≈ 0) a damping of
     ``1e-4`` × the largest eigenvalue keeps the unseen motion at the prediction's.
     """
-    Tc, Ti = normalizer(X), normalizer(target)
-    unit = 1.0 / Ti[0, 0]  # px per normalised image unit
-    Xn = X @ Tc[:2, :2].T + Tc[:2, 2]
-    qn = target @ Ti[:2, :2].T + Ti[:2, 2]
-    Hn = Ti @ H @ np.linalg.inv(Tc)
-    if abs(Hn[2, 2]) < 1e-12:
+    Tc, Ti, Xn, qn, h = normalized(H, X, target)
+    if h is None:
         return None, None, 0.0
-    h = (Hn / Hn[2, 2]).ravel()[:8]
+    unit = 1.0 / Ti[0, 0]  # px per normalised image unit
     conditioning = 0.0
     for _ in range(iterations):
         u, v, du, dv = point_jacobians(h, Xn)
@@ -132,5 +128,5 @@ def _gauss_newton(H: np.ndarray, X: np.ndarray, target: np.ndarray, normals: np.
             return None, None, 0.0
     u, v, _ = project(h, Xn)
     residual = unit * ((u - qn[:, 0]) * normals[:, 0] + (v - qn[:, 1]) * normals[:, 1])
-    H_new = np.linalg.inv(Ti) @ np.append(h, 1.0).reshape(3, 3) @ Tc
+    H_new = denormalized(h, Tc, Ti)
     return H_new / H_new[2, 2], residual, conditioning
