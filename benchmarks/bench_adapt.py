@@ -79,6 +79,7 @@ def main() -> None:
               "labelling_frames_per_s": [round(r["frames"] / r["labelling_s"], 2)
                                          for r in rounds],
               "kept_after_of_checked": [report["kept_after"], report["check_frames"]],
+              "blend": report.get("blend", 1.0),
               "bundled": base, "adapted": adapted, "mean_change": change}
     (RESULTS / f"adapt{tag}.json").write_text(json.dumps(result, indent=1) + "\n")
     print("| set | bundled mean / median cm | adapted mean / median cm | mean change |")

@@ -226,6 +226,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zoom-share", type=float, default=0.0, metavar="S",
                    help="share of the confirmed frames trained on as a tighter view, zoomed "
                         "1–2.5× (default 0: off; 0.5 did not help on the tuning sets)")
+    p.add_argument("--blend", type=float, metavar="S",
+                   help="share of the fine-tuned weights in OUT/model.pt, the rest the starting "
+                        "weights' (a weight-space ensemble: keeps more of what the starting "
+                        "model knew); 1 = fine-tuned alone (default 0.75, "
+                        "chosen on the project's tuning sets; docs/ADAPT.md)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(job=_job("adapt:run"))

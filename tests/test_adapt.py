@@ -7,14 +7,19 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 from helpers import write_tiny_release
 from kalicalib import Camera
+from kalicalib.adapt.finetune import FinetuneConfig, blend_weights
 from kalicalib.adapt.inputs import Sampling, sample_frames
 from kalicalib.adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
 from kalicalib.challenge import write_ground_truth
 from kalicalib.cli import main
+from kalicalib.errors import InputError
 from kalicalib.files import natural_key, write_image
+from kalicalib.network.model import KaliCalibNet, NetConfig
+from kalicalib.network.weights import load_checkpoint, save_release
 from kalicalib.registration import Registrar
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 from kalicalib.video.io import VideoWriter
@@ -137,7 +142,7 @@ def test_adapt_with_labels_writes_a_model_that_predict_and_registrar_load(
     out = tmp_path / "adapted"
     args = ["adapt", str(labelled / "images"), "--out", str(out), "--weights", str(tiny),
             "--labels", str(labelled / "ground_truth.json"), "--rounds", "2",
-            "--budget-minutes", "30", "--quiet"]
+            "--budget-minutes", "30", "--blend", "0.5", "--quiet"]
     with pytest.raises(KeyboardInterrupt):  # (the CLI would turn it into exit 130)
         job.adapt([str(labelled / "images")], out, weights=tiny,
                   labels=labelled / "ground_truth.json", rounds=2, budget_minutes=30,
@@ -155,12 +160,48 @@ def test_adapt_with_labels_writes_a_model_that_predict_and_registrar_load(
     assert report["rounds"][0]["exact_labels"] == 24 and report["frames"] == 24
     assert set(report["labelled_error_cm"]) == {"before", "after"}
     assert (out / "report.png").stat().st_size > 1000
+    assert report["blend"] == 0.5  # the release is the blend, not round 2's weights
+    assert torch.equal(_weights(out / "model.pt")["encoder.conv1.weight"],
+                       _weights(out / "blended.pt")["encoder.conv1.weight"])
+    assert not torch.equal(_weights(out / "model.pt")["encoder.conv1.weight"],
+                           _weights(out / "rounds" / "2" / "model.pt")["encoder.conv1.weight"])
     registrar = Registrar.from_checkpoint(out / "model.pt")
     assert registrar.input_size == (128, 64)
     pred = tmp_path / "pred"
     assert main(["predict", str(labelled / "images" / "0.png"), "--weights",
                  str(out / "model.pt"), "--out", str(pred), "--quiet"]) in (0, 2)
     assert len(json.loads((pred / "predictions.json").read_text())) == 1
+
+
+def _weights(path):
+    return torch.load(path, weights_only=True)["model"]
+
+
+def test_blend_weights_is_the_weight_space_ensemble(tmp_path, tiny):
+    start, tuned = tiny, tmp_path / "tuned.pt"
+    model, meta = load_checkpoint(start)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn_like(p))
+        model.encoder.bn1.running_var.mul_(3.0)
+        model.encoder.bn1.num_batches_tracked.fill_(7)
+    save_release(model, meta, tuned, fp16=False)
+    out = blend_weights(start, tuned, tmp_path / "blend.pt", 0.25)
+    a, b, c = _weights(start), _weights(tuned), _weights(out)
+    for key in ("encoder.conv1.weight", "encoder.bn1.running_var", "encoder.layer4.0.conv2.weight"):
+        torch.testing.assert_close(c[key].float(), 0.25 * b[key] + 0.75 * a[key],
+                                   rtol=2e-3, atol=2e-3)  # (fp16 release)
+    assert int(c["encoder.bn1.num_batches_tracked"]) == 7
+    assert torch.load(out, weights_only=True)["meta"]["blend"]["share"] == 0.25
+    assert Registrar.from_checkpoint(out).input_size == (128, 64)
+    with pytest.raises(InputError, match="share"):
+        blend_weights(start, tuned, tmp_path / "x.pt", 0.0)
+    other = tmp_path / "other.pt"
+    bigger = KaliCalibNet(NetConfig(width=16, nonlocal_stages=(4,)))
+    save_release(bigger, {**meta, "net": bigger.config.as_dict()}, other, fp16=False)
+    with pytest.raises(InputError, match="not the network"):
+        blend_weights(other, tuned, tmp_path / "x.pt", 0.5)
+    assert not (tmp_path / "x.pt").exists()
 
 
 def test_bad_inputs_are_one_line_errors(tmp_path, tiny, capsys):
@@ -178,3 +219,13 @@ def test_bad_inputs_are_one_line_errors(tmp_path, tiny, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "share" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o3").exists()
+    rc = main(["adapt", str(tmp_path), "--out", str(tmp_path / "o4"), "--weights", str(tiny),
+               "--blend", "0", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "blend" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o4").exists()
+
+
+def test_the_blend_default_is_the_one_the_help_names(capsys):
+    assert main(["adapt", "--help"]) == 0
+    assert f"(default {FinetuneConfig.blend:g}," in " ".join(capsys.readouterr().out.split())

@@ -27,6 +27,7 @@ from ..errors import InputError, check_config
 from ..files import read_image
 from ..network.meta import ModelMeta
 from ..network.model import KaliCalibNet
+from ..network.weights import load_checkpoint, save_release
 from ..synthetic import AppearanceConfig, SyntheticFrames
 from ..training import train
 from ..training.config import TrainConfig, config_from_dict
@@ -43,10 +44,14 @@ class FinetuneConfig:
     # kept frames also cut into tighter views; off: on the tuning sets it did not help
     # (docs/ADAPT.md)
     zoom: ZoomConfig = ZoomConfig(share=0.0)
+    # share of the fine-tuned weights in the released model, the rest the starting weights
+    # (blend_weights); 0.75 beat 1 and 0.5 on the tuning sets (docs/ADAPT.md)
+    blend: float = 0.75
 
     def __post_init__(self):
         check_config([(0 <= self.replay_share < 1,
                        f"replay_share must lie in [0, 1), got {self.replay_share}"),
+                      (0 < self.blend <= 1, f"blend must lie in (0, 1], got {self.blend}"),
                       (self.lr > 0 and self.batch_size >= 1 and self.epochs >= 1,
                        "lr > 0, batch_size ≥ 1 and epochs ≥ 1 are needed")], "FinetuneConfig")
 
@@ -125,4 +130,26 @@ def run_round(meta: dict, weights_in: Path, labelled: LabelledFrames, out_dir: P
     return out_dir / "model.pt"
 
 
-__all__ = ["FinetuneConfig", "LabelledFrames", "images_per_second", "round_config", "run_round"]
+def blend_weights(start: Path, tuned: Path, out: Path, share: float) -> Path:
+    """A weight-space ensemble of a fine-tuned model and the model it started from (WiSE-FT,
+    Wortsman et al., CVPR 2022): every float tensor, batch-norm statistics included, is
+    ``share · tuned + (1 − share) · start``; integer buffers come from ``tuned``.
+
+    Fine-tuning from one start keeps the two models in one basin, so the blend is a model,
+    not an average of two unrelated ones; it keeps more of what the start knew. Writes a
+    release file (the tuned model's meta) to ``out`` and returns ``out``.
+    """
+    if not 0 < share <= 1:
+        raise InputError(f"blend share must lie in (0, 1], got {share}")
+    model, meta = load_checkpoint(tuned)
+    base, _ = load_checkpoint(start)
+    a, b = model.state_dict(), base.state_dict()
+    if a.keys() != b.keys() or any(a[k].shape != b[k].shape for k in a):
+        raise InputError(f"{start}: not the network {tuned} was fine-tuned from")
+    model.load_state_dict({k: share * v + (1 - share) * b[k] if v.is_floating_point() else v
+                           for k, v in a.items()})
+    save_release(model, {**meta, "blend": {"share": share, "start": str(start)}}, out)
+    return out
+
+
+__all__ = ["FinetuneConfig", "blend_weights", "LabelledFrames", "images_per_second", "round_config", "run_round"]

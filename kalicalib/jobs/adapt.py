@@ -3,6 +3,7 @@
     OUT/frames/NNNNN.jpg   the sampled frames (kept for every round and for a resumed run)
     OUT/frames.json        where each came from (input path, frame index)
     OUT/rounds/K/          round K's training run (resumable per epoch) and its model.pt
+    OUT/blended.pt         the last round's weights blended with the starting ones (--blend)
     OUT/state.json         the finished rounds: frames seen and kept, evidence, seconds
     OUT/model.pt           the adapted model (release format), written last
     OUT/report.json, OUT/report.png
@@ -23,7 +24,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..adapt.finetune import FinetuneConfig, LabelledFrames, images_per_second, run_round
+from ..adapt.finetune import (FinetuneConfig, LabelledFrames, blend_weights, images_per_second,
+                              run_round)
 from ..adapt.inputs import Sampling, is_video, sample_frames
 from ..adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
 from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
@@ -121,9 +123,12 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             raise InputError(f"adapt: the budget of {budget_minutes:g} minutes left no time to "
                              "train; raise --budget-minutes or lower --max-frames")
         t0 = time.perf_counter()
+        if finetune.blend < 1:  # not in the run's identity: a rerun may blend otherwise
+            current = blend_weights(path, current, out_dir / "blended.pt", finetune.blend)
         check = [frames[i] for i in checked]
         final = _label(current, out_dir, check, court, pseudo, device, progress, "check")
-        report = {**identity, "budget_minutes": budget_minutes, "frames": len(frames),
+        report = {**identity, "blend": finetune.blend, "budget_minutes": budget_minutes,
+                  "frames": len(frames),
                   "rounds": state["rounds"], "stopped": stopped, "check_frames": len(check),
                   "evidence_after": _evidence(final),
                   "kept_after": int(sum(v["kept"] for v in final)),
@@ -240,7 +245,9 @@ def run(args) -> int:
     report = adapt(args.inputs, args.out, weights=args.weights, court=args.court,
                    labels=args.labels, rounds=args.rounds, budget_minutes=args.budget_minutes,
                    max_frames=args.max_frames, device=args.device, progress=not args.quiet,
-                   finetune=FinetuneConfig(zoom=ZoomConfig(share=args.zoom_share)))
+                   finetune=FinetuneConfig(zoom=ZoomConfig(share=args.zoom_share),
+                                           blend=FinetuneConfig.blend if args.blend is None
+                                           else args.blend))
     kept = " → ".join(str(r["kept"]) for r in report["rounds"])
     print(f"adapted on {report['frames']} frames in {len(report['rounds'])} rounds (kept "
           f"{kept} per round; after: {report['kept_after']} of "
