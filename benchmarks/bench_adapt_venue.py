@@ -127,6 +127,7 @@ def main() -> None:
     parser.add_argument("--work", default="/tmp/kalicalib-adapt-venue")
     args = parser.parse_args()
     work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
     base_in = in_distribution(None, work / "in_distribution_bundled.json")
     result = {"budget_minutes": args.budget_minutes, "every": args.every, "games": GAMES,
               "bundled_in_distribution": base_in, "venues": {}}

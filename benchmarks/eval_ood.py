@@ -110,7 +110,10 @@ def main() -> dict:
                                                   court=court)
             results["sets"][name][config] = evaluate(folder, registrar, f"{name}/{config}")
     out = Path(args.out)
-    out.write_text(json.dumps(results, indent=1) + "\n")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(results, indent=1) + "\n")
+    tmp.replace(out)
     print("| set | post-processing | mean cm | median cm | < 50 cm | < 100 cm | fallbacks "
           "| ρ(conf, err) | ms/frame |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")

@@ -11,7 +11,8 @@ Each model registers every frame through :class:`~kalicalib.registration.Registr
 the default post-processing and again without the second opinion. Frames are rendered once
 into ``--work``.
 
-Usage: python benchmarks/eval_tuning_sets.py [--weights W ...] [--frames 192] [--out F]
+Usage: python benchmarks/eval_tuning_sets.py [--weights W ...] [--frames 192] [--default-only]
+       [--out F]
 → prints a table, writes results/tuning_sets.json (per-frame errors included).
 """
 
@@ -62,6 +63,8 @@ def main() -> dict:
     parser.add_argument("--weights", nargs="+", default=["bundled"],
                         help="release files; 'bundled' is the bundled model")
     parser.add_argument("--frames", type=int, default=192)
+    parser.add_argument("--default-only", action="store_true",
+                        help="skip the runs without the second opinion")
     parser.add_argument("--work", default="/tmp/kalicalib-tuning-sets")
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "tuning_sets.json"))
     args = parser.parse_args()
@@ -72,7 +75,7 @@ def main() -> dict:
         render_set(work / f"seed{seed}", rezoom, families, seed, args.frames)
     result = {"pool": POOL.name, "frames": args.frames, "sets": {}}
     for weights in args.weights:
-        for second_opinion in (True, False):
+        for second_opinion in (True,) if args.default_only else (True, False):
             registrar = Registrar.from_checkpoint(None if weights == "bundled" else weights)
             if not second_opinion:
                 registrar.config = dataclasses.replace(registrar.config, second_opinion_below=0.0)

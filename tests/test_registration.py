@@ -19,6 +19,7 @@ from kalicalib.datasets.targets import (
 )
 from kalicalib.errors import InputError
 from kalicalib.metric import per_image_errors_cm
+from kalicalib.homography import apply_homography
 from kalicalib.network.meta import bundled_weights_path
 from kalicalib.registration import (
     MEAN_P_960x540,
@@ -27,6 +28,7 @@ from kalicalib.registration import (
     mean_camera,
     register_heatmaps,
 )
+from kalicalib.registration.fit import check_homography
 
 SIZE = (960, 540)
 GRID = PAPER_GRID
@@ -178,6 +180,24 @@ def test_camera_on_the_far_side_falls_back():
     assert free.status == "ok" and free.camera.C[1] < 0
     with pytest.raises(InputError, match="camera_box_cm"):
         RegistrationConfig(camera_box_cm=((0, 1), (0, 1)))
+
+
+def test_a_camera_with_an_absurd_field_of_view_is_implausible():
+    """A wrong fit seen on the hold-out set implied f = 24 px at 960 wide (174°): no
+    broadcast camera. A 100° one still passes."""
+    config = RegistrationConfig(max_distance_cm=1e6)  # this check alone
+    reasons = {}
+    for fov in (150.0, 100.0):
+        f = SIZE[0] / 2 / np.tan(np.radians(fov / 2))
+        H = Camera.look_at([1400, 3000, -1000], [1400, 750, 0], f, SIZE).P[:, [0, 1, 3]]
+        visible = apply_homography(H, np.array([[1400.0, 750.0]]))
+        reasons[fov], _, _, _ = check_homography(H, SIZE, config, visible)
+        wider = RegistrationConfig(max_distance_cm=1e6, max_horizontal_fov_deg=175.0)
+        assert check_homography(H, SIZE, wider, visible)[0] == ""
+    assert reasons[100.0] == ""
+    assert reasons[150.0].startswith("implausible camera: focal length 129 px, a 150°")
+    with pytest.raises(InputError, match="max_horizontal_fov_deg"):
+        RegistrationConfig(max_horizontal_fov_deg=180.0)
 
 
 def test_custom_fallback_camera_is_used_at_the_image_size():

@@ -3,8 +3,8 @@
 :func:`fit_keypoints` tries the candidate keypoint sets in turn (first without the keypoints
 the heatmap border cuts) and returns the first fit that passes every check: enough RANSAC
 inliers, a plausible floor scale, a camera that :func:`~kalicalib.homography.homography_to_camera`
-can build and whose centre lies in ``camera_box_cm``. Pixel thresholds are given at a
-960 px wide image and scale with the image width.
+can build, whose centre lies in ``camera_box_cm`` and whose field of view is not absurd.
+Pixel thresholds are given at a 960 px wide image and scale with the image width.
 """
 
 from __future__ import annotations
@@ -76,6 +76,11 @@ class RegistrationConfig:
             compares an unsure result with each reading alone. A second network call per
             batch, twice the network's time; on the same tuning sets 14.0 → 8.4 and 97.1 → 69.8
             cm with the second opinion. Off by default (``kalicalib predict --tta``).
+        max_horizontal_fov_deg: the widest plausible horizontal field of view of the camera
+            the checks build (the floor-exact one nearest the image centre). The tuning
+            sets' true cameras stay under 89°, real crops under 60° (fx ≥ 828 px at 960);
+            a wrong fit that nothing else caught was a camera 3 m up with f = 24 px (174°),
+            93 m off in the metric.
         camera: how the full camera (focal length, principal point) is estimated beyond
             the floor homography (:mod:`.calibrate`).
         lens: the radial distortion k1 from the painted straight lines (:mod:`.lens`).
@@ -91,6 +96,7 @@ class RegistrationConfig:
     max_evidence_distance_cm: float = 5400.0
     refine_threshold_px: float = 0.0
     camera_box_cm: tuple | None = ((-1000.0, 3800.0), (1600.0, 8000.0), (-4000.0, -300.0))
+    max_horizontal_fov_deg: float = 135.0
     refine_lines: bool = True
     refine: RefineConfig = RefineConfig()
     voting: bool = True
@@ -111,6 +117,8 @@ class RegistrationConfig:
             (0 <= self.min_distance_cm < self.max_distance_cm,
              f"need 0 ≤ min_distance_cm < max_distance_cm, got {self.min_distance_cm}, "
              f"{self.max_distance_cm}"),
+            (0 < self.max_horizontal_fov_deg < 180,
+             f"max_horizontal_fov_deg must be in (0, 180), got {self.max_horizontal_fov_deg}"),
             (0 <= self.second_opinion_below <= 1,
              f"second_opinion_below must be in [0, 1], got {self.second_opinion_below}"),
             (self.refine_threshold_px >= 0,
@@ -265,4 +273,9 @@ def check_homography(H: np.ndarray, image_size, config: RegistrationConfig,
         x, y, z = camera.C
         return (f"implausible camera: centre ({x:.0f}, {y:.0f}, {z:.0f}) cm outside "
                 f"camera_box_cm", None, distance, camera_ms)
+    fov = float(np.degrees(2 * np.arctan2(image_size[0] / 2, camera.K[0, 0])))
+    if fov > config.max_horizontal_fov_deg:
+        return (f"implausible camera: focal length {camera.K[0, 0]:.0f} px, a {fov:.0f}° "
+                f"horizontal field of view (at most {config.max_horizontal_fov_deg:g}°)",
+                None, distance, camera_ms)
     return "", camera, distance, camera_ms
