@@ -152,4 +152,5 @@ def blend_weights(start: Path, tuned: Path, out: Path, share: float) -> Path:
     return out
 
 
-__all__ = ["FinetuneConfig", "blend_weights", "LabelledFrames", "images_per_second", "round_config", "run_round"]
+__all__ = ["FinetuneConfig", "LabelledFrames", "blend_weights", "images_per_second",
+           "round_config", "run_round"]

@@ -80,7 +80,7 @@ class RegistrationConfig:
             the checks build (the floor-exact one nearest the image centre). The tuning
             sets' true cameras stay under 89°, real crops under 60° (fx ≥ 828 px at 960);
             a wrong fit that nothing else caught was a camera 3 m up with f = 24 px (174°),
-            93 m off in the metric.
+            92.5 m off in the metric.
         camera: how the full camera (focal length, principal point) is estimated beyond
             the floor homography (:mod:`.calibrate`).
         lens: the radial distortion k1 from the painted straight lines (:mod:`.lens`).
