@@ -11,8 +11,8 @@ Each model registers every frame through :class:`~kalicalib.registration.Registr
 the default post-processing and again without the second opinion. Frames are rendered once
 into ``--work``.
 
-Usage: python benchmarks/eval_tuning_sets.py [--weights W ...] [--frames 192] [--default-only]
-       [--out F]
+Usage: python benchmarks/eval_tuning_sets.py [--weights W ...] [--frames 192] [--sets S ...]
+       [--default-only] [--out F]
 → prints a table, writes results/tuning_sets.json (per-frame errors included).
 """
 
@@ -63,6 +63,7 @@ def main() -> dict:
     parser.add_argument("--weights", nargs="+", default=["bundled"],
                         help="release files; 'bundled' is the bundled model")
     parser.add_argument("--frames", type=int, default=192)
+    parser.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
     parser.add_argument("--default-only", action="store_true",
                         help="skip the runs without the second opinion")
     parser.add_argument("--work", default="/tmp/kalicalib-tuning-sets")
@@ -71,7 +72,8 @@ def main() -> dict:
     if not POOL.is_file():
         sys.exit(f"{POOL}: the training pose pool is not available")
     work = Path(args.work) / str(args.frames)
-    for name, (rezoom, families, seed) in SETS.items():
+    for name in args.sets:
+        rezoom, families, seed = SETS[name]
         render_set(work / f"seed{seed}", rezoom, families, seed, args.frames)
     result = {"pool": POOL.name, "frames": args.frames, "sets": {}}
     for weights in args.weights:
@@ -80,7 +82,8 @@ def main() -> dict:
             if not second_opinion:
                 registrar.config = dataclasses.replace(registrar.config, second_opinion_below=0.0)
             row = f"{weights}{'' if second_opinion else ', no second opinion'}"
-            for name, (_, _, seed) in SETS.items():
+            for name in args.sets:
+                seed = SETS[name][2]
                 figures = evaluate(work / f"seed{seed}", registrar, f"{name} / {row}")
                 result["sets"].setdefault(name, {})[row] = figures
                 print(f"| {name} | {row} | {figures['mean_cm']:.2f} | {figures['median_cm']:.2f} "
