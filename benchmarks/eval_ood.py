@@ -15,7 +15,6 @@ prints a Markdown table for docs/MODEL.md.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import time
@@ -25,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from kalicalib.challenge import read_ground_truth_P
-from kalicalib.files import read_image
+from kalicalib.files import read_image, write_json
 from kalicalib.metric import per_image_errors_cm, summarize
 from kalicalib.registration import Registrar, RegistrationConfig
 from kalicalib.registration.calibrate import CameraConfig
@@ -109,11 +108,7 @@ def main() -> dict:
             registrar = Registrar.from_checkpoint(args.weights, config=CONFIGS[config],
                                                   court=court)
             results["sets"][name][config] = evaluate(folder, registrar, f"{name}/{config}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(results, indent=1) + "\n")
-    tmp.replace(out)
+    write_json(args.out, results, indent=1)
     print("| set | post-processing | mean cm | median cm | < 50 cm | < 100 cm | fallbacks "
           "| ρ(conf, err) | ms/frame |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")

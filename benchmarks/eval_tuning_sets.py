@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
+from kalicalib.files import write_json
 from kalicalib.jobs.render import render_dataset
 from kalicalib.registration import Registrar
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
@@ -88,10 +88,7 @@ def main() -> dict:
                 result["sets"].setdefault(name, {})[row] = figures
                 print(f"| {name} | {row} | {figures['mean_cm']:.2f} | {figures['median_cm']:.2f} "
                       f"| {figures['fallbacks']} |", flush=True)
-    out = Path(args.out)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=1) + "\n")
-    tmp.replace(out)
+    write_json(args.out, result, indent=1)
     return result
 
 

@@ -122,10 +122,13 @@ def load_json(path: str | os.PathLike, what: str = "file"):
         raise InputError(f"{path}: cannot be read ({exc})") from None
 
 
-def write_json(path: str | os.PathLike, data) -> None:
-    """Write JSON atomically (temporary file + rename)."""
+def write_json(path: str | os.PathLike, data, indent: int | None = None) -> None:
+    """Write JSON atomically (temporary file + rename); ``indent`` as ``json.dump``'s, and
+    then a final newline."""
     with atomic_output(path) as handle:
-        json.dump(data, handle)
+        json.dump(data, handle, indent=indent)
+        if indent is not None:
+            handle.write("\n")
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
