@@ -5,7 +5,8 @@ held-out ``dsr_val.json`` is never read), flipped at random and re-zoomed, 192 f
 
 - ``pool 0.8–1.25, hold-out looks`` (seed 101) and ``pool 1.4–2.2, hold-out looks`` (seed
   102): the appearance families training never draws, at challenge-like and tight zooms;
-- ``pool 0.8–1.25, training looks`` (seed 103): the training families, for forgetting.
+- ``pool 0.8–1.25, training looks`` (seed 103) and ``pool 1.4–2.2, training looks`` (seed
+  104): the training families, for forgetting, at both zooms.
 
 Each model registers every frame through :class:`~kalicalib.registration.Registrar` with
 the default post-processing and again without the second opinion. Frames are rendered once
@@ -37,6 +38,7 @@ SETS = {  # name: (re-zoom range, appearance families, seed)
     "pool 0.8–1.25, hold-out looks": ((0.8, 1.25), "holdout", 101),
     "pool 1.4–2.2, hold-out looks": ((1.4, 2.2), "holdout", 102),
     "pool 0.8–1.25, training looks": ((0.8, 1.25), "train", 103),
+    "pool 1.4–2.2, training looks": ((1.4, 2.2), "train", 104),
 }
 
 
