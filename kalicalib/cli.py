@@ -123,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-second-opinion", action="store_true",
                    help="never register the mirrored image of a frame that falls back or is "
                         "unsure (confidence < 0.2); by default the more confident is kept")
+    p.add_argument("--no-rescue", action="store_true",
+                   help="weights made by `kalicalib adapt` name their starting weights, which "
+                        "by default register the images the adapted ones fall back on; never")
     p.add_argument("--tta", action="store_true",
                    help="test-time augmentation: read every image and its mirror, register "
                         "the mean heatmaps (twice the network time; more accurate)")

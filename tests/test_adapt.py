@@ -165,8 +165,10 @@ def test_adapt_with_labels_writes_a_model_that_predict_and_registrar_load(
                        _weights(out / "blended.pt")["encoder.conv1.weight"])
     assert not torch.equal(_weights(out / "model.pt")["encoder.conv1.weight"],
                            _weights(out / "rounds" / "2" / "model.pt")["encoder.conv1.weight"])
+    # the release names its start, which registers what the adapted weights fall back on
+    assert torch.load(out / "model.pt", weights_only=True)["meta"]["rescue"] == str(tiny.resolve())
     registrar = Registrar.from_checkpoint(out / "model.pt")
-    assert registrar.input_size == (128, 64)
+    assert registrar.input_size == (128, 64) and registrar.rescue is not None
     pred = tmp_path / "pred"
     assert main(["predict", str(labelled / "images" / "0.png"), "--weights",
                  str(out / "model.pt"), "--out", str(pred), "--quiet"]) in (0, 2)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from kalicalib.jobs.predict import (
     unique_stems,
     weights_identity,
 )
+from kalicalib.network.weights import with_meta
 from kalicalib.registration import Registrar, RegistrationConfig, mean_camera
 from kalicalib.synthetic.blank import broadcast_camera, render_blank_court
 
@@ -299,3 +301,24 @@ def test_second_opinion_and_tta_flags_reach_the_registration(tiny_checkpoint, fr
     assert seen["off"]["second_opinion"] is None and "second_opinion" not in \
         seen["off"]["timings_ms"]
     assert "mirror" in seen["tta"]["timings_ms"] and "alone" in seen["tta"]["second_opinion"]
+
+
+def test_the_rescue_flag_reaches_the_registration(tiny_checkpoint, frames, tmp_path, capsys):
+    """Weights naming their start (as `kalicalib adapt` writes them): the tiny model falls
+    back everywhere, so its start is asked by default and never with --no-rescue; a start
+    that has gone is a note, not an error."""
+    start = tmp_path / "start.pt"
+    shutil.copyfile(tiny_checkpoint, start)
+    adapted = with_meta(tiny_checkpoint, tmp_path / "adapted.pt", {"rescue": str(start)})
+    seen = {}
+    for name, flags in {"default": [], "off": ["--no-rescue"]}.items():
+        rc, _, _ = _run(capsys, "predict", frames, "--weights", adapted, "--out",
+                        tmp_path / name, "--quiet", *flags)
+        assert rc == 0
+        seen[name] = json.loads(sorted((tmp_path / name).glob("*.json"))[0].read_text())
+    assert "the starting weights" in seen["default"]["rescue"]
+    assert seen["off"]["rescue"] is None
+    start.unlink()
+    rc, _, err = _run(capsys, "predict", frames, "--weights", adapted, "--out",
+                      tmp_path / "gone", "--quiet")
+    assert rc == 0 and "its fallbacks are not rescued" in err

@@ -1,4 +1,5 @@
-"""The mirrored second opinion of an unsure registration (Registrar)."""
+"""Further opinions in Registrar: the mirrored image of an unsure registration, and an
+adapted model's starting weights on the images it falls back on (the rescue)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,14 @@ from dataclasses import replace
 import cv2
 import numpy as np
 import pytest
+import torch
 
+from helpers import write_tiny_release
 from kalicalib.camera import Camera, resize_matrix
 from kalicalib.court import FIBA, PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
 from kalicalib.metric import per_image_errors_cm
+from kalicalib.network.weights import with_meta
 from kalicalib.registration import Registrar, RegistrationConfig
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 
@@ -134,3 +138,56 @@ def test_the_most_confident_of_several_ok_registrations_is_named(scene):
     assert kept.confidence == 0.9 and kept.second_opinion.endswith("b is kept")
     assert Registrar._most_confident(strong, [weak], ("a",), 1.0).second_opinion.endswith(
         "the first is kept")
+
+
+def _rescued(main_network, rescue_network, config=RegistrationConfig()) -> Registrar:
+    registrar = _registrar(main_network, config)
+    registrar.rescue = _registrar(rescue_network, config)
+    return registrar
+
+
+def test_a_fallback_is_registered_by_the_starting_weights(scene):
+    image, truth = scene
+    direct = _registrar(None).preprocess([image])[0]
+    lost, start = _Network([], _blank()), _Network([(direct, _logits(truth))], _blank())
+    reg = _rescued(lost, start).register(image)
+    assert lost.calls == 2, "the adapted weights' own second opinion comes first"
+    assert start.calls == 1 and reg.ok and _error(reg, truth) < 2.0
+    assert "the starting weights are kept" in reg.rescue and "fell back" in reg.rescue
+    assert "rescue" in reg.timings_ms and reg.to_dict()["rescue"] == reg.rescue
+    # the starting weights see nothing either: the fallback stands, and says so
+    reg = _rescued(_Network([], _blank()), _Network([], _blank())).register(image)
+    assert reg.status == "fallback" and "the fallback is kept" in reg.rescue
+
+
+def test_the_rescue_is_not_asked_when_the_adapted_weights_register_the_image(scene):
+    image, truth = scene
+    direct = _registrar(None).preprocess([image])[0]
+    start = _Network([], _blank())
+    reg = _rescued(_Network([(direct, _logits(truth))], _blank()), start).register(image)
+    assert reg.ok and start.calls == 0 and reg.rescue is None
+    assert "rescue" not in reg.timings_ms
+
+
+def test_the_rescue_follows_the_registrar_to_another_config_and_court(scene):
+    registrar = _rescued(_Network([], _blank()), _Network([], _blank()))
+    config = RegistrationConfig(voting=False)
+    assert registrar.with_config(config).rescue.config == config
+    nba = registrar.for_court("nba")
+    assert nba.rescue.grid.court.name == "nba" and nba.grid.court.name == "nba"
+    assert _registrar(None).with_config(config).rescue is None
+
+
+def test_weights_that_name_their_start_load_it_as_the_rescue(tmp_path):
+    start = write_tiny_release(tmp_path / "start.pt")
+    adapted = with_meta(start, tmp_path / "adapted.pt", {"rescue": str(start)})
+    assert torch.equal(torch.load(adapted, weights_only=True)["model"]["encoder.conv1.weight"],
+                       torch.load(start, weights_only=True)["model"]["encoder.conv1.weight"])
+    registrar = Registrar.from_checkpoint(adapted)
+    assert registrar.rescue is not None and registrar.rescue.rescue is None
+    assert registrar.rescue_note is None
+    assert Registrar.from_checkpoint(adapted, rescue=False).rescue is None
+    assert Registrar.from_checkpoint(start).rescue is None
+    start.unlink()  # moved away: the adapted weights still work, without their rescue
+    registrar = Registrar.from_checkpoint(adapted)
+    assert registrar.rescue is None and "start.pt" in registrar.rescue_note

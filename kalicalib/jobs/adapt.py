@@ -5,7 +5,8 @@
     OUT/rounds/K/          round K's training run (resumable per epoch) and its model.pt
     OUT/blended.pt         the last round's weights blended with the starting ones (--blend)
     OUT/state.json         the finished rounds: frames seen and kept, evidence, seconds
-    OUT/model.pt           the adapted model (release format), written last
+    OUT/model.pt           the adapted model (release format), written last; it names its
+                           starting weights, which register the images it falls back on
     OUT/report.json, OUT/report.png
 
 Each round registers every sampled frame with the current model, keeps the registrations
@@ -17,7 +18,6 @@ rerun into the same folder continues after the last finished round.
 from __future__ import annotations
 
 import glob
-import shutil
 import time
 from pathlib import Path
 
@@ -35,8 +35,8 @@ from ..errors import InputError
 from ..files import (IMAGE_SUFFIXES, folder_lock, load_json, natural_key, read_image,
                      write_image, write_json)
 from ..metric import per_image_errors_cm
-from ..network.meta import weights_path
-from ..network.weights import read_state_dict
+from ..network.meta import weights_path, weights_reference
+from ..network.weights import read_state_dict, with_meta
 from ..registration import Registrar
 from ..viz.plots import plot_adaptation
 from .predict import collect_inputs, weights_identity
@@ -125,8 +125,11 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         t0 = time.perf_counter()
         if finetune.blend < 1:  # not in the run's identity: a rerun may blend otherwise
             current = blend_weights(path, current, out_dir / "blended.pt", finetune.blend)
+        # the release names its start, which registers the images it falls back on; the
+        # check and the labelled error measure it so
+        tmp = with_meta(current, out_dir / "model.pt.tmp", {"rescue": weights_reference(path)})
         check = [frames[i] for i in checked]
-        final = _label(current, out_dir, check, court, pseudo, device, progress, "check")
+        final = _label(tmp, out_dir, check, court, pseudo, device, progress, "check")
         report = {**identity, "blend": finetune.blend, "budget_minutes": budget_minutes,
                   "frames": len(frames),
                   "rounds": state["rounds"], "stopped": stopped, "check_frames": len(check),
@@ -136,9 +139,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         if exact:
             report["labelled_error_cm"] = {
                 "before": _labelled_error(path, exact, device, court),
-                "after": _labelled_error(current, exact, device, court)}
-        tmp = out_dir / "model.pt.tmp"
-        shutil.copyfile(current, tmp)
+                "after": _labelled_error(tmp, exact, device, court)}
         tmp.replace(out_dir / "model.pt")
         write_json(out_dir / "report.json", report)
         plot_adaptation(report, out_dir / "report.png")

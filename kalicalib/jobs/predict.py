@@ -157,7 +157,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
             refine: bool = True, principal_point="auto", court: str = "fiba",
-            second_opinion: bool = True, tta: bool = False) -> PredictSummary:
+            second_opinion: bool = True, tta: bool = False, rescue: bool = True
+            ) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
@@ -165,7 +166,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     (:class:`~kalicalib.registration.RegistrationConfig`'s ``voting``, ``refine_lines``,
     ``second_opinion_below`` — 0 when False — and ``mirror_average``; ``principal_point`` is
     :class:`~kalicalib.registration.calibrate.CameraConfig`'s); it is loaded only when some
-    item still needs work. ``court`` (``fiba``, ``nba``, ``ncaa``) is the court registered:
+    item still needs work. ``rescue``: an adapted model's starting weights register the
+    images it falls back on (:class:`~kalicalib.registration.Registrar`). ``court`` (``fiba``, ``nba``, ``ncaa``) is the court registered:
     cameras, homographies and overlays are in its frame. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
@@ -185,13 +187,13 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
                                     mirror_average=tta,
                                     **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
-                           registrar, progress, config, flush_every_s, court_spec)
+                           registrar, progress, config, flush_every_s, court_spec, rescue)
     summary.notes = notes + summary.notes
     return summary
 
 
 def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
-             progress, config, flush_every_s, court) -> PredictSummary:
+             progress, config, flush_every_s, court, rescue=True) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
@@ -199,7 +201,8 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     post = ", ".join([config.decoder] + [name for name, on in (
         ("voting", config.voting), ("refine", config.refine_lines)) if on]
         + [f"principal point {pp if isinstance(pp, str) else ','.join(map(str, pp))}"]
-        + ([f"court {court.name}"] if court.name != "fiba" else []))
+        + ([f"court {court.name}"] if court.name != "fiba" else [])
+        + ([] if rescue else ["no rescue"]))
     weights_id = None if registrar is not None else weights_identity(weights, post)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
@@ -210,9 +213,8 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
-                                              config=config, court=court)
-        if registrar.court_note:
-            summary.notes.append(registrar.court_note)
+                                              config=config, court=court, rescue=rescue)
+        summary.notes += [n for n in (registrar.court_note, registrar.rescue_note) if n]
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
     flushed = time.monotonic()
     try:
@@ -302,6 +304,7 @@ def run(args) -> int:
                           progress=not args.quiet, decoder=args.decoder,
                           voting=not args.no_voting, refine=not args.no_refine,
                           second_opinion=not args.no_second_opinion, tta=args.tta,
+                          rescue=not args.no_rescue,
                           principal_point=parse_principal_point(args.principal_point),
                           court=args.court)
     finally:

@@ -88,8 +88,9 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=court_spec,
                          keyframe_voting=keyframe_voting)
     registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
-    if registrations.registrar.court_note:
-        print(f"note: {registrations.registrar.court_note}", file=sys.stderr)
+    for note in (registrations.registrar.court_note, registrations.registrar.rescue_note):
+        if note:
+            print(f"note: {note}", file=sys.stderr)
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a folder")

@@ -3,8 +3,10 @@
 A checkpoint, a release file and an exported ONNX model all carry the same meta mapping:
 ``net`` (:class:`NetConfig` fields), ``grid`` (:meth:`KeypointGrid.as_dict`), ``input_size``
 [W, H], ``normalize`` (``"imagenet"`` or ``"none"``) and optionally ``mean_camera`` (a
-challenge-format camera: the fallback) and ``courts`` (the courts it was trained on; the
-grid's court when absent). :class:`ModelMeta` is its one parser.
+challenge-format camera: the fallback), ``courts`` (the courts it was trained on; the
+grid's court when absent) and ``rescue`` (an adapted model's starting weights, ``"bundled"``
+or a path: they register the images these weights fall back on). :class:`ModelMeta` is its
+one parser.
 """
 
 from __future__ import annotations
@@ -36,6 +38,13 @@ def bundled_weights_path() -> Path:
 def weights_path(weights) -> Path:
     """``weights`` as a path; None or ``"bundled"`` is the bundled model."""
     return bundled_weights_path() if weights in (None, "bundled") else Path(weights)
+
+
+def weights_reference(path) -> str:
+    """How a weights file names another one: ``"bundled"`` for the bundled model (wherever
+    the package is installed), else the absolute path."""
+    path = Path(path).resolve()
+    return "bundled" if path == BUNDLED_WEIGHTS.resolve() else str(path)
 
 
 @dataclass(frozen=True)

@@ -165,5 +165,17 @@ def save_release(model: torch.nn.Module, meta: dict, path, fp16: bool = True) ->
                    handle)
 
 
+def with_meta(src, dst, changes: dict) -> Path:
+    """Copy the weights file ``src`` to ``dst`` with its meta updated by ``changes`` (the
+    tensors byte for byte), atomically; returns ``dst``."""
+    data = read_state_dict(src, "weights")
+    if data.get("format") not in (CHECKPOINT_FORMAT, RELEASE_FORMAT):
+        raise InputError(f"{src}: not a kalicalib checkpoint (format {data.get('format')!r})")
+    data["meta"] = {**(data.get("meta") or {}), **changes}
+    with atomic_output(dst, "wb") as handle:
+        torch.save(data, handle)
+    return Path(dst)
+
+
 __all__ = ["read_state_dict", "imagenet_state_dict", "load_pretrained_encoder", "build_model",
-           "load_checkpoint", "load_init", "save_checkpoint", "save_release"]
+           "load_checkpoint", "load_init", "save_checkpoint", "save_release", "with_meta"]

@@ -7,6 +7,13 @@ stage in ``Registration.timings_ms``. A registration that falls back or is unsur
 mirrored image, and the more confident of the two registrations is kept. With
 ``mirror_average`` the network reads every image and its mirror, the mean of the two
 heatmaps is registered, and an unsure result is compared with each reading alone.
+
+An adapted model (``kalicalib adapt``) names the weights it started from (meta ``rescue``);
+``from_checkpoint`` loads them as its *rescue*: an image the adapted weights fall back on,
+even after their second opinion, is registered by the starting weights, and their result is
+kept when it is not a fallback. Adaptation trades some of what the start knew (tight views
+of the training looks, docs/ADAPT.md) for the venue; the rescue takes part of it back on
+the frames where the trade failed outright.
 """
 
 from __future__ import annotations
@@ -46,8 +53,11 @@ class Registrar:
     def __init__(self, network, grid: KeypointGrid, input_size,
                  config: RegistrationConfig = RegistrationConfig(),
                  fallback_camera: Camera | None = None, imagenet_normalize: bool = True,
-                 trained_courts: tuple[str, ...] | None = None):
-        """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits."""
+                 trained_courts: tuple[str, ...] | None = None,
+                 rescue: "Registrar | None" = None, rescue_note: str | None = None):
+        """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits;
+        ``rescue``: a registrar of the same court for the images this one falls back on;
+        ``rescue_note``: why a rescue the weights name is not used."""
         self.network = network
         self.imagenet_normalize = imagenet_normalize
         self.grid = grid
@@ -55,6 +65,7 @@ class Registrar:
         self.config = config
         self.fallback_camera = fallback_camera
         self.trained_courts = tuple(trained_courts or (grid.court.name,))
+        self.rescue, self.rescue_note = rescue, rescue_note
 
     @classmethod
     def from_meta(cls, network, meta: dict, config: RegistrationConfig = RegistrationConfig(),
@@ -68,24 +79,38 @@ class Registrar:
     @classmethod
     def from_checkpoint(cls, path=None, device: str = "cpu", backend: str | None = None,
                         config: RegistrationConfig = RegistrationConfig(),
-                        court: CourtSpec | str | None = None) -> "Registrar":
+                        court: CourtSpec | str | None = None, rescue: bool = True
+                        ) -> "Registrar":
         """Load a checkpoint (``.pt``) or an exported ``.onnx`` file (default: bundled model).
 
         ``backend`` is ``"torch"`` or ``"onnx"``; by default it follows the file suffix.
         ``court`` (a :class:`CourtSpec` or ``"fiba"``, ``"nba"``, ``"ncaa"``; default the
-        weights' grid court) is the court registered.
+        weights' grid court) is the court registered. ``rescue``: load the starting weights
+        an adapted model names (meta ``rescue``) as its rescue; a missing file leaves
+        ``rescue_note`` saying so.
         """
         path = weights_path(path)
         if not path.is_file():
             raise InputError(f"{path}: weights not found")
         network = load_backend(path, backend, device)
         registrar = cls.from_meta(network, network.meta, config, str(path))
+        reference = network.meta.get("rescue")
+        if rescue and reference:
+            start = weights_path(reference)
+            if start.is_file():
+                registrar.rescue = cls.from_checkpoint(
+                    start, device, backend if backend in (None, "auto") else None, config,
+                    rescue=False)
+            else:
+                registrar.rescue_note = (f"{start}, the starting weights {path.name} names, is "
+                                         "missing: its fallbacks are not rescued")
         return registrar if court is None else registrar.for_court(court)
 
     def with_config(self, config: RegistrationConfig) -> "Registrar":
         """The same network and model with other post-processing settings."""
         return Registrar(self.network, self.grid, self.input_size, config, self.fallback_camera,
-                         self.imagenet_normalize, self.trained_courts)
+                         self.imagenet_normalize, self.trained_courts,
+                         self.rescue and self.rescue.with_config(config), self.rescue_note)
 
     def for_court(self, court: CourtSpec | str) -> "Registrar":
         """The same network registering ``court``: its grid (same channel layout) from that
@@ -96,7 +121,8 @@ class Registrar:
         if fallback is not None and court != self.grid.court:
             fallback = recentred(fallback, court, self.grid.court)
         return Registrar(self.network, replace(self.grid, court=court), self.input_size,
-                         self.config, fallback, self.imagenet_normalize, self.trained_courts)
+                         self.config, fallback, self.imagenet_normalize, self.trained_courts,
+                         self.rescue and self.rescue.for_court(court), self.rescue_note)
 
     @property
     def court_trained(self) -> bool:
@@ -162,7 +188,24 @@ class Registrar:
             if mirror is not None:
                 reg.timings_ms["mirror"] = mirror_ms
             out.append(reg)
-        return self._second_opinions(out, images, readings)
+        return self._rescued(self._second_opinions(out, images, readings), images)
+
+    def _rescued(self, out: list[Registration], images) -> list[Registration]:
+        """``out`` with each fallback replaced by the rescue's registration of the image when
+        that one is not a fallback; either way the rescue's answer is noted."""
+        failed = [i for i, r in enumerate(out) if not r.ok]
+        if self.rescue is None or not failed:
+            return out
+        t0 = time.perf_counter()
+        answers = self.rescue.register_batch([images[i] for i in failed])
+        ms = 1e3 * (time.perf_counter() - t0) / len(failed)
+        for i, other in zip(failed, answers):
+            kept = other if other.ok else out[i]
+            note = (f"the starting weights: {other.status}, confidence {other.confidence:.3f} "
+                    f"(these weights fell back: {out[i].reason}); "
+                    f"{'the starting weights are' if other.ok else 'the fallback is'} kept")
+            out[i] = replace(kept, rescue=note, timings_ms={**out[i].timings_ms, "rescue": ms})
+        return out
 
     def _second_opinions(self, out: list[Registration], images, readings) -> list[Registration]:
         """``out`` with each unsure registration replaced by the most confident of it and its

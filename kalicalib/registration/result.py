@@ -41,6 +41,8 @@ class Registration:
         court: the court registered; every court coordinate is in its frame (cm).
         second_opinion: what the mirrored image's registration gave when it was asked for
             (:class:`~kalicalib.registration.Registrar`), or None.
+        rescue: what an adapted model's starting weights gave when these weights fell back
+            (:class:`~kalicalib.registration.Registrar`), or None.
     """
 
     status: str
@@ -61,6 +63,7 @@ class Registration:
     camera_provenance: dict | None = None
     court: CourtSpec = FIBA
     second_opinion: str | None = None
+    rescue: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -137,6 +140,7 @@ class Registration:
             "refinement": self.refinement,
             "camera_provenance": self.camera_provenance,
             "second_opinion": self.second_opinion,
+            "rescue": self.rescue,
             "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
         }
 
