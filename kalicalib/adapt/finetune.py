@@ -25,7 +25,7 @@ from ..datasets.training import MixedFrames
 from ..datasets.zoom import ZoomConfig, ZoomedViews
 from ..errors import InputError, check_config
 from ..files import read_image
-from ..network.meta import ModelMeta
+from ..network.meta import ModelMeta, weights_reference
 from ..network.model import KaliCalibNet
 from ..network.weights import load_checkpoint, save_release
 from ..synthetic import AppearanceConfig, SyntheticFrames
@@ -148,7 +148,8 @@ def blend_weights(start: Path, tuned: Path, out: Path, share: float) -> Path:
         raise InputError(f"{start}: not the network {tuned} was fine-tuned from")
     model.load_state_dict({k: share * v + (1 - share) * b[k] if v.is_floating_point() else v
                            for k, v in a.items()})
-    save_release(model, {**meta, "blend": {"share": share, "start": str(start)}}, out)
+    save_release(model, {**meta, "blend": {"share": share, "start": weights_reference(start)}},
+                 out)
     return out
 
 

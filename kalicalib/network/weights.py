@@ -110,15 +110,21 @@ def build_model(config: NetConfig) -> tuple[KaliCalibNet, dict]:
     return model, report
 
 
+def _read_weights(path, what: str, map_location="cpu") -> dict:
+    """:func:`read_state_dict` of a kalicalib checkpoint or release file (else InputError)."""
+    data = read_state_dict(path, what, map_location)
+    if data.get("format") not in (CHECKPOINT_FORMAT, RELEASE_FORMAT) or "model" not in data:
+        raise InputError(f"{path}: not a kalicalib checkpoint (format {data.get('format')!r})")
+    return data
+
+
 def load_checkpoint(path, map_location="cpu") -> tuple[KaliCalibNet, dict]:
     """Read a training checkpoint or a release file → ``(model in eval mode, meta)``.
 
     ``meta`` is the stored mapping (see :class:`~kalicalib.network.meta.ModelMeta`, which
     validates it here). Release weights are fp16 and are cast back to float32.
     """
-    data = read_state_dict(path, "checkpoint", map_location)
-    if data.get("format") not in (CHECKPOINT_FORMAT, RELEASE_FORMAT) or "model" not in data:
-        raise InputError(f"{path}: not a kalicalib checkpoint (format {data.get('format')!r})")
+    data = _read_weights(path, "checkpoint", map_location)
     meta = data.get("meta") or {}
     model = KaliCalibNet(ModelMeta.from_dict(meta, str(path)).net)
     state = {k: v.float() if v.is_floating_point() else v for k, v in data["model"].items()}
@@ -168,9 +174,7 @@ def save_release(model: torch.nn.Module, meta: dict, path, fp16: bool = True) ->
 def with_meta(src, dst, changes: dict) -> Path:
     """Copy the weights file ``src`` to ``dst`` with its meta updated by ``changes`` (the
     tensors byte for byte), atomically; returns ``dst``."""
-    data = read_state_dict(src, "weights")
-    if data.get("format") not in (CHECKPOINT_FORMAT, RELEASE_FORMAT):
-        raise InputError(f"{src}: not a kalicalib checkpoint (format {data.get('format')!r})")
+    data = _read_weights(src, "weights")
     data["meta"] = {**(data.get("meta") or {}), **changes}
     with atomic_output(dst, "wb") as handle:
         torch.save(data, handle)
