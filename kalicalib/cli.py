@@ -125,7 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "unsure (confidence < 0.2); by default the more confident is kept")
     p.add_argument("--no-rescue", action="store_true",
                    help="weights made by `kalicalib adapt` name their starting weights, which "
-                        "by default register the images the adapted ones fall back on; never")
+                        "by default also register the images the adapted ones fall back on or "
+                        "are unsure of (confidence < 0.5), the more confident kept; never")
     p.add_argument("--tta", action="store_true",
                    help="test-time augmentation: read every image and its mirror, register "
                         "the mean heatmaps (twice the network time; more accurate)")

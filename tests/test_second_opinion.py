@@ -157,16 +157,39 @@ def test_a_fallback_is_registered_by_the_starting_weights(scene):
     assert "rescue" in reg.timings_ms and reg.to_dict()["rescue"] == reg.rescue
     # the starting weights see nothing either: the fallback stands, and says so
     reg = _rescued(_Network([], _blank()), _Network([], _blank())).register(image)
-    assert reg.status == "fallback" and "the fallback is kept" in reg.rescue
+    assert reg.status == "fallback" and "these weights are kept" in reg.rescue
 
 
-def test_the_rescue_is_not_asked_when_the_adapted_weights_register_the_image(scene):
+def test_the_rescue_is_not_asked_when_the_adapted_weights_are_confident(scene):
     image, truth = scene
     direct = _registrar(None).preprocess([image])[0]
     start = _Network([], _blank())
-    reg = _rescued(_Network([(direct, _logits(truth))], _blank()), start).register(image)
-    assert reg.ok and start.calls == 0 and reg.rescue is None
+    confident = RegistrationConfig(rescue_below=0.2)
+    reg = _rescued(_Network([(direct, _logits(truth))], _blank()), start, confident).register(
+        image)
+    assert reg.ok and reg.confidence >= 0.2 and start.calls == 0 and reg.rescue is None
     assert "rescue" not in reg.timings_ms
+
+
+def test_an_unsure_registration_keeps_the_more_confident_of_the_two_weights(scene):
+    image, truth = scene
+    direct = _registrar(None).preprocess([image])[0]
+    config = RegistrationConfig(rescue_below=1.0)  # every image is unsure
+    registrar = _rescued(_Network([(direct, _logits(truth))], _blank()), None, config)
+    mine = registrar.with_config(replace(config, rescue_below=0.0)).register(image)
+    moved = Camera(mine.camera.K, mine.camera.R, mine.camera.T + np.array([300.0, 0, 0]))
+    wrong = replace(mine, camera=moved)
+    for delta, start_kept in ((0.1, True), (-0.1, False)):
+        answer = replace(wrong, confidence=mine.confidence + delta)
+        registrar.rescue.register_batch = lambda images, answer=answer: [answer] * len(images)
+        reg = registrar.register(image)
+        assert (reg.camera is moved) == start_kept, (delta, reg.rescue)
+        assert ("the starting weights are kept" in reg.rescue) == start_kept
+        assert f"these weights: confidence {mine.confidence:.3f}" in reg.rescue
+    # a starting answer that falls back is never kept, however it is scored
+    registrar.rescue.register_batch = lambda images: [replace(wrong, status="fallback",
+                                                              confidence=1.0)]
+    assert registrar.register(image).camera is not moved
 
 
 def test_the_rescue_follows_the_registrar_to_another_config_and_court(scene):

@@ -166,8 +166,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     (:class:`~kalicalib.registration.RegistrationConfig`'s ``voting``, ``refine_lines``,
     ``second_opinion_below`` — 0 when False — and ``mirror_average``; ``principal_point`` is
     :class:`~kalicalib.registration.calibrate.CameraConfig`'s); it is loaded only when some
-    item still needs work. ``rescue``: an adapted model's starting weights register the
-    images it falls back on (:class:`~kalicalib.registration.Registrar`). ``court``
+    item still needs work. ``rescue``: an adapted model's starting weights also register the
+    images it falls back on or is unsure of (:class:`~kalicalib.registration.Registrar`). ``court``
     (``fiba``, ``nba``, ``ncaa``) is the court registered: cameras, homographies and
     overlays are in its frame. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a

@@ -71,6 +71,13 @@ class RegistrationConfig:
             keeps the more confident of the two; 0: never. On the two tuning sets of hold-out
             looks (pool poses re-zoomed 0.8–1.25 and 1.4–2.2, 192 frames each) 0.2 asked on
             4 % and 25 % of the frames and lowered their means 14.0 → 12.4 and 97.1 → 86.2 cm.
+        rescue_below: an adapted model's registration that falls back or whose confidence
+            is below this is also registered by its starting weights (its *rescue*,
+            :class:`~kalicalib.registration.Registrar`), and the more confident of the two
+            is kept; 0: only the fallbacks. Chosen on the four tuning sets (docs/ADAPT.md):
+            0.5 asked on 35 % of four adapted models' frames and beat asking on the
+            fallbacks only (6.615 against 6.798 in the rule's score) with every model's
+            training-look means within 5 % of the bundled model's. No effect without a rescue.
         mirror_average: test-time augmentation: the network reads every image and its
             mirror, and the mean of the two heatmaps is registered; the second opinion then
             compares an unsure result with each reading alone. A second network call per
@@ -103,6 +110,7 @@ class RegistrationConfig:
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
     min_evidence: float = 0.25
     second_opinion_below: float = 0.2
+    rescue_below: float = 0.5
     mirror_average: bool = False
     camera: CameraConfig = CameraConfig()
     lens: LensConfig = LensConfig()
@@ -121,6 +129,8 @@ class RegistrationConfig:
              f"max_horizontal_fov_deg must be in (0, 180), got {self.max_horizontal_fov_deg}"),
             (0 <= self.second_opinion_below <= 1,
              f"second_opinion_below must be in [0, 1], got {self.second_opinion_below}"),
+            (0 <= self.rescue_below <= 1,
+             f"rescue_below must be in [0, 1], got {self.rescue_below}"),
             (self.refine_threshold_px >= 0,
              f"refine_threshold_px must be ≥ 0, got {self.refine_threshold_px}"),
             (self.camera_box_cm is None or (np.shape(self.camera_box_cm) == (3, 2) and all(

@@ -9,11 +9,11 @@ mirrored image, and the more confident of the two registrations is kept. With
 heatmaps is registered, and an unsure result is compared with each reading alone.
 
 An adapted model (``kalicalib adapt``) names the weights it started from (meta ``rescue``);
-``from_checkpoint`` loads them as its *rescue*: an image the adapted weights fall back on,
-even after their second opinion, is registered by the starting weights, and their result is
-kept when it is not a fallback. Adaptation trades some of what the start knew (tight views
-of the training looks, docs/ADAPT.md) for the venue; the rescue takes part of it back on
-the frames where the trade failed outright.
+``from_checkpoint`` loads them as its *rescue*: an image the adapted weights fall back on or
+are unsure of (``RegistrationConfig.rescue_below``), even after their second opinion, is
+registered by the starting weights too, and the more confident result is kept. Adaptation
+trades some of what the start knew (tight views of the training looks, docs/ADAPT.md) for
+the venue; the rescue takes part of it back where the adapted weights' evidence is weak.
 """
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ class Registrar:
                  trained_courts: tuple[str, ...] | None = None,
                  rescue: "Registrar | None" = None, rescue_note: str | None = None):
         """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits;
-        ``rescue``: a registrar of the same court for the images this one falls back on;
+        ``rescue``: a registrar of the same court for the images this one falls back on or
+        is unsure of (``config.rescue_below``);
         ``rescue_note``: why a rescue the weights name is not used."""
         self.network = network
         self.imagenet_normalize = imagenet_normalize
@@ -191,20 +192,26 @@ class Registrar:
         return self._rescued(self._second_opinions(out, images, readings), images)
 
     def _rescued(self, out: list[Registration], images) -> list[Registration]:
-        """``out`` with each fallback replaced by the rescue's registration of the image when
-        that one is not a fallback; either way the rescue's answer is noted."""
-        failed = [i for i, r in enumerate(out) if not r.ok]
-        if self.rescue is None or not failed:
+        """``out`` with each registration that falls back or is below
+        ``config.rescue_below`` compared with the rescue's registration of the image; the
+        more confident is kept (ties: these weights), and the rescue's answer is noted."""
+        asked = [i for i, r in enumerate(out)
+                 if not r.ok or r.confidence < self.config.rescue_below]
+        if self.rescue is None or not asked:
             return out
         t0 = time.perf_counter()
-        answers = self.rescue.register_batch([images[i] for i in failed])
-        ms = 1e3 * (time.perf_counter() - t0) / len(failed)
-        for i, other in zip(failed, answers):
-            kept = other if other.ok else out[i]
+        answers = self.rescue.register_batch([images[i] for i in asked])
+        ms = 1e3 * (time.perf_counter() - t0) / len(asked)
+        for i, other in zip(asked, answers):
+            mine = out[i]
+            taken = other.ok and other.confidence > mine.confidence
+            why = (f"these weights fell back: {mine.reason}" if not mine.ok
+                   else f"these weights: confidence {mine.confidence:.3f}")
             note = (f"the starting weights: {other.status}, confidence {other.confidence:.3f} "
-                    f"(these weights fell back: {out[i].reason}); "
-                    f"{'the starting weights are' if other.ok else 'the fallback is'} kept")
-            out[i] = replace(kept, rescue=note, timings_ms={**out[i].timings_ms, "rescue": ms})
+                    f"({why}); {'the starting weights are' if taken else 'these weights are'}"
+                    " kept")
+            out[i] = replace(other if taken else mine, rescue=note,
+                             timings_ms={**mine.timings_ms, "rescue": ms})
         return out
 
     def _second_opinions(self, out: list[Registration], images, readings) -> list[Registration]:

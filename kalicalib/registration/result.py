@@ -42,7 +42,7 @@ class Registration:
         second_opinion: what the mirrored image's registration gave when it was asked for
             (:class:`~kalicalib.registration.Registrar`), or None.
         rescue: what an adapted model's starting weights gave when these weights fell back
-            (:class:`~kalicalib.registration.Registrar`), or None.
+            or were unsure (:class:`~kalicalib.registration.Registrar`), or None.
     """
 
     status: str
