@@ -17,6 +17,7 @@ from kalicalib.datasets.targets import frame_targets
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.network.weights import with_meta
 from kalicalib.registration import Registrar, RegistrationConfig
+from kalicalib.registration.keypoints import softmax
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 
 SIZE = (960, 540)
@@ -107,6 +108,31 @@ def test_a_confident_frame_is_not_asked_twice_and_a_worse_second_opinion_is_not_
     asked = _registrar(network, RegistrationConfig(second_opinion_below=1.0)).register(image)
     assert network.calls == 2 and asked.ok and "the first is kept" in asked.second_opinion
     np.testing.assert_allclose(asked.camera.P, reg.camera.P)
+
+
+def test_when_both_readings_fall_back_their_mean_is_the_last_try(scene):
+    image, truth = scene
+    truth_logits = _logits(truth)
+    visible = [c for c in range(PAPER_GRID.n_channels - 1)
+               if truth_logits[c].max() > np.log(0.5)]
+
+    def seeing(channels):  # a reading that finds only these keypoints (3: too few alone)
+        logits = truth_logits.copy()
+        logits[[c for c in range(PAPER_GRID.n_channels - 1) if c not in channels]] = -13.8
+        return logits
+
+    direct = _registrar(None).preprocess([image])[0]
+    for last_try in (True, False):
+        registrar = _registrar(_Network([(direct, seeing(visible[0::2][:3]))], _blank()),
+                               RegistrationConfig(mean_on_fallback=last_try))
+        registrar._mirrored_probs = lambda ims: [softmax(seeing(visible[1::2][:3]), axis=0)]
+        reg = registrar.register(image)
+        if last_try:
+            assert reg.ok and _error(reg, truth) < 2.0, reg.reason
+            assert reg.second_opinion.endswith("the mean of both readings is kept")
+            assert "the mirrored image: fallback" in reg.second_opinion
+        else:
+            assert reg.status == "fallback" and "mean" not in reg.second_opinion
 
 
 def test_mirror_average_registers_the_mean_reading_and_compares_each_alone_when_unsure(scene):

@@ -71,6 +71,13 @@ class RegistrationConfig:
             keeps the more confident of the two; 0: never. On the two tuning sets of hold-out
             looks (pool poses re-zoomed 0.8–1.25 and 1.4–2.2, 192 frames each) 0.2 asked on
             4 % and 25 % of the frames and lowered their means 14.0 → 12.4 and 97.1 → 86.2 cm.
+        mean_on_fallback: when the image and its mirror both fall back, the second opinion
+            also registers the mean of the two readings (one more post-processing, no
+            network pass) and keeps it if it is not a fallback. On the four tuning sets:
+            fallbacks 16 → 12 of 768, the means equal or lower (102: 59.7 → 57.5, 103:
+            21.8 → 20.7, 104: 37.5 → 31.7 cm). Asking for the mean on every unsure frame
+            lowered the hold-out-look means more but raised a training-look one 21.8 → 29.2
+            cm, so it is only the last try.
         rescue_below: an adapted model's registration that falls back or whose confidence
             is below this is also registered by its starting weights (its *rescue*,
             :class:`~kalicalib.registration.Registrar`), and the more confident of the two
@@ -110,6 +117,7 @@ class RegistrationConfig:
     voting_thresholds_px: tuple[float, ...] = (35.0, 15.0)
     min_evidence: float = 0.25
     second_opinion_below: float = 0.2
+    mean_on_fallback: bool = True
     rescue_below: float = 0.5
     mirror_average: bool = False
     camera: CameraConfig = CameraConfig()

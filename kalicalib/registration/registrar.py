@@ -4,7 +4,8 @@
 ``register`` / ``register_batch`` take BGR images of any size and record the time of each
 stage in ``Registration.timings_ms``. A registration that falls back or is unsure
 (``RegistrationConfig.second_opinion_below``) gets a second opinion: the network reads the
-mirrored image, and the more confident of the two registrations is kept. With
+mirrored image, and the more confident of the two registrations is kept (when both fall
+back, the mean of the two readings is registered too: ``mean_on_fallback``). With
 ``mirror_average`` the network reads every image and its mirror, the mean of the two
 heatmaps is registered, and an unsure result is compared with each reading alone.
 
@@ -174,13 +175,13 @@ class Registrar:
         t_mirror = time.perf_counter()
         mirror = self._mirrored_probs(images) if self.config.mirror_average else None
         mirror_ms = 1e3 * (time.perf_counter() - t_mirror) / len(images)
-        out, readings = [], None if mirror is None else []
+        out, first = [], []  # the first readings stay for a second opinion
         for k, (image, lg) in enumerate(zip(images, logits)):
             t3 = time.perf_counter()
             probs = softmax(lg, axis=0)
             t4 = time.perf_counter()
-            if mirror is not None:  # the two readings alone stay for a second opinion
-                readings.append([probs, mirror[k]])
+            first.append(probs)
+            if mirror is not None:
                 probs = 0.5 * (probs + mirror[k])
             reg = self._register(probs, image)
             reg.timings_ms = {"preprocess": 1e3 * (t1 - t0) / len(images),
@@ -189,7 +190,7 @@ class Registrar:
             if mirror is not None:
                 reg.timings_ms["mirror"] = mirror_ms
             out.append(reg)
-        return self._rescued(self._second_opinions(out, images, readings), images)
+        return self._rescued(self._second_opinions(out, images, first, mirror), images)
 
     def _rescued(self, out: list[Registration], images) -> list[Registration]:
         """``out`` with each registration that falls back or is below
@@ -214,24 +215,35 @@ class Registrar:
                              timings_ms={**mine.timings_ms, "rescue": ms})
         return out
 
-    def _second_opinions(self, out: list[Registration], images, readings) -> list[Registration]:
+    def _second_opinions(self, out: list[Registration], images, first, mirror
+                         ) -> list[Registration]:
         """``out`` with each unsure registration replaced by the most confident of it and its
-        alternatives: the mirrored image's reading, or with ``readings`` (mirror averaging)
-        each of the image's two readings alone."""
+        alternatives. ``first``: each image's first reading (softmax heatmaps); ``mirror``:
+        with mirror averaging, each image's mirrored reading (``out`` registered their mean),
+        and the alternatives are each reading alone. Otherwise the alternative is the
+        mirrored image's reading, and when that falls back too (``config.mean_on_fallback``)
+        the mean of the two readings."""
         unsure = [i for i, r in enumerate(out) if self._unsure(r)]
         if not unsure:
             return out
         t0 = time.perf_counter()
-        if readings is None:
-            names = ("the mirrored image",)
-            others = [[self._register(p, images[i])] for i, p in zip(
-                unsure, self._mirrored_probs([images[i] for i in unsure]))]
-        else:
-            names = ("the image alone", "the mirrored image alone")
-            others = [[self._register(p, images[i]) for p in readings[i]] for i in unsure]
-        share = 1e3 * (time.perf_counter() - t0) / len(unsure)
-        for i, alternatives in zip(unsure, others):
-            out[i] = self._most_confident(out[i], alternatives, names, share)
+        if mirror is None:
+            mirrored = dict(zip(unsure, self._mirrored_probs([images[i] for i in unsure])))
+        network_ms = 1e3 * (time.perf_counter() - t0) / len(unsure)
+        for i in unsure:
+            t1 = time.perf_counter()
+            if mirror is not None:
+                names, readings = ("the image alone", "the mirrored image alone"), [first[i],
+                                                                                    mirror[i]]
+            else:
+                names, readings = ("the mirrored image",), [mirrored[i]]
+            alternatives = [self._register(p, images[i]) for p in readings]
+            if (mirror is None and self.config.mean_on_fallback
+                    and not any(r.ok for r in (out[i], *alternatives))):
+                names += ("the mean of both readings",)
+                alternatives.append(self._register(0.5 * (first[i] + mirrored[i]), images[i]))
+            ms = network_ms + 1e3 * (time.perf_counter() - t1)
+            out[i] = self._most_confident(out[i], alternatives, names, ms)
         return out
 
     def _register(self, probs: np.ndarray, image: np.ndarray) -> Registration:

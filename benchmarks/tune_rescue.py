@@ -1,0 +1,132 @@
+"""When should an adapted model ask its starting weights? Rescue policies on the tuning sets.
+
+An adapted release names the weights it started from (docs/ADAPT.md, "the rescue"). Each
+policy decides which of the adapted registrations the starting weights also register, and
+which of the two answers is kept. Every frame of the four tuning sets of
+``eval_tuning_sets.py`` (training pose pool, never ``dsr_val.json``) is registered once by
+each adapted model without its rescue and once by the bundled model (the start), through
+:class:`~kalicalib.registration.Registrar` with the default post-processing; the policies
+are then replayed on those cached registrations, exactly as ``Registrar`` combines them.
+
+The rule (fixed before any result): a policy is eligible for a model when that model's means
+on both training-look sets stay within 1.05 × the bundled model's. Policies are ranked by
+the number of models they are eligible for, then by the sum over the models of their two
+hold-out-look means, each over the bundled model's (lower wins); within 1 % of the best at
+equal eligibility, the policy that asks the starting weights least often wins.
+
+Usage: python benchmarks/tune_rescue.py --adapted NAME=RELEASE.pt ... [--work DIR]
+       [--cache DIR] [--out F]
+→ prints a table, writes results/tuning_sets_rescue_contest.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from kalicalib.challenge import read_ground_truth_P
+from kalicalib.files import read_image, write_json
+from kalicalib.metric import per_image_errors_cm
+from kalicalib.registration import Registrar
+
+from eval_tuning_sets import POOL, SETS, render_set
+
+REPO = Path(__file__).resolve().parents[1]
+FRAMES = 192
+# name: (asked when the adapted confidence is below, kept: "confident" = the more confident
+# of the two, "ok" = the start whenever the adapted weights fell back and the start did not)
+POLICIES = {
+    "fallbacks only (before)": (0.0, "ok", 0.0),
+    "fallbacks only, start confidence ≥ 0.2": (0.0, "ok", 0.2),
+    "unsure < 0.2, more confident kept": (0.2, "confident", 0.0),
+    "unsure < 0.3, more confident kept": (0.3, "confident", 0.0),
+    "unsure < 0.5, more confident kept (default)": (0.5, "confident", 0.0),
+    "every frame, more confident kept": (1.01, "confident", 0.0),
+}
+
+
+def registrations(weights: str | None, folder: Path, cache: Path, desc: str) -> list[dict]:
+    """Per frame of ``folder``: status, confidence and error of ``weights`` (no rescue)."""
+    if cache.is_file():
+        return json.loads(cache.read_text())
+    registrar = Registrar.from_checkpoint(weights, rescue=False)
+    size, gt = read_ground_truth_P(folder / "ground_truth.json")
+    rows, P = [], []
+    for i in tqdm(range(len(gt)), desc=desc, leave=False):
+        reg = registrar.register(read_image(folder / "images" / f"{i}.png"))
+        P.append(reg.camera.P)
+        rows.append({"ok": reg.ok, "confidence": float(reg.confidence)})
+    for row, e in zip(rows, per_image_errors_cm(np.stack(P), gt, *size)):
+        row["error_cm"] = float(e)
+    write_json(cache, rows)
+    return rows
+
+
+def replay(adapted: dict, start: dict, below: float, keep: str, start_floor: float):
+    """(the registration kept, whether the start was asked) for one frame."""
+    if adapted["ok"] and adapted["confidence"] >= below:
+        return adapted, False
+    if not start["ok"] or start["confidence"] < start_floor:
+        return adapted, True
+    if keep == "confident":
+        return (start if start["confidence"] > adapted["confidence"] else adapted), True
+    return (adapted if adapted["ok"] else start), True
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--adapted", nargs="+", required=True, metavar="NAME=RELEASE",
+                        help="adapted releases (their start must be the bundled model)")
+    parser.add_argument("--work", default="/tmp/kalicalib-tuning-sets")
+    parser.add_argument("--cache", default="/tmp/kalicalib-tune-rescue")
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results"
+                                             / "tuning_sets_rescue_contest.json"))
+    args = parser.parse_args()
+    if not POOL.is_file():
+        sys.exit(f"{POOL}: the training pose pool is not available")
+    models = dict(item.split("=", 1) for item in args.adapted)
+    work, cache = Path(args.work) / str(FRAMES), Path(args.cache)
+    rows = {}
+    for name, (rezoom, families, seed) in SETS.items():
+        render_set(work / f"seed{seed}", rezoom, families, seed, FRAMES)
+        for model, weights in {"bundled": None, **models}.items():
+            rows[model, seed] = registrations(weights, work / f"seed{seed}",
+                                              cache / f"{model}_{seed}.json", f"{name} / {model}")
+    seeds = [seed for _, _, seed in SETS.values()]
+    hold_out, training = [s for _, f, s in SETS.values() if f == "holdout"], \
+        [s for _, f, s in SETS.values() if f == "train"]
+    bundled = {s: np.mean([r["error_cm"] for r in rows["bundled", s]]) for s in seeds}
+    result = {"sets": {n: s for n, (_, _, s) in SETS.items()}, "bundled_mean_cm": bundled,
+              "policies": {}}
+    for policy, settings in POLICIES.items():
+        entry = {"models": {}, "eligible": 0, "score": 0.0, "asked": 0, "frames": 0}
+        for model in models:
+            means = {}
+            for s in seeds:
+                kept = [replay(a, b, *settings) for a, b in zip(rows[model, s], rows["bundled", s])]
+                means[s] = float(np.mean([r["error_cm"] for r, _ in kept]))
+                entry["asked"] += sum(asked for _, asked in kept)
+                entry["frames"] += len(kept)
+            eligible = all(means[s] <= 1.05 * bundled[s] for s in training)
+            entry["eligible"] += eligible
+            entry["score"] += sum(means[s] / bundled[s] for s in hold_out)
+            entry["models"][model] = {"mean_cm": means, "eligible": eligible}
+        result["policies"][policy] = entry
+    write_json(args.out, result, indent=1)
+    print("| policy | " + " | ".join(models) + " | eligible | score | asked |")
+    print("|---|" + "---|" * (len(models) + 3))
+    for policy, e in result["policies"].items():
+        cells = [" / ".join(f"{m['mean_cm'][s]:.2f}" for s in seeds) + ("" if m["eligible"] else " ✗")
+                 for m in e["models"].values()]
+        print(f"| {policy} | " + " | ".join(cells) + f" | {e['eligible']} | {e['score']:.3f} | "
+              f"{100 * e['asked'] / e['frames']:.0f} % |")
+    return result
+
+
+if __name__ == "__main__":
+    main()
