@@ -9,7 +9,10 @@ each adapted model without its rescue and once by the bundled model (the start),
 are then replayed on those cached registrations, exactly as ``Registrar`` combines them.
 
 The rule (fixed before any result): a policy is eligible for a model when that model's means
-on both training-look sets stay within 1.05 × the bundled model's. Policies are ranked by
+on both training-look sets stay within 1.05 × the bundled model's, and (added after the
+held-out sets showed that a gain on tight views can hide a loss on challenge-like ones) its
+mean on the challenge-like hold-out-look set within 1.05 × the first policy's (asking on
+fallbacks only). Policies are ranked by
 the number of models they are eligible for, then by the sum over the models of their two
 hold-out-look means, each over the bundled model's (lower wins); within 1 % of the best at
 equal eligibility, the policy that asks the starting weights least often wins.
@@ -38,15 +41,16 @@ from eval_tuning_sets import POOL, SETS, render_set
 
 REPO = Path(__file__).resolve().parents[1]
 FRAMES = 192
-# name: (asked when the adapted confidence is below, kept: "confident" = the more confident
-# of the two, "ok" = the start whenever the adapted weights fell back and the start did not)
+# name: (asked when the adapted confidence is below, which answer is kept: "ok" = the
+# start's when the adapted weights fell back and it did not; "confidence" / "alignment" =
+# the start's when it is ok and the adapted weights fell back or it scores higher)
 POLICIES = {
-    "fallbacks only (before)": (0.0, "ok", 0.0),
-    "fallbacks only, start confidence ≥ 0.2": (0.0, "ok", 0.2),
-    "unsure < 0.2, more confident kept": (0.2, "confident", 0.0),
-    "unsure < 0.3, more confident kept": (0.3, "confident", 0.0),
-    "unsure < 0.5, more confident kept (default)": (0.5, "confident", 0.0),
-    "every frame, more confident kept": (1.01, "confident", 0.0),
+    "fallbacks only (before)": (0.0, "ok"),
+    "unsure < 0.2, higher confidence": (0.2, "confidence"),
+    "unsure < 0.5, higher confidence": (0.5, "confidence"),
+    "every frame, higher confidence": (1.01, "confidence"),
+    "unsure < 0.2, higher line alignment": (0.2, "alignment"),
+    "unsure < 0.5, higher line alignment (default)": (0.5, "alignment"),
 }
 
 
@@ -60,22 +64,27 @@ def registrations(weights: str | None, folder: Path, cache: Path, desc: str) -> 
     for i in tqdm(range(len(gt)), desc=desc, leave=False):
         reg = registrar.register(read_image(folder / "images" / f"{i}.png"))
         P.append(reg.camera.P)
-        rows.append({"ok": reg.ok, "confidence": float(reg.confidence)})
+        rows.append({"ok": reg.ok, "confidence": float(reg.confidence),
+                     "line_alignment": reg.line_alignment})
     for row, e in zip(rows, per_image_errors_cm(np.stack(P), gt, *size)):
         row["error_cm"] = float(e)
     write_json(cache, rows)
     return rows
 
 
-def replay(adapted: dict, start: dict, below: float, keep: str, start_floor: float):
-    """(the registration kept, whether the start was asked) for one frame."""
+def replay(adapted: dict, start: dict, below: float, keep: str):
+    """(the registration kept, whether the start was asked) for one frame, as
+    ``Registrar`` combines them."""
     if adapted["ok"] and adapted["confidence"] >= below:
         return adapted, False
-    if not start["ok"] or start["confidence"] < start_floor:
-        return adapted, True
-    if keep == "confident":
+    if not start["ok"] or keep == "ok":
+        return (start if start["ok"] and not adapted["ok"] else adapted), True
+    if not adapted["ok"]:
+        return start, True
+    a, b = start["line_alignment"], adapted["line_alignment"]
+    if keep == "confidence" or a is None or b is None:
         return (start if start["confidence"] > adapted["confidence"] else adapted), True
-    return (adapted if adapted["ok"] else start), True
+    return (start if a > b else adapted), True
 
 
 def main() -> dict:
@@ -103,6 +112,7 @@ def main() -> dict:
     bundled = {s: np.mean([r["error_cm"] for r in rows["bundled", s]]) for s in seeds}
     result = {"sets": {n: s for n, (_, _, s) in SETS.items()}, "bundled_mean_cm": bundled,
               "policies": {}}
+    first, reference = next(iter(POLICIES)), {}
     for policy, settings in POLICIES.items():
         entry = {"models": {}, "eligible": 0, "score": 0.0, "asked": 0, "frames": 0}
         for model in models:
@@ -112,7 +122,10 @@ def main() -> dict:
                 means[s] = float(np.mean([r["error_cm"] for r, _ in kept]))
                 entry["asked"] += sum(asked for _, asked in kept)
                 entry["frames"] += len(kept)
-            eligible = all(means[s] <= 1.05 * bundled[s] for s in training)
+            if policy == first:
+                reference[model] = means[hold_out[0]]
+            eligible = (all(means[s] <= 1.05 * bundled[s] for s in training)
+                        and means[hold_out[0]] <= 1.05 * reference[model])
             entry["eligible"] += eligible
             entry["score"] += sum(means[s] / bundled[s] for s in hold_out)
             entry["models"][model] = {"mean_cm": means, "eligible": eligible}

@@ -197,25 +197,45 @@ def test_the_rescue_is_not_asked_when_the_adapted_weights_are_confident(scene):
     assert "rescue" not in reg.timings_ms
 
 
-def test_an_unsure_registration_keeps_the_more_confident_of_the_two_weights(scene):
+def test_an_unsure_registration_keeps_the_one_the_painted_lines_support_better(scene):
     image, truth = scene
     direct = _registrar(None).preprocess([image])[0]
     config = RegistrationConfig(rescue_below=1.0)  # every image is unsure
     registrar = _rescued(_Network([(direct, _logits(truth))], _blank()), None, config)
     mine = registrar.with_config(replace(config, rescue_below=0.0)).register(image)
+    assert mine.ok and mine.line_alignment is not None
     moved = Camera(mine.camera.K, mine.camera.R, mine.camera.T + np.array([300.0, 0, 0]))
-    wrong = replace(mine, camera=moved)
-    for delta, start_kept in ((0.1, True), (-0.1, False)):
-        answer = replace(wrong, confidence=mine.confidence + delta)
-        registrar.rescue.register_batch = lambda images, answer=answer: [answer] * len(images)
+
+    def answer(alignment, confidence):
+        refinement = {**mine.refinement, "accepted": True, "score_after": alignment}
+        return replace(mine, camera=moved, refinement=refinement, confidence=confidence)
+
+    # the line alignment judges, not the confidence (it weighs each network's own consistency)
+    for delta, start_kept in ((0.05, True), (-0.05, False)):
+        start = answer(mine.line_alignment + delta, mine.confidence - delta)
+        registrar.rescue.register_batch = lambda images, start=start: [start] * len(images)
         reg = registrar.register(image)
         assert (reg.camera is moved) == start_kept, (delta, reg.rescue)
         assert ("the starting weights are kept" in reg.rescue) == start_kept
-        assert f"these weights: confidence {mine.confidence:.3f}" in reg.rescue
+        assert f"line alignment {mine.line_alignment:.3f}" in reg.rescue
+    # without line refinement the confidence judges
+    start = replace(answer(0.0, mine.confidence + 0.1), refinement=None)
+    registrar.rescue.register_batch = lambda images: [start]
+    assert registrar.register(image).camera is moved
     # a starting answer that falls back is never kept, however it is scored
-    registrar.rescue.register_batch = lambda images: [replace(wrong, status="fallback",
-                                                              confidence=1.0)]
+    registrar.rescue.register_batch = lambda images: [replace(answer(1.0, 1.0),
+                                                              status="fallback")]
     assert registrar.register(image).camera is not moved
+
+
+def test_line_alignment_is_that_of_the_homography_kept(scene):
+    image, truth = scene
+    direct = _registrar(None).preprocess([image])[0]
+    reg = _registrar(_Network([(direct, _logits(truth))], _blank())).register(image)
+    refinement = {**reg.refinement, "score_before": 0.4, "score_after": 0.7}
+    assert replace(reg, refinement={**refinement, "accepted": True}).line_alignment == 0.7
+    assert replace(reg, refinement={**refinement, "accepted": False}).line_alignment == 0.4
+    assert replace(reg, refinement=None).line_alignment is None
 
 
 def test_the_rescue_follows_the_registrar_to_another_config_and_court(scene):

@@ -80,11 +80,12 @@ class RegistrationConfig:
             cm, so it is only the last try.
         rescue_below: an adapted model's registration that falls back or whose confidence
             is below this is also registered by its starting weights (its *rescue*,
-            :class:`~kalicalib.registration.Registrar`), and the more confident of the two
-            is kept; 0: only the fallbacks. Chosen on the four tuning sets (docs/ADAPT.md):
-            0.5 asked on 35 % of four adapted models' frames and beat asking on the
-            fallbacks only (6.615 against 6.798 in the rule's score) with every model's
-            training-look means within 5 % of the bundled model's. No effect without a rescue.
+            :class:`~kalicalib.registration.Registrar`); theirs is kept when the adapted one
+            fell back or the painted lines support theirs better (line alignment). 0: only
+            the fallbacks. Chosen on the four tuning sets (``benchmarks/tune_rescue.py``,
+            docs/ADAPT.md): with four adapted models, 0.5 asks on 35 % of the frames and
+            scored 5.58 against 6.29 for the fallbacks only; judging by confidence instead
+            gave back hold-out gains. No effect without a rescue.
         mirror_average: test-time augmentation: the network reads every image and its
             mirror, and the mean of the two heatmaps is registered; the second opinion then
             compares an unsure result with each reading alone. A second network call per

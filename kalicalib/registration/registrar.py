@@ -12,7 +12,9 @@ heatmaps is registered, and an unsure result is compared with each reading alone
 An adapted model (``kalicalib adapt``) names the weights it started from (meta ``rescue``);
 ``from_checkpoint`` loads them as its *rescue*: an image the adapted weights fall back on or
 are unsure of (``RegistrationConfig.rescue_below``), even after their second opinion, is
-registered by the starting weights too, and the more confident result is kept. Adaptation
+registered by the starting weights too, and the result the painted lines support better is
+kept (:attr:`Registration.line_alignment`: the image's evidence, which both networks share,
+where the confidence also weighs each network's own consistency). Adaptation
 trades some of what the start knew (tight views of the training looks, docs/ADAPT.md) for
 the venue; the rescue takes part of it back where the adapted weights' evidence is weak.
 """
@@ -194,8 +196,10 @@ class Registrar:
 
     def _rescued(self, out: list[Registration], images) -> list[Registration]:
         """``out`` with each registration that falls back or is below
-        ``config.rescue_below`` compared with the rescue's registration of the image; the
-        more confident is kept (ties: these weights), and the rescue's answer is noted."""
+        ``config.rescue_below`` compared with the rescue's registration of the image: the
+        rescue's is kept when it is ok and these weights fell back or its line alignment is
+        higher (:attr:`Registration.line_alignment`; the confidence where either has none).
+        The rescue's answer is noted either way."""
         asked = [i for i, r in enumerate(out)
                  if not r.ok or r.confidence < self.config.rescue_below]
         if self.rescue is None or not asked:
@@ -205,12 +209,12 @@ class Registrar:
         ms = 1e3 * (time.perf_counter() - t0) / len(asked)
         for i, other in zip(asked, answers):
             mine = out[i]
-            taken = other.ok and other.confidence > mine.confidence
+            taken = other.ok and (not mine.ok or _better_evidence(other, mine))
             why = (f"these weights fell back: {mine.reason}" if not mine.ok
-                   else f"these weights: confidence {mine.confidence:.3f}")
-            note = (f"the starting weights: {other.status}, confidence {other.confidence:.3f} "
-                    f"({why}); {'the starting weights are' if taken else 'these weights are'}"
-                    " kept")
+                   else f"these weights: {_describe(mine)}")
+            note = (f"the starting weights: {other.status}"
+                    f"{', ' + _describe(other) if other.ok else ''} ({why}); "
+                    f"{'the starting weights are' if taken else 'these weights are'} kept")
             out[i] = replace(other if taken else mine, rescue=note,
                              timings_ms={**mine.timings_ms, "rescue": ms})
         return out
@@ -275,3 +279,16 @@ class Registrar:
                 f"{chosen} is kept")
         timings = {**first.timings_ms, "second_opinion": ms}
         return replace(kept, second_opinion=note, timings_ms=timings)
+
+
+def _better_evidence(other: Registration, mine: Registration) -> bool:
+    """Whether ``other``'s line alignment is higher than ``mine``'s (their confidences when
+    either has none)."""
+    a, b = other.line_alignment, mine.line_alignment
+    return other.confidence > mine.confidence if a is None or b is None else a > b
+
+
+def _describe(reg: Registration) -> str:
+    alignment = reg.line_alignment
+    return (f"confidence {reg.confidence:.3f}"
+            + ("" if alignment is None else f", line alignment {alignment:.3f}"))

@@ -69,6 +69,17 @@ class Registration:
     def ok(self) -> bool:
         return self.status == "ok"
 
+    @property
+    def line_alignment(self) -> float | None:
+        """Share of the visible line samples on a painted ridge for the homography kept
+        (the line refinement's score after when it was accepted, else before); None when the
+        refinement did not run. The image's evidence alone, so it compares the registrations
+        of two networks, where ``confidence`` also weighs each network's own consistency."""
+        r = self.refinement
+        if r is None:
+            return None
+        return float(r["score_after"] if r["accepted"] else r["score_before"])
+
     def image_to_court(self, points_px, unit: str = "cm") -> np.ndarray:
         """Floor positions of image points, e.g. players' feet.
 
