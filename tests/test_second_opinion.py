@@ -236,6 +236,7 @@ def test_line_alignment_is_that_of_the_homography_kept(scene):
     assert replace(reg, refinement={**refinement, "accepted": True}).line_alignment == 0.7
     assert replace(reg, refinement={**refinement, "accepted": False}).line_alignment == 0.4
     assert replace(reg, refinement=None).line_alignment is None
+    assert reg.to_dict()["line_alignment"] == reg.line_alignment is not None
 
 
 def test_the_rescue_follows_the_registrar_to_another_config_and_court(scene):

@@ -237,8 +237,8 @@ class Registrar:
         for i in unsure:
             t1 = time.perf_counter()
             if mirror is not None:
-                names, readings = ("the image alone", "the mirrored image alone"), [first[i],
-                                                                                    mirror[i]]
+                names = ("the image alone", "the mirrored image alone")
+                readings = [first[i], mirror[i]]
             else:
                 names, readings = ("the mirrored image",), [mirrored[i]]
             alternatives = [self._register(p, images[i]) for p in readings]

@@ -149,6 +149,7 @@ class Registration:
             "distance_cm": _num(self.distance_cm),
             "keypoints": keypoints,
             "refinement": self.refinement,
+            "line_alignment": self.line_alignment,
             "camera_provenance": self.camera_provenance,
             "second_opinion": self.second_opinion,
             "rescue": self.rescue,
