@@ -8,14 +8,14 @@ each adapted model without its rescue and once by the bundled model (the start),
 :class:`~kalicalib.registration.Registrar` with the default post-processing; the policies
 are then replayed on those cached registrations, exactly as ``Registrar`` combines them.
 
-The rule (fixed before any result): a policy is eligible for a model when that model's means
-on both training-look sets stay within 1.05 × the bundled model's, and (added after the
-held-out sets showed that a gain on tight views can hide a loss on challenge-like ones) its
-mean on the challenge-like hold-out-look set within 1.05 × the first policy's (asking on
-fallbacks only). Policies are ranked by
-the number of models they are eligible for, then by the sum over the models of their two
-hold-out-look means, each over the bundled model's (lower wins); within 1 % of the best at
-equal eligibility, the policy that asks the starting weights least often wins.
+The rule: a policy is eligible for a model when that model's means on both training-look
+sets stay within 1.05 × the bundled model's (fixed before any result) and its mean on the
+challenge-like hold-out-look set within 1.05 × the first policy's, asking on fallbacks only
+(added after the held-out sets showed that a gain on tight views can hide a loss on
+challenge-like ones). Policies are ranked by the number of models they are eligible for,
+then by the sum over the models of their two hold-out-look means, each over the bundled
+model's (lower wins); within 1 % of the best at equal eligibility, the policy that asks the
+starting weights least often wins.
 
 Usage: python benchmarks/tune_rescue.py --adapted NAME=RELEASE.pt ... [--work DIR]
        [--cache DIR] [--out F]
@@ -87,6 +87,16 @@ def replay(adapted: dict, start: dict, below: float, keep: str):
     return (start if a > b else adapted), True
 
 
+def winner(policies: dict) -> str:
+    """The rule's choice: most models eligible, then the lowest score; within 1 % of that
+    score, the policy asking the starting weights least often."""
+    most = max(e["eligible"] for e in policies.values())
+    best = min(e["score"] for e in policies.values() if e["eligible"] == most)
+    close = [name for name, e in policies.items()
+             if e["eligible"] == most and e["score"] <= 1.01 * best]
+    return min(close, key=lambda name: policies[name]["asked"])
+
+
 def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--adapted", nargs="+", required=True, metavar="NAME=RELEASE",
@@ -130,6 +140,7 @@ def main() -> dict:
             entry["score"] += sum(means[s] / bundled[s] for s in hold_out)
             entry["models"][model] = {"mean_cm": means, "eligible": eligible}
         result["policies"][policy] = entry
+    result["winner"] = winner(result["policies"])
     write_json(args.out, result, indent=1)
     print("| policy | " + " | ".join(models) + " | eligible | score | asked |")
     print("|---|" + "---|" * (len(models) + 3))
@@ -138,6 +149,7 @@ def main() -> dict:
                  for m in e["models"].values()]
         print(f"| {policy} | " + " | ".join(cells) + f" | {e['eligible']} | {e['score']:.3f} | "
               f"{100 * e['asked'] / e['frames']:.0f} % |")
+    print(f"winner by the rule: {result['winner']}")
     return result
 
 
