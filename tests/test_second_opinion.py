@@ -135,6 +135,29 @@ def test_when_both_readings_fall_back_their_mean_is_the_last_try(scene):
             assert reg.status == "fallback" and "mean" not in reg.second_opinion
 
 
+def test_a_looser_ransac_threshold_is_the_very_last_try(scene):
+    image, truth = scene
+    direct = _registrar(None).preprocess([image])[0]
+    good = _registrar(_Network([(direct, _logits(truth))], _blank())).register(image)
+    for looser in (60.0, 0.0):
+        registrar = _registrar(_Network([], _blank()),
+                               RegistrationConfig(last_try_ransac_px=looser))
+        seen, register = [], registrar._register
+
+        def recording(probs, im, config=None):  # a fit at the looser threshold succeeds
+            seen.append((config or registrar.config).voting_thresholds_px)
+            return good if config is not None else register(probs, im)
+
+        registrar._register = recording
+        reg = registrar.register(image)
+        if looser:
+            assert seen.count((60.0, 35.0, 15.0)) == 3, seen
+            assert reg.ok and "RANSAC up to 60 px is kept" in reg.second_opinion
+        else:
+            assert (60.0, 35.0, 15.0) not in seen and reg.status == "fallback"
+            assert "RANSAC" not in reg.second_opinion
+
+
 def test_mirror_average_registers_the_mean_reading_and_compares_each_alone_when_unsure(scene):
     image, truth = scene
     probe = _registrar(None)

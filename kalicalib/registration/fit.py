@@ -78,6 +78,13 @@ class RegistrationConfig:
             21.8 → 20.7, 104: 37.5 → 31.7 cm). Asking for the mean on every unsure frame
             lowered the hold-out-look means more but raised a training-look one 21.8 → 29.2
             cm, so it is only the last try.
+        last_try_ransac_px: when every second opinion (the mirror, the mean) falls back
+            too, each of the three readings is registered once more with this looser RANSAC
+            threshold added to ``voting_thresholds_px`` (as the primary fit), and the most
+            confident one that is not a fallback is kept; 0: never. On the four tuning sets
+            it turned 5 of the 12 remaining fallbacks ok (means 57.5 → 53.0 and 31.7 → 29.7
+            cm on the tight sets, the others unchanged); a lower keypoint score, the border
+            keypoints or a wider field of view turned none or made a mean worse.
         rescue_below: an adapted model's registration that falls back or whose confidence
             is below this is also registered by its starting weights (its *rescue*,
             :class:`~kalicalib.registration.Registrar`); theirs is kept when the adapted one
@@ -119,6 +126,7 @@ class RegistrationConfig:
     min_evidence: float = 0.25
     second_opinion_below: float = 0.2
     mean_on_fallback: bool = True
+    last_try_ransac_px: float = 60.0
     rescue_below: float = 0.5
     mirror_average: bool = False
     camera: CameraConfig = CameraConfig()
@@ -138,6 +146,8 @@ class RegistrationConfig:
              f"max_horizontal_fov_deg must be in (0, 180), got {self.max_horizontal_fov_deg}"),
             (0 <= self.second_opinion_below <= 1,
              f"second_opinion_below must be in [0, 1], got {self.second_opinion_below}"),
+            (self.last_try_ransac_px >= 0,
+             f"last_try_ransac_px must be ≥ 0, got {self.last_try_ransac_px}"),
             (0 <= self.rescue_below <= 1,
              f"rescue_below must be in [0, 1], got {self.rescue_below}"),
             (self.refine_threshold_px >= 0,

@@ -246,13 +246,28 @@ class Registrar:
                     and not any(r.ok for r in (out[i], *alternatives))):
                 names += ("the mean of both readings",)
                 alternatives.append(self._register(0.5 * (first[i] + mirrored[i]), images[i]))
+                if self.config.last_try_ransac_px > 0 and not alternatives[-1].ok:
+                    names, alternatives = self._last_try(
+                        images[i], [first[i], mirrored[i], 0.5 * (first[i] + mirrored[i])],
+                        names, alternatives)
             ms = network_ms + 1e3 * (time.perf_counter() - t1)
             out[i] = self._most_confident(out[i], alternatives, names, ms)
         return out
 
-    def _register(self, probs: np.ndarray, image: np.ndarray) -> Registration:
+    def _register(self, probs: np.ndarray, image: np.ndarray,
+                  config: RegistrationConfig | None = None) -> Registration:
         return register_heatmaps(probs, self.grid, (image.shape[1], image.shape[0]),
-                                 self.config, self.fallback_camera, image_bgr=image)
+                                 config or self.config, self.fallback_camera, image_bgr=image)
+
+    def _last_try(self, image, readings, names, alternatives):
+        """``names`` and ``alternatives`` with each reading (first, mirrored, mean)
+        registered again at the looser ``config.last_try_ransac_px`` added."""
+        looser = self.config.last_try_ransac_px
+        config = replace(self.config, voting_thresholds_px=(
+            looser, *self.config.voting_thresholds_px))
+        names += tuple(f"{name}, RANSAC up to {looser:g} px" for name in (
+            "the image", "the mirrored image", "the mean of both readings"))
+        return names, alternatives + [self._register(p, image, config) for p in readings]
 
     def _unsure(self, reg: Registration) -> bool:
         below = self.config.second_opinion_below
