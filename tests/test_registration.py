@@ -323,6 +323,7 @@ def test_registrar_meta_sets_grid_normalisation_and_fallback():
 @pytest.mark.parametrize("kwargs, match", [
     ({"decoder": "mean"}, "decoder"), ({"min_points": 3}, "min_points"),
     ({"min_distance_cm": 2000.0}, "min_distance_cm"), ({"ransac_threshold_px": 0}, "ransac"),
+    ({"rescue_below": 1.5}, "rescue_below"), ({"last_try_ransac_px": -1.0}, "last_try"),
 ])
 def test_registration_config_rejects_bad_values(kwargs, match):
     with pytest.raises(InputError, match=match):
