@@ -5,7 +5,8 @@
 stage in ``Registration.timings_ms``. A registration that falls back or is unsure
 (``RegistrationConfig.second_opinion_below``) gets a second opinion: the network reads the
 mirrored image, and the more confident of the two registrations is kept (when both fall
-back, the mean of the two readings is registered too: ``mean_on_fallback``). With
+back, the mean of the two readings is registered too, then each reading at a looser RANSAC
+threshold: ``mean_on_fallback``, ``last_try_ransac_px``). With
 ``mirror_average`` the network reads every image and its mirror, the mean of the two
 heatmaps is registered, and an unsure result is compared with each reading alone.
 
@@ -226,7 +227,8 @@ class Registrar:
         with mirror averaging, each image's mirrored reading (``out`` registered their mean),
         and the alternatives are each reading alone. Otherwise the alternative is the
         mirrored image's reading, and when that falls back too (``config.mean_on_fallback``)
-        the mean of the two readings."""
+        the mean of the two readings, and when that does, each of the three at the looser
+        ``config.last_try_ransac_px``."""
         unsure = [i for i, r in enumerate(out) if self._unsure(r)]
         if not unsure:
             return out
