@@ -62,22 +62,25 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(*ranks)[0, 1])
 
 
-def evaluate(folder: Path, registrar: Registrar, desc: str) -> dict:
+def register_folder(folder: Path, registrar: Registrar, desc: str):
+    """Every frame of a folder ``kalicalib render`` wrote → (registrations, (N,) official
+    metric errors cm, (N,) ms per frame)."""
     size, gt = read_ground_truth_P(folder / "ground_truth.json")
-    P, confidence, fallbacks, reasons, ms = [], [], 0, [], []
+    regs, ms = [], []
     for i in tqdm(range(len(gt)), desc=desc, unit="img", leave=False):
         start = time.perf_counter()
-        reg = registrar.register(read_image(folder / "images" / f"{i}.png"))
+        regs.append(registrar.register(read_image(folder / "images" / f"{i}.png")))
         ms.append(1e3 * (time.perf_counter() - start))
-        P.append(reg.camera.P)
-        confidence.append(reg.confidence)
-        if not reg.ok:
-            fallbacks += 1
-            reasons.append(reg.reason.split(":")[0])
-    errors = per_image_errors_cm(np.stack(P), gt, *size)
-    return {**summarize(errors, 0).as_dict(), "fallbacks": fallbacks,
+    return regs, per_image_errors_cm(np.stack([r.camera.P for r in regs]), gt, *size), ms
+
+
+def evaluate(folder: Path, registrar: Registrar, desc: str) -> dict:
+    regs, errors, ms = register_folder(folder, registrar, desc)
+    reasons = [r.reason.split(":")[0] for r in regs if not r.ok]
+    confidence = np.array([r.confidence for r in regs])
+    return {**summarize(errors, 0).as_dict(), "fallbacks": len(reasons),
             "fallback_reasons": {r: reasons.count(r) for r in sorted(set(reasons))},
-            "spearman_confidence_error": spearman(np.asarray(confidence), errors),
+            "spearman_confidence_error": spearman(confidence, errors),
             "ms_per_frame": float(np.mean(ms)), "per_image_cm": [float(e) for e in errors]}
 
 

@@ -30,13 +30,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from kalicalib.challenge import read_ground_truth_P
-from kalicalib.files import read_image, write_json
-from kalicalib.metric import per_image_errors_cm
+from kalicalib.files import write_json
 from kalicalib.registration import Registrar
 
+from eval_ood import register_folder
 from eval_tuning_sets import POOL, SETS, render_set
 
 REPO = Path(__file__).resolve().parents[1]
@@ -59,15 +57,9 @@ def registrations(weights: str | None, folder: Path, cache: Path, desc: str) -> 
     if cache.is_file():
         return json.loads(cache.read_text())
     registrar = Registrar.from_checkpoint(weights, rescue=False)
-    size, gt = read_ground_truth_P(folder / "ground_truth.json")
-    rows, P = [], []
-    for i in tqdm(range(len(gt)), desc=desc, leave=False):
-        reg = registrar.register(read_image(folder / "images" / f"{i}.png"))
-        P.append(reg.camera.P)
-        rows.append({"ok": reg.ok, "confidence": float(reg.confidence),
-                     "line_alignment": reg.line_alignment})
-    for row, e in zip(rows, per_image_errors_cm(np.stack(P), gt, *size)):
-        row["error_cm"] = float(e)
+    regs, errors, _ = register_folder(folder, registrar, desc)
+    rows = [{"ok": r.ok, "confidence": float(r.confidence), "line_alignment": r.line_alignment,
+             "error_cm": float(e)} for r, e in zip(regs, errors)]
     write_json(cache, rows)
     return rows
 

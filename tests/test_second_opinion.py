@@ -1,5 +1,6 @@
 """Further opinions in Registrar: the mirrored image of an unsure registration, and an
-adapted model's starting weights on the images it falls back on (the rescue)."""
+adapted model's starting weights on the images it falls back on or is unsure of (the
+rescue)."""
 
 from __future__ import annotations
 

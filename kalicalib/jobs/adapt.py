@@ -6,7 +6,8 @@
     OUT/blended.pt         the last round's weights blended with the starting ones (--blend)
     OUT/state.json         the finished rounds: frames seen and kept, evidence, seconds
     OUT/model.pt           the adapted model (release format), written last; it names its
-                           starting weights, which register the images it falls back on
+                           starting weights, which also register the images it falls
+                           back on or is unsure of
     OUT/report.json, OUT/report.png
 
 Each round registers every sampled frame with the current model, keeps the registrations
@@ -125,7 +126,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         t0 = time.perf_counter()
         if finetune.blend < 1:  # not in the run's identity: a rerun may blend otherwise
             current = blend_weights(path, current, out_dir / "blended.pt", finetune.blend)
-        # the release names its start, which registers the images it falls back on; the
+        # the release names its start, which registers the images it is unsure of; the
         # check and the labelled error measure it so
         tmp = with_meta(current, out_dir / "model.pt.tmp", {"rescue": weights_reference(path)})
         check = [frames[i] for i in checked]

@@ -246,12 +246,12 @@ class Registrar:
             alternatives = [self._register(p, images[i]) for p in readings]
             if (mirror is None and self.config.mean_on_fallback
                     and not any(r.ok for r in (out[i], *alternatives))):
+                mean = 0.5 * (first[i] + mirrored[i])
                 names += ("the mean of both readings",)
-                alternatives.append(self._register(0.5 * (first[i] + mirrored[i]), images[i]))
+                alternatives.append(self._register(mean, images[i]))
                 if self.config.last_try_ransac_px > 0 and not alternatives[-1].ok:
                     names, alternatives = self._last_try(
-                        images[i], [first[i], mirrored[i], 0.5 * (first[i] + mirrored[i])],
-                        names, alternatives)
+                        images[i], [first[i], mirrored[i], mean], names, alternatives)
             ms = network_ms + 1e3 * (time.perf_counter() - t1)
             out[i] = self._most_confident(out[i], alternatives, names, ms)
         return out
