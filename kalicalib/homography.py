@@ -139,6 +139,7 @@ class PlanarCameras:
         self._p0, self._d = _iac_line(Hn)
         self.lo, self.hi = _focal_interval(self._p0, self._d)
         self._sign = _front_sign(H, self.visible_px)
+        self._last_columns = None
 
     def principal_point(self, t: float) -> np.ndarray:
         """(2,) principal point px of the member at ``t``."""
@@ -169,7 +170,11 @@ class PlanarCameras:
         return K / K[:, 2:3, 2:3]
 
     def _columns(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(K (T, 3, 3), K⁻¹H scaled to [r1 r2 T] (T, 3, 3)) of the members at ``ts``."""
+        """(K (T, 3, 3), K⁻¹H scaled to [r1 r2 T] (T, 3, 3)) of the members at ``ts``; the
+        last answer is kept, since a scan asks for the z columns and the centres of one ``ts``."""
+        ts = np.asarray(ts, float)
+        if self._last_columns is not None and np.array_equal(self._last_columns[0], ts):
+            return self._last_columns[1]
         K = self.intrinsics(ts)
         f, c = K[:, 0, 0], K[:, :2, 2]
         Kinv = np.zeros_like(K)
@@ -178,7 +183,9 @@ class PlanarCameras:
         Kinv[:, 2, 2] = 1.0
         M = Kinv @ self.H[None]
         mu = 0.5 * (np.linalg.norm(M[:, :, 0], axis=1) + np.linalg.norm(M[:, :, 1], axis=1))
-        return K, M * (self._sign / mu)[:, None, None], mu
+        out = K, M * (self._sign / mu)[:, None, None], mu
+        self._last_columns = (ts.copy(), out)
+        return out
 
     def z_columns(self, ts) -> np.ndarray:
         """(T, 3) the z column q(t) of each member's P in the scale of ``H``, vectorised:

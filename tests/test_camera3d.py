@@ -70,6 +70,10 @@ def test_every_member_of_the_family_is_exact_on_the_floor(val_cameras):
         assert np.linalg.norm(family.principal_point(true_t) - truth.K[:2, 2]) < 2.0
         cam = homography_to_camera(truth.floor_homography, truth.image_size)
         assert np.allclose(cam.K, family.camera(family.nearest()).K)
+        # the family keeps its last members' columns: other members are not answered from them
+        family.z_columns(ts[:3])
+        assert np.allclose(family.centres(ts[3:]), [family.camera(t).C for t in ts[3:]],
+                           atol=1e-6)
 
 
 def test_focal_from_a_homography_with_a_known_principal_point_is_exact(val_cameras):

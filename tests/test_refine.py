@@ -194,6 +194,8 @@ def test_the_ridge_search_equals_a_per_channel_reference(frame, radius):
     _, contrast = search.ridges(points, normals, half, radius)
     np.testing.assert_array_equal(
         contrast, _reference_ridges(image, points, normals, half, radius, search.scale))
+    # the scores' contrast-only search finds the same contrasts
+    np.testing.assert_array_equal(search.contrasts(points, normals, half, radius), contrast)
 
 
 def test_visible_samples_are_in_view_with_unit_normals_across_their_lines(frame):

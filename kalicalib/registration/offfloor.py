@@ -41,6 +41,15 @@ def offfloor_samples_cm(court: CourtSpec = FIBA, step_cm: float = STEP_CM
     return tuple(out)
 
 
+@lru_cache(maxsize=4)
+def _stacked(court: CourtSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`offfloor_samples_cm` as (N, 3) points, (N,) line widths cm, (N,) polyline ids."""
+    parts = offfloor_samples_cm(court)
+    return (np.concatenate([p for p, _ in parts]),
+            np.concatenate([np.full(len(p), w) for p, w in parts]),
+            np.concatenate([np.full(len(p), i) for i, (p, _) in enumerate(parts)]))
+
+
 class OffFloor:
     """Scores and aligns the members of a camera family against the image's backboards.
 
@@ -53,28 +62,30 @@ class OffFloor:
         """``near_t``: keep only the structures within half an image of the view of that
         member (the others stay out of view for every plausible member)."""
         self.search, self.family, self.k1 = search, family, float(k1)
-        parts = offfloor_samples_cm(search.court)
+        X, width, part = _stacked(search.court)
         if near_t is not None:
             wd, ht = search.size
-            self.X = np.concatenate([p for p, _ in parts])
-            uv = self.project([near_t])[0]
-            pieces = np.split(uv, np.cumsum([len(p) for p, _ in parts])[:-1])
-            parts = [part for part, q in zip(parts, pieces) if np.any(
-                (q[:, 0] > -wd / 2) & (q[:, 0] < 1.5 * wd) & (q[:, 1] > -ht / 2)
-                & (q[:, 1] < 1.5 * ht))]
-        self.X = np.concatenate([p for p, _ in parts]) if parts else np.zeros((0, 3))
-        self.width_cm = np.concatenate([np.full(len(p), w) for p, w in parts]) if parts \
-            else np.zeros(0)
-        ends = np.cumsum([len(p) for p, _ in parts]).astype(int)
-        self.last = np.zeros(len(self.X), bool)  # a sample whose successor is another polyline
-        self.last[ends - 1] = True
+            q = self._project(X, self._floor(X), [near_t])[0]
+            near = (q[:, 0] > -wd / 2) & (q[:, 0] < 1.5 * wd) & (q[:, 1] > -ht / 2) & (
+                q[:, 1] < 1.5 * ht)
+            kept = np.bincount(part[near], minlength=part[-1] + 1) > 0
+            X, width, part = (a[kept[part]] for a in (X, width, part))
+        self.X, self.width_cm = X, width
+        self.last = np.append(part[1:] != part[:-1], True) if len(part) else np.zeros(0, bool)
+        # (a sample whose successor is another polyline)
+        self._base = self._floor(X)
+
+    def _floor(self, X: np.ndarray) -> np.ndarray:
+        """(N, 3) ``H (x, y, 1)``: the part of every member's projection the floor fixes."""
+        return np.column_stack([X[:, :2], np.ones(len(X))]) @ self.family.H.T
 
     def project(self, ts) -> np.ndarray:
         """(T, N, 2) px of the samples for the members at ``ts``; NaN behind the camera."""
+        return self._project(self.X, self._base, ts)
+
+    def _project(self, X: np.ndarray, base: np.ndarray, ts) -> np.ndarray:
         ts = np.asarray(ts, float)
-        base = np.column_stack([self.X[:, :2], np.ones(len(self.X))]) @ self.family.H.T
-        h = base[None] + self.X[None, :, 2:3] * self.family.z_columns(ts)[:, None, :]
-        # (the floor part ``base`` is the same for every member)
+        h = base[None] + X[None, :, 2:3] * self.family.z_columns(ts)[:, None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = np.where((h[..., 2:3] * np.sign(base[:, 2:3]).mean()) > 0,
                           h[..., :2] / h[..., 2:3], np.nan)
@@ -89,9 +100,9 @@ class OffFloor:
         """In-view samples of members (T, N, 2) px → (mask (T, N), points (M, 2), unit
         normals (M, 2), half widths (M,)) of the kept samples, member by member."""
         step = np.diff(uv, axis=1, append=uv[:, -1:])
-        back = uv - np.roll(uv, 1, axis=1)
-        step[:, self.last] = back[:, self.last]  # at a polyline's end, look backward
-        length = np.linalg.norm(step, axis=2)
+        last = np.flatnonzero(self.last)
+        step[:, last] = uv[:, last] - uv[:, last - 1]  # at a polyline's end, look backward
+        length = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])
         wd, ht = self.search.size
         with np.errstate(invalid="ignore", divide="ignore"):
             half = 0.5 * self.width_cm[None] * length / STEP_CM  # samples ≤ STEP_CM apart
@@ -119,7 +130,7 @@ class OffFloor:
         if not sub.any():
             return score, np.where(enough, counts, 0)
         pick = sub[keep]
-        _, contrast = self.search.ridges(points[pick], normals[pick], halves[pick], radius)
+        contrast = self.search.contrasts(points[pick], normals[pick], halves[pick], radius)
         member = np.nonzero(sub)[0]
         on = np.bincount(member, contrast >= self.search.config.min_contrast, len(counts))
         total = np.bincount(member, minlength=len(counts))

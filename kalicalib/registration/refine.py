@@ -173,6 +173,28 @@ class LineSearch:
         """
         if len(points) == 0:  # cv2.remap refuses empty maps
             return np.zeros(0, np.float32), np.zeros(0, np.float32)
+        offsets, step, best = self._responses(points, normals, half_width, radius_px)
+        k = best.argmax(axis=1)
+        rows = np.arange(len(k))
+        contrast = best[rows, k]
+        # sub-pixel peak: a parabola through the best offset and its neighbours
+        inner = (k > 0) & (k < len(offsets) - 1)
+        shift = np.zeros(len(k), np.float32)
+        a, b, c = (best[rows[inner], k[inner] + d] for d in (-1, 0, 1))
+        denom = a - 2 * b + c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shift[inner] = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
+        return offsets[k] + step * np.clip(shift, -0.5, 0.5), contrast
+
+    def contrasts(self, points: np.ndarray, normals: np.ndarray, half_width: np.ndarray,
+                  radius_px: float) -> np.ndarray:
+        """The contrast of :meth:`ridges` alone (what a score needs), without the offsets."""
+        if len(points) == 0:
+            return np.zeros(0, np.float32)
+        return self._responses(points, normals, half_width, radius_px)[2].max(axis=1)
+
+    def _responses(self, points, normals, half_width, radius_px):
+        """(offsets (O,), their step, (M, O) response in the best channel and polarity)."""
         step = 0.5 if radius_px <= 4 * self.scale else 1.0  # wide searches need less detail
         offsets = np.arange(-radius_px, radius_px + step / 2, step, dtype=np.float32)
         side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float32)[:, None]
@@ -180,9 +202,13 @@ class LineSearch:
         o = len(offsets)
         maps = []  # x then y: the samples, then one side's, then the other's
         for c in (0, 1):
-            base = p[:, c:c + 1] + offsets[None, :] * n[:, c:c + 1]
+            m = np.empty((len(p), 3 * o), np.float32)
+            base = np.multiply(offsets[None, :], n[:, c:c + 1], out=m[:, :o])
+            base += p[:, c:c + 1]
             across = side * n[:, c:c + 1]
-            maps.append(np.concatenate([base, base - across, base + across], axis=1))
+            np.subtract(base, across, out=m[:, o:2 * o])
+            np.add(base, across, out=m[:, 2 * o:])
+            maps.append(m)
         values = cv2.remap(self.image, maps[0], maps[1], cv2.INTER_LINEAR,
                            borderMode=cv2.BORDER_REPLICATE).astype(np.float32, copy=False)
         values = values.reshape(len(points), 3 * o, -1)
@@ -195,17 +221,7 @@ class LineSearch:
         best = response[..., 0]  # the best channel (slices: a reduction over 3 is slow)
         for k in range(1, response.shape[2]):
             best = np.maximum(best, response[..., k])
-        k = best.argmax(axis=1)
-        rows = np.arange(len(k))
-        contrast = best[rows, k]
-        # sub-pixel peak: a parabola through the best offset and its neighbours
-        inner = (k > 0) & (k < len(offsets) - 1)
-        shift = np.zeros(len(k), np.float32)
-        a, b, c = (best[rows[inner], k[inner] + d] for d in (-1, 0, 1))
-        denom = a - 2 * b + c
-        with np.errstate(divide="ignore", invalid="ignore"):
-            shift[inner] = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
-        return offsets[k] + step * np.clip(shift, -0.5, 0.5), contrast
+        return offsets, step, best
 
     def score(self, H: np.ndarray, radius_px: float | None = None,
               every: int = 1) -> tuple[float, int]:
@@ -225,7 +241,7 @@ class LineSearch:
         for idx, p, n, w in self.visible_many(np.stack(Hs), radius + 20 * self.scale):
             counts.append(len(idx))
             points.append(p[::every]), normals.append(n[::every]), half.append(w[::every])
-        _, contrast = self.ridges(np.concatenate(points), np.concatenate(normals),
+        contrast = self.contrasts(np.concatenate(points), np.concatenate(normals),
                                   np.concatenate(half), radius)
         aligned = np.split(contrast >= self.config.min_contrast,
                            np.cumsum([len(p) for p in points])[:-1])
