@@ -285,9 +285,9 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
     if std_t is not None:  # first-order propagation along the line
         dt = 1e-4 * (family.hi - family.lo)
         ta, tb = max(t - dt, family.lo + dt), min(t + dt, family.hi - dt)
-        a, b = family.camera(ta), family.camera(tb)
-        std_pp = np.abs(b.K[:2, 2] - a.K[:2, 2]) / (tb - ta) * std_t
-        std_f = abs(b.K[0, 0] - a.K[0, 0]) / (tb - ta) * std_t
+        a, b = family.intrinsics([ta, tb])
+        std_pp = np.abs(b[:2, 2] - a[:2, 2]) / (tb - ta) * std_t
+        std_f = abs(b[0, 0] - a[0, 0]) / (tb - ta) * std_t
     return camera, {
         "focal_px": _entry(camera.K[0, 0], "estimated: floor homography and " + (
             "the assumed principal point" if source.startswith("assumed")

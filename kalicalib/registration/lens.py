@@ -4,10 +4,10 @@ A pinhole maps straight court lines to straight image lines and the court's shap
 homography; barrel distortion (k1 < 0, the real broadcast cameras have k1 ≈ −0.05 … −0.12)
 bends the lines and squeezes the image edges toward the centre. Along every marking in view,
 the ridge of the painted line is searched near its pinhole projection; then the homography
-and k1 are fitted together to the point-to-line distances of the ridges
-(``scipy.optimize.least_squares``, soft-L1): the lines must be straight (Brown 1971's
-plumb-line constraint) *and* where the court model puts them, which pins k1 down even where
-the lines bend by less than a pixel. The distortion centre is the principal point,
+and k1 are fitted together to the point-to-line distances of the ridges (soft-L1, MINPACK
+through :func:`.linefit.soft_l1_fit`): the lines must be straight (Brown 1971's plumb-line
+constraint) *and* where the court model puts them, which pins k1 down even where the lines
+bend by less than a pixel. The distortion centre is the principal point,
 k2 = k3 = p1 = p2 = 0 (OpenCV's model, :mod:`kalicalib.camera`). k1 is kept only when it
 explains the ridges clearly better than the pinhole fit.
 
@@ -21,12 +21,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..errors import check_config
 from ..homography import normalized_homography
-from .linefit import denormalized, normalized, point_jacobians, project
+from .linefit import denormalized, normalized, point_jacobians, project, soft_l1_fit
 from .refine import LineSearch
+
+FIT_EVALUATIONS = 30  # each fit of the k1 test; the bench frames' converge within 13
 
 
 @dataclass(frozen=True)
@@ -165,37 +166,40 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
         J[:, 8] = f * r2[:, 0] * np.sum(x * n, axis=1) / scale
         return J
 
-    def fit(k1_free: bool):
-        if not k1_free:  # the pinhole: k1 held at 0, 8 unbounded parameters
-            return least_squares(lambda h: residuals(np.r_[h, 0.0]), h0,
-                                 jac=lambda h: jacobian(np.r_[h, 0.0])[:, :8], loss="soft_l1",
-                                 f_scale=1.0, method="trf", x_scale="jac", max_nfev=4)
+    def fit(k1_free: bool) -> np.ndarray:
+        """The 9 parameters of the robust fit, k1 held at 0 or free; both fits run to
+        convergence on one budget, so their costs compare the models, not the solver."""
+        if not k1_free:  # the pinhole: 8 unbounded parameters
+            h = soft_l1_fit(lambda h: residuals(np.r_[h, 0.0]),
+                            lambda h: jacobian(np.r_[h, 0.0])[:, :8], h0, 1.0, FIT_EVALUATIONS)
+            return np.r_[h, 0.0]
         # unbounded (quicker); a k1 outside ``k1_bounds`` is refused below
-        return least_squares(residuals, np.r_[h0, 0.0], jac=jacobian, loss="soft_l1",
-                             f_scale=1.0, method="trf", x_scale="jac", max_nfev=12)
+        return soft_l1_fit(residuals, jacobian, np.r_[h0, 0.0], 1.0, FIT_EVALUATIONS)
 
     predicted = _linearised_gain(residuals(np.r_[h0, 0.0]), jacobian(np.r_[h0, 0.0]))
-    if predicted < config.min_gain / 2:  # the two fits below cost ~10 ms: skip hopeless ones
+    if predicted < config.min_gain / 2:  # the two fits below cost a few ms: skip hopeless ones
         return LensEstimate(0.0, None, int(found.sum()), (
             f"assumed: 0 (a linearised fit says k1 would lower the line misfit by only "
             f"{100 * max(predicted, 0.0):.0f} %)"))
     pinhole, lens = fit(False), fit(True)
-    k1 = float(lens.x[8])
-    gain = 1.0 - lens.cost / max(pinhole.cost, 1e-12)
+    k1 = float(lens[8])
+    gain = 1.0 - _soft_l1(residuals(lens)) / max(_soft_l1(residuals(pinhole)), 1e-12)
     outside = not config.k1_bounds[0] < k1 < config.k1_bounds[1]
     if gain < config.min_gain or outside:
         return LensEstimate(0.0, None, int(found.sum()), (
             f"assumed: 0 (k1 = {k1:.3f} lowers the line misfit by only {100 * gain:.0f} %)"
             if not outside else f"assumed: 0 (the fit's k1 = {k1:.3f} is outside "
                                 f"{config.k1_bounds})"))
-    J = lens.jac
-    dof = max(len(lens.fun) - 9, 1)
+    r = residuals(lens)
+    w = 1.0 / np.sqrt(np.sqrt(1.0 + r * r))  # soft-L1's IRLS weights, as in the gain above
+    J, rw = w[:, None] * jacobian(lens), w * r
+    dof = max(len(r) - 9, 1)
     try:
-        cov = np.linalg.inv(J.T @ J) * float(lens.fun @ lens.fun) / dof
+        cov = np.linalg.inv(J.T @ J) * float(rw @ rw) / dof
         std = float(np.sqrt(cov[8, 8]))
     except np.linalg.LinAlgError:
         std = None
-    H_u = denormalized(lens.x[:8], Tc, Ti)
+    H_u = denormalized(lens[:8], Tc, Ti)
     return LensEstimate(k1, std, int(found.sum()), (
         f"estimated: the painted lines, straight and where the court puts them "
         f"({int(found.sum())} samples; misfit −{100 * gain:.0f} % against no lens)"),
