@@ -125,6 +125,17 @@ def test_the_backboards_place_an_off_centre_principal_point(val_cameras, index):
     assert after < before / 3, provenance["principal_point_px"]
     assert provenance["principal_point_px"]["source"].startswith("estimated: the backboard")
     assert np.allclose(found.floor_homography / found.floor_homography[2, 2], H, atol=1e-6)
+    # the scan after a lens estimate looks only near the first one's point: the same point
+    # from there, and not from a start far from it
+    again, provenance_again = estimate_camera(H, truth.image_size, obs, CameraConfig("free"),
+                                              LineSearch(image), scan_near_px=found.K[:2, 2])
+    assert np.linalg.norm(again.K[:2, 2] - found.K[:2, 2]) < 1.0
+    assert provenance_again["principal_point_px"]["source"] == \
+        provenance["principal_point_px"]["source"]
+    far = found.K[:2, 2] + 3 * (found.K[:2, 2] - assumed.K[:2, 2])
+    wrong, _ = estimate_camera(H, truth.image_size, obs, CameraConfig("free"),
+                               LineSearch(image), scan_near_px=far)
+    assert np.linalg.norm(wrong.K[:2, 2] - truth.K[:2, 2]) > after
 
 
 def test_exact_rim_keypoints_fix_the_principal_point_and_wrong_ones_are_refused(val_cameras):

@@ -145,7 +145,7 @@ def _entry(value, source: str, std=None) -> dict:
 def estimate_camera(H: np.ndarray, image_size, obs: Observations,
                     config: CameraConfig = CameraConfig(),
                     search: LineSearch | None = None, k1: float = 0.0,
-                    camera_box_cm=None) -> tuple[Camera, dict]:
+                    camera_box_cm=None, scan_near_px=None) -> tuple[Camera, dict]:
     """The camera of a floor homography, by ``config.principal_point`` → (camera, provenance).
 
     Args:
@@ -157,6 +157,8 @@ def estimate_camera(H: np.ndarray, image_size, obs: Observations,
         k1: the lens's radial distortion (``H`` and ``obs`` are already undistorted); the
             camera carries it, and the backboards are scored through it.
         camera_box_cm: ((x0, x1), (y0, y1), (z0, z1)) the camera centre must lie in, or None.
+        scan_near_px: (2,) a principal point px the backboards already gave (before the lens
+            was known): ``free`` mode then scans only its neighbourhood (the fine stage).
     Returns:
         the camera and a provenance mapping ``{"focal_px", "principal_point_px",
         "camera_centre_cm"}``, each ``{"value", "source", "std"}``.
@@ -166,7 +168,8 @@ def estimate_camera(H: np.ndarray, image_size, obs: Observations,
     mode = resolve_mode(config.principal_point, image_size)
     family = PlanarCameras(H, image_size, obs.floor_px if len(obs.floor_px) else None)
     if isinstance(mode, str):
-        camera, provenance = _free(family, obs, config, search, camera_box_cm, k1)
+        camera, provenance = _free(family, obs, config, search, camera_box_cm, k1,
+                                   scan_near_px)
     else:
         camera, provenance = _fixed(family, mode, obs, config)
     return with_k1(camera, k1), provenance
@@ -270,14 +273,16 @@ def _covariance(J: np.ndarray, r: np.ndarray, n: int) -> np.ndarray | None:
 
 
 def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search, box,
-          k1: float):
+          k1: float, scan_near_px=None):
     t_centre = family.nearest()
     assumption = "assumed: nearest the image centre on the floor's principal-point line"
     t, source, std_t = t_centre, f"{assumption} (nothing off the floor used)", None
     if config.rim_keypoints:
         t, source, std_t = _from_rims(family, obs, config, t_centre, assumption, k1)
     if config.backboards and search is not None:
-        t, source, std_t = _from_evidence(family, search, t, source, std_t, config, box, k1)
+        near = None if scan_near_px is None else family.nearest(scan_near_px)
+        t, source, std_t = _from_evidence(family, search, t, source, std_t, config, box, k1,
+                                          near)
         if source.endswith("(nothing off the floor used)"):
             source = f"{assumption} (no backboard or rim aligned in view)"
     camera = family.camera(t)
@@ -331,8 +336,9 @@ def _from_rims(family, obs, config, t_centre, assumption, k1):
     return t, f"estimated: {int(use.sum())} rim keypoint(s) off the floor", std
 
 
-def _from_evidence(family, search, t, source, std_t, config, box, k1):
-    """t maximising the painted backboards' and rims' alignment, then aligned sub-pixel.
+def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=None):
+    """t maximising the painted backboards' and rims' alignment, then aligned sub-pixel:
+    coarse to fine, or only the fine stage around ``near_t`` when an earlier scan found it.
 
     Members whose camera centre leaves ``box`` are not candidates, and each candidate's
     alignment is docked ``prior_per_1000px`` per 1000 px its principal point lies from the
@@ -355,15 +361,21 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1):
     (base,), (best,), (n_in_view,) = objective(np.array([t]))
     if n_in_view == 0:
         return t, source, std_t
-    best_t = t
-    for width, count, every in ((half, 21, 2), (half / 10, 21, 1)):  # align() finishes
-        ts = np.linspace(best_t - width, best_t + width, count)
+    best_t, centre = t, t
+    # the fine stage's 7 members move the samples ~0.6 px apart (median of the bench frames),
+    # within the 1.5 px scoring radius; align() finishes
+    stages = ((half, 21, 2), (half / 10, 7, 1))
+    if near_t is not None:
+        stages, centre = stages[1:], near_t
+    for width, count, every in stages:
+        ts = np.linspace(centre - width, centre + width, count)
         ts = ts[(ts > family.lo) & (ts < family.hi)]
         if len(ts) == 0:
             continue
         _, scores, _ = objective(ts, every)
         if scores.max() > best:
             best_t, best = float(ts[scores.argmax()]), float(scores.max())
+        centre = best_t
     if best < base + config.min_evidence_gain:
         return t, source, std_t
     after = best + config.prior_per_1000px * abs(best_t - t) * per_px / 1000.0

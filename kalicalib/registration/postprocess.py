@@ -186,8 +186,10 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
             lens = estimate_k1(search, H, camera.K, config.lens)
         if lens.k1:
             H, obs = lens.H, _undistorted(obs, with_k1(camera, lens.k1))
+            found = provenance["principal_point_px"]["source"].startswith("estimated")
             camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
-                                                 lens.k1, config.camera_box_cm)
+                                                 lens.k1, config.camera_box_cm,
+                                                 camera.K[:2, 2] if found else None)
             _check_box(camera, config.camera_box_cm)
         provenance["k1"] = lens.as_dict()
         H = normalized_homography(camera.floor_homography)
