@@ -71,8 +71,8 @@ class OffFloor:
             kept = np.bincount(part[near], minlength=part[-1] + 1) > 0
             X, width, part = (a[kept[part]] for a in (X, width, part))
         self.X, self.width_cm = X, width
+        # a sample whose successor is another polyline
         self.last = np.append(part[1:] != part[:-1], True) if len(part) else np.zeros(0, bool)
-        # (a sample whose successor is another polyline)
         self._base = self._floor(X)
 
     def _floor(self, X: np.ndarray) -> np.ndarray:
