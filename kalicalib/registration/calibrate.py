@@ -362,9 +362,10 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
     if n_in_view == 0:
         return t, source, std_t
     best_t, centre = t, t
-    # the fine stage's 7 members move the samples ~0.6 px apart (median of the bench frames),
-    # within the 1.5 px scoring radius; align() finishes
-    stages = ((half, 21, 2), (half / 10, 7, 1))
+    # coarse members 50 px of principal point apart moved the samples 1.6 px (median frame);
+    # 100 px apart scored better on the crops than 71, 50 or 17 (docs/MODEL.md). The fine stage
+    # spans ±1 coarse step; align() finishes
+    stages = ((half, 11, 2), (half / 5, 7, 1))
     if near_t is not None:
         stages, centre = stages[1:], near_t
     for width, count, every in stages:
