@@ -76,6 +76,13 @@ def _pixel_normalizer(centre_px, scale_px: float) -> np.ndarray:
     return np.array([[1 / s, 0, -cx / s], [0, 1 / s, -cy / s], [0, 0, 1.0]])
 
 
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of two (T, 3) arrays (np.cross costs several times more at small T)."""
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b of two (3,) vectors (np.cross costs ~12× more on single vectors)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
@@ -161,29 +168,37 @@ class PlanarCameras:
 
     def intrinsics(self, ts) -> np.ndarray:
         """(T, 3, 3) K of the members at ``ts`` (T,), vectorised."""
-        abc = self._p0[None] + np.asarray(ts, float)[:, None] * self._d[None]
-        focal_n = np.sqrt(np.maximum(abc[:, 2] - abc[:, 0] ** 2 - abc[:, 1] ** 2, 0.0))
-        Kn = np.zeros((len(abc), 3, 3))
-        Kn[:, 0, 0] = Kn[:, 1, 1] = focal_n
-        Kn[:, 0, 2], Kn[:, 1, 2], Kn[:, 2, 2] = -abc[:, 0], -abc[:, 1], 1.0
-        K = self._N_inv[None] @ Kn
-        return K / K[:, 2:3, 2:3]
+        return self._intrinsics(np.asarray(ts, float))[0]
+
+    def _intrinsics(self, ts: np.ndarray):
+        """(K (T, 3, 3), f (T,), principal points (T, 2)), written out element by element: a
+        scan asks for a handful of members at a time, where numpy's per-call cost dominates."""
+        p0, d, Ni = self._p0, self._d, self._N_inv
+        a, b, c = p0[0] + ts * d[0], p0[1] + ts * d[1], p0[2] + ts * d[2]
+        fn = np.sqrt(np.maximum(c - a * a - b * b, 0.0))
+        # K = N⁻¹ [[fn, 0, −a], [0, fn, −b], [0, 0, 1]]; N⁻¹ = [[s, 0, cx], [0, s, cy], [0, 0, 1]]
+        f, u, v = Ni[0, 0] * fn, Ni[0, 2] - Ni[0, 0] * a, Ni[1, 2] - Ni[1, 1] * b
+        K = np.zeros((len(ts), 3, 3))
+        K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = f, Ni[1, 1] * fn, u, v, 1.0
+        return K, f, np.column_stack([u, v])
 
     def _columns(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(K (T, 3, 3), K⁻¹H scaled to [r1 r2 T] (T, 3, 3)) of the members at ``ts``; the
-        last answer is kept, since a scan asks for the z columns and the centres of one ``ts``."""
+        """(K (T, 3, 3), K⁻¹H scaled to [r1 r2 T] (T, 3, 3), μ (T,)) of the members at ``ts``;
+        the last answer is kept, since a scan asks for the z columns and the centres of one
+        ``ts``."""
         ts = np.asarray(ts, float)
         if self._last_columns is not None and np.array_equal(self._last_columns[0], ts):
             return self._last_columns[1]
-        K = self.intrinsics(ts)
-        f, c = K[:, 0, 0], K[:, :2, 2]
-        Kinv = np.zeros_like(K)
-        Kinv[:, 0, 0] = Kinv[:, 1, 1] = 1.0 / f
-        Kinv[:, :2, 2] = -c / f[:, None]
-        Kinv[:, 2, 2] = 1.0
-        M = Kinv @ self.H[None]
-        mu = 0.5 * (np.linalg.norm(M[:, :, 0], axis=1) + np.linalg.norm(M[:, :, 1], axis=1))
-        out = K, M * (self._sign / mu)[:, None, None], mu
+        K, f, c = self._intrinsics(ts)
+        H = self.H
+        M = np.empty((len(ts), 3, 3))
+        M[:, 0] = (H[0][None] - c[:, :1] * H[2][None]) / f[:, None]  # K⁻¹ H, row by row
+        M[:, 1] = (H[1][None] - c[:, 1:] * H[2][None]) / f[:, None]
+        M[:, 2] = H[2][None]
+        norms = np.sqrt(np.einsum("tij,tij->tj", M[:, :, :2], M[:, :, :2]))
+        mu = 0.5 * (norms[:, 0] + norms[:, 1])
+        M *= (self._sign / mu)[:, None, None]
+        out = K, M, mu
         self._last_columns = (ts.copy(), out)
         return out
 
@@ -195,13 +210,15 @@ class PlanarCameras:
         ``q = μ K r3`` with ``r3 = r1 × r2``.
         """
         K, M, mu = self._columns(ts)
-        r3 = np.cross(M[:, :, 0], M[:, :, 1])
-        return (self._sign * mu)[:, None] * np.einsum("tij,tj->ti", K, r3)
+        r3 = _cross_rows(M[:, :, 0], M[:, :, 1])
+        Kr3 = np.column_stack([K[:, 0, 0] * r3[:, 0] + K[:, 0, 2] * r3[:, 2],
+                               K[:, 1, 1] * r3[:, 1] + K[:, 1, 2] * r3[:, 2], r3[:, 2]])
+        return (self._sign * mu)[:, None] * Kr3
 
     def centres(self, ts) -> np.ndarray:
         """(T, 3) camera centres cm of the members at ``ts``, vectorised (C = −Rᵀ T)."""
         _, M, _ = self._columns(ts)
-        r3 = np.cross(M[:, :, 0], M[:, :, 1])
+        r3 = _cross_rows(M[:, :, 0], M[:, :, 1])
         T = M[:, :, 2]
         return -np.stack([np.sum(M[:, :, 0] * T, 1), np.sum(M[:, :, 1] * T, 1),
                           np.sum(r3 * T, 1)], axis=1)
