@@ -15,7 +15,12 @@ the bundled model and by the oracle (ground-truth heatmaps):
   against the same render without it, :func:`kalicalib.synthetic.scene.measure_ball`); the
   model registers the photometric render.
 
-Usage: python benchmarks/eval_camera.py [--limit N] [--out benchmarks/results/camera.json]
+Choices of the camera stage are made on the training pose pool (``--poses
+../shared/data/poses/dsr_val_2022-04.json --limit 97 --out F``), and the held-out poses are
+measured once afterwards.
+
+Usage: python benchmarks/eval_camera.py [--limit N] [--sets S ...] [--poses P]
+       [--out benchmarks/results/camera.json]
 """
 
 from __future__ import annotations
@@ -183,10 +188,13 @@ def main() -> dict:
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "camera.json"))
     parser.add_argument("--sets", nargs="+", default=["full", "crops", "lens", "ball"],
                         choices=["full", "crops", "lens", "ball"])
+    parser.add_argument("--poses", type=Path, default=POSES,
+                        help="challenge-format poses; for decisions, the training pose pool "
+                             "(dsr_val_2022-04.json) instead of the held-out ones")
     args = parser.parse_args()
-    if not POSES.is_file():
-        sys.exit(f"{POSES}: the held-out poses are not available")
-    _, cameras = read_ground_truth(POSES)
+    if not args.poses.is_file():
+        sys.exit(f"{args.poses}: the poses are not available")
+    _, cameras = read_ground_truth(args.poses)
     renderer = SyntheticRenderer(SEED, appearance=AppearanceConfig(families="holdout"))
     registrar = Registrar.from_checkpoint()
     rng = np.random.default_rng(SEED)
@@ -200,7 +208,7 @@ def main() -> dict:
             "no lens": dataclasses.replace(DEFAULT, lens=LensConfig(enabled=False)),
             "default": DEFAULT}, args.limit, rng),
         "ball": lambda: run_balls(cameras, renderer, registrar, args.limit, rng)}
-    results = {"poses": POSES.name, "appearance": "holdout", "seed": SEED,
+    results = {"poses": args.poses.name, "appearance": "holdout", "seed": SEED,
                **{name: runs[name]() for name in args.sets}}
     Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
     print(json.dumps(results, indent=1))
