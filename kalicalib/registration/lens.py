@@ -95,10 +95,14 @@ def _linearised_gain(r: np.ndarray, J: np.ndarray) -> float:
     """The misfit gain of k1 predicted by one reweighted Gauss–Newton step from the pinhole
     fit: the pinhole's 8 parameters alone against those and k1 (soft-L1 weights at ``r``)."""
     w = 1.0 / np.sqrt(np.sqrt(1.0 + r * r))  # √ of soft-L1's IRLS weight
+    Q, R = np.linalg.qr(w[:, None] * J)
+    c = Q.T @ (-w * r)
+    if np.abs(np.diag(R)).min() <= 1e-12 * np.abs(R).max():
+        return 0.0  # the lines do not determine the 9 parameters: no gain to predict
     out = []
-    for cols in (slice(0, 8), slice(0, 9)):
-        step, *_ = np.linalg.lstsq(w[:, None] * J[:, cols], -w * r, rcond=None)
-        out.append(_soft_l1(r + J[:, cols] @ step))
+    for k in (8, 9):  # the pinhole's 8 columns are the leading block of the same QR
+        step = np.linalg.solve(R[:k, :k], c[:k])
+        out.append(_soft_l1(r + J[:, :k] @ step))
     return 1.0 - out[1] / max(out[0], 1e-12)
 
 
@@ -141,29 +145,34 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
     Ti_inv = np.linalg.inv(Ti)
 
     s_img = Ti_inv[0, 0]  # the image normaliser is a similarity: a scale and a shift
+    # one column at a time: the fits call back here a dozen times each
+    (t0, t1), (p0, p1) = Ti_inv[:2, 2], pp
+    q0, q1, n0, n1 = (np.ascontiguousarray(c) for c in (q[:, 0], q[:, 1], n[:, 0], n[:, 1]))
 
-    def distorted(params: np.ndarray, derivatives: bool = False):
+    def normalised(params: np.ndarray, derivatives: bool = False):
+        """The pinhole projection's normalised image coordinates (x0, x1), r², and its
+        derivatives du, dv (M, 8) with respect to the homography when asked."""
         if derivatives:
             u, v, du, dv = point_jacobians(params[:8], Xn)
         else:
             (u, v, _), du, dv = project(params[:8], Xn), None, None
-        uv = s_img * np.column_stack([u, v]) + Ti_inv[:2, 2]
-        x = (uv - pp) / f
-        r2 = np.sum(x * x, axis=1, keepdims=True)
-        return uv, x, r2, du, dv
+        x0, x1 = (s_img * u + t0 - p0) / f, (s_img * v + t1 - p1) / f
+        return x0, x1, x0 * x0 + x1 * x1, du, dv
 
     def residuals(params: np.ndarray) -> np.ndarray:
-        _, x, r2, _, _ = distorted(params)
-        return np.sum((f * x * (1.0 + params[8] * r2) + pp - q) * n, axis=1) / scale
+        x0, x1, r2, _, _ = normalised(params)
+        g = 1.0 + params[8] * r2
+        return ((f * x0 * g + p0 - q0) * n0 + (f * x1 * g + p1 - q1) * n1) / scale
 
     def jacobian(params: np.ndarray) -> np.ndarray:
-        _, x, r2, du, dv = distorted(params, derivatives=True)
+        x0, x1, r2, du, dv = normalised(params, derivatives=True)
         k1 = params[8]
+        g, across = 1.0 + k1 * r2, x0 * n0 + x1 * n1
         # d(distorted)/d(pinhole px) = (1 + k1 r²) I + 2 k1 x xᵀ; its normal component
-        m = (1.0 + k1 * r2) * n + 2.0 * k1 * x * np.sum(x * n, axis=1, keepdims=True)
+        m0, m1 = g * n0 + 2.0 * k1 * x0 * across, g * n1 + 2.0 * k1 * x1 * across
         J = np.empty((len(Xn), 9))
-        J[:, :8] = s_img * (m[:, :1] * du + m[:, 1:] * dv) / scale
-        J[:, 8] = f * r2[:, 0] * np.sum(x * n, axis=1) / scale
+        J[:, :8] = s_img * (m0[:, None] * du + m1[:, None] * dv) / scale
+        J[:, 8] = f * r2 * across / scale
         return J
 
     def fit(k1_free: bool) -> np.ndarray:

@@ -20,6 +20,7 @@ from .refine import LineSearch
 TARGET_BOX_CM = (59.0, 45.0)  # FIBA inner rectangle: width, height; lower edge at the rim
 RIM_TUBE_CM = 2.0
 MIN_SAMPLES = 16
+CONVERGED_PX = 0.01  # align(): a step moving the samples less than this ends it
 STEP_CM = 4.0
 
 
@@ -63,21 +64,18 @@ class OffFloor:
         member (the others stay out of view for every plausible member)."""
         self.search, self.family, self.k1 = search, family, float(k1)
         X, width, part = _stacked(search.court)
+        base = np.column_stack([X[:, :2], np.ones(len(X))]) @ family.H.T
         if near_t is not None:
             wd, ht = search.size
-            q = self._project(X, self._floor(X), [near_t])[0]
+            q = self._project(X, base, [near_t])[0]
             near = (q[:, 0] > -wd / 2) & (q[:, 0] < 1.5 * wd) & (q[:, 1] > -ht / 2) & (
                 q[:, 1] < 1.5 * ht)
             kept = np.bincount(part[near], minlength=part[-1] + 1) > 0
-            X, width, part = (a[kept[part]] for a in (X, width, part))
+            X, width, part, base = (a[kept[part]] for a in (X, width, part, base))
         self.X, self.width_cm = X, width
         # a sample whose successor is another polyline
         self.last = np.append(part[1:] != part[:-1], True) if len(part) else np.zeros(0, bool)
-        self._base = self._floor(X)
-
-    def _floor(self, X: np.ndarray) -> np.ndarray:
-        """(N, 3) ``H (x, y, 1)``: the part of every member's projection the floor fixes."""
-        return np.column_stack([X[:, :2], np.ones(len(X))]) @ self.family.H.T
+        self._base = base  # H (x, y, 1): the part of every member's projection the floor fixes
 
     def project(self, ts) -> np.ndarray:
         """(T, N, 2) px of the samples for the members at ``ts``; NaN behind the camera."""
@@ -169,4 +167,6 @@ class OffFloor:
             residual = o - slope * step
             std = float(np.sqrt(np.sum(w * residual ** 2) / max(len(o) - 1, 1) / denom))
             t = t + step
+            if np.median(np.abs(slope * step)) < CONVERGED_PX * search.scale:
+                break  # the samples moved by less than a hundredth of a pixel
         return t, std
