@@ -48,7 +48,7 @@ class CameraConfig:
             poses they moved the principal point further from the truth than the centre
             assumption (median 140 vs 90 px); exact rims bring it to 11.5 px.
         backboards: in ``free`` mode, align the painted backboards and rims of the image
-            (:mod:`.offfloor`; on held-out crops with a rim, 90 → 36 px median for the
+            (:mod:`.offfloor`; on held-out crops with a rim, 90 → 35 px median for the
             bundled model's floor, 88 → 20 px for the true floor).
         min_rim_score: rim keypoints below this peak probability are not used.
         max_rim_residual_px: a rim keypoint further than this (at 960 wide) from every
