@@ -20,7 +20,6 @@ Usage: python benchmarks/tune_blend.py --tuned NAME=UNBLENDED.pt ... [--shares 0
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +29,8 @@ from kalicalib.files import write_json
 from kalicalib.network.meta import BUNDLED_WEIGHTS
 from kalicalib.registration import RegistrationConfig
 
-from eval_tuning_sets import POOL, SETS, render_set
-from tune_rescue import FRAMES, registrations, replay
+from eval_tuning_sets import SETS
+from tune_rescue import registrations, replay, tuning_sets
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -46,15 +45,9 @@ def main() -> dict:
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results"
                                              / "tuning_sets_blend_share.json"))
     args = parser.parse_args()
-    if not POOL.is_file():
-        sys.exit(f"{POOL}: the training pose pool is not available")
     tuned = dict(item.split("=", 1) for item in args.tuned)
-    work, cache = Path(args.work) / str(FRAMES), Path(args.cache)
-    seeds = [seed for _, _, seed in SETS.values()]
-    hold_out = [s for _, f, s in SETS.values() if f == "holdout"]
-    training = [s for _, f, s in SETS.values() if f == "train"]
-    for name, (rezoom, families, seed) in SETS.items():
-        render_set(work / f"seed{seed}", rezoom, families, seed, FRAMES)
+    work, seeds, hold_out, training = tuning_sets(args.work)
+    cache = Path(args.cache)
     rows = {("bundled", s): registrations(None, work / f"seed{s}", cache / f"bundled_{s}.json",
                                           f"bundled {s}") for s in seeds}
     bundled = {s: float(np.mean([r["error_cm"] for r in rows["bundled", s]])) for s in seeds}

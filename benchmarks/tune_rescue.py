@@ -52,6 +52,19 @@ POLICIES = {
 }
 
 
+def tuning_sets(work_root: str) -> tuple[Path, list[int], list[int], list[int]]:
+    """The four sets rendered once under ``work_root`` → (their folder, every seed, the
+    hold-out-look seeds, the training-look seeds); exits when the pose pool is missing."""
+    if not POOL.is_file():
+        sys.exit(f"{POOL}: the training pose pool is not available")
+    work = Path(work_root) / str(FRAMES)
+    for rezoom, families, seed in SETS.values():
+        render_set(work / f"seed{seed}", rezoom, families, seed, FRAMES)
+    return (work, [s for _, _, s in SETS.values()],
+            [s for _, f, s in SETS.values() if f == "holdout"],
+            [s for _, f, s in SETS.values() if f == "train"])
+
+
 def registrations(weights: str | None, folder: Path, cache: Path, desc: str) -> list[dict]:
     """Per frame of ``folder``: status, confidence and error of ``weights`` (no rescue)."""
     if cache.is_file():
@@ -98,19 +111,14 @@ def main() -> dict:
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results"
                                              / "tuning_sets_rescue_contest.json"))
     args = parser.parse_args()
-    if not POOL.is_file():
-        sys.exit(f"{POOL}: the training pose pool is not available")
     models = dict(item.split("=", 1) for item in args.adapted)
-    work, cache = Path(args.work) / str(FRAMES), Path(args.cache)
+    work, seeds, hold_out, training = tuning_sets(args.work)
+    cache = Path(args.cache)
     rows = {}
-    for name, (rezoom, families, seed) in SETS.items():
-        render_set(work / f"seed{seed}", rezoom, families, seed, FRAMES)
+    for name, (_, _, seed) in SETS.items():
         for model, weights in {"bundled": None, **models}.items():
             rows[model, seed] = registrations(weights, work / f"seed{seed}",
                                               cache / f"{model}_{seed}.json", f"{name} / {model}")
-    seeds = [seed for _, _, seed in SETS.values()]
-    hold_out, training = [s for _, f, s in SETS.values() if f == "holdout"], \
-        [s for _, f, s in SETS.values() if f == "train"]
     bundled = {s: np.mean([r["error_cm"] for r in rows["bundled", s]]) for s in seeds}
     result = {"sets": {n: s for n, (_, _, s) in SETS.items()}, "bundled_mean_cm": bundled,
               "policies": {}}

@@ -192,14 +192,14 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
             f"{100 * max(predicted, 0.0):.0f} %)"))
     pinhole, lens = fit(False), fit(True)
     k1 = float(lens[8])
-    gain = 1.0 - _soft_l1(residuals(lens)) / max(_soft_l1(residuals(pinhole)), 1e-12)
+    r = residuals(lens)
+    gain = 1.0 - _soft_l1(r) / max(_soft_l1(residuals(pinhole)), 1e-12)
     outside = not config.k1_bounds[0] < k1 < config.k1_bounds[1]
     if gain < config.min_gain or outside:
         return LensEstimate(0.0, None, int(found.sum()), (
             f"assumed: 0 (k1 = {k1:.3f} lowers the line misfit by only {100 * gain:.0f} %)"
             if not outside else f"assumed: 0 (the fit's k1 = {k1:.3f} is outside "
                                 f"{config.k1_bounds})"))
-    r = residuals(lens)
     w = 1.0 / np.sqrt(np.sqrt(1.0 + r * r))  # soft-L1's IRLS weights, as in the gain above
     J, rw = w[:, None] * jacobian(lens), w * r
     dof = max(len(r) - 9, 1)
