@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -28,6 +27,7 @@ from ..camera import Camera
 from ..challenge import CHALLENGE_SIZE
 from ..errors import DegenerateGeometryError, InputError, KalicalibError, check_config
 from ..homography import PlanarCameras, focal_from_homography, pose_from_homography
+from .camerafit import covariance, fit_free, refine_fixed
 from .offfloor import OffFloor
 from .refine import LineSearch
 
@@ -64,6 +64,11 @@ class CameraConfig:
             default: on 30 hold-out full frames it moved the floor (official metric median
             0.35 → 0.58 cm) and the camera centre (3.4 → 5.9 cm) away from the truth,
             against the floor-exact camera whose principal point is nearest the given one.
+        joint_backboards: in ``free`` mode, once the backboards chose the member, fit the
+            whole camera to them and the floor's line samples together
+            (:func:`.camerafit.fit_free`), so that they may also correct the floor; on the
+            25 pool crops with a rim, bundled model: principal point 20.0 → 16.8 px, focal
+            0.61 → 0.53 %, floor 0.74 → 0.64 cm (docs/MODEL.md).
     """
 
     principal_point: str | tuple = "auto"
@@ -75,6 +80,7 @@ class CameraConfig:
     prior_per_1000px: float = 0.1
     search_px: float = 500.0
     joint_refinement: bool = False
+    joint_backboards: bool = True
 
     def __post_init__(self):
         pp = self.principal_point
@@ -216,61 +222,12 @@ def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: Cam
         return floor_exact
     std_f, std_C, how = None, None, "closed form"
     if len(obs.floor_px) + len(obs.lines_px) >= 6:
-        camera, std_f, std_C = _refine_fixed(camera, obs)
+        camera, std_f, std_C = refine_fixed(camera, obs)
         how = "closed form + joint refinement on the floor keypoints and line samples"
     return camera, {
         "focal_px": _entry(camera.K[0, 0], f"estimated: floor homography ({how})", std_f),
         "principal_point_px": _entry(camera.K[:2, 2], pp_source),
         "camera_centre_cm": _entry(camera.C, "estimated: floor homography", std_C)}
-
-
-def _project(params: np.ndarray, pp: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """(N, 2) px of world points (N, 3) for params (log f, rotation vector (3), centre (3))."""
-    R, _ = cv2.Rodrigues(params[1:4])
-    Xc = (X - params[4:7]) @ R.T
-    return np.exp(params[0]) * Xc[:, :2] / Xc[:, 2:3] + pp
-
-
-def _refine_fixed(camera: Camera, obs: Observations, soft_px: float = 1.0):
-    """Joint least squares of f, R, C with the principal point held → (camera, σ_f, σ_C)."""
-    scale = camera.image_size[0] / CHALLENGE_SIZE[0]
-    pp = camera.K[:2, 2]
-    floor = np.column_stack([obs.floor_cm, np.zeros(len(obs.floor_cm))])
-    lines = np.column_stack([obs.lines_cm, np.zeros(len(obs.lines_cm))])
-    # the line samples are the precise evidence; keypoints (8 px heatmap cells) a weak prior
-    w_kp = 1.0 if len(lines) == 0 else np.sqrt(0.05 * len(lines) / max(len(floor), 1))
-
-    def residuals(p):
-        r = [w_kp * (_project(p, pp, floor) - obs.floor_px).ravel() / scale]
-        if len(lines):
-            d = _project(p, pp, lines) - obs.lines_px
-            r.append(np.sum(d * obs.lines_normal, axis=1) / scale)
-        return np.concatenate(r)
-
-    p0 = np.concatenate([[np.log(camera.K[0, 0])], cv2.Rodrigues(camera.R)[0].ravel(), camera.C])
-    fit = least_squares(residuals, p0, loss="soft_l1", f_scale=soft_px, method="trf",
-                        x_scale=np.r_[1e-2, 1e-3, 1e-3, 1e-3, 10.0, 10.0, 10.0], max_nfev=50)
-    R, _ = cv2.Rodrigues(fit.x[1:4])
-    f = float(np.exp(fit.x[0]))
-    K = np.array([[f, 0, pp[0]], [0, f, pp[1]], [0, 0, 1.0]])
-    refined = Camera(K=K, R=R, T=-R @ fit.x[4:7], image_size=camera.image_size)
-    if refined.C[2] >= 0 or not np.isfinite(fit.cost):
-        return camera, None, None
-    cov = _covariance(fit.jac, fit.fun, len(p0))
-    if cov is None:
-        return refined, None, None
-    return refined, f * np.sqrt(cov[0, 0]), np.sqrt(np.diag(cov)[4:7])
-
-
-def _covariance(J: np.ndarray, r: np.ndarray, n: int) -> np.ndarray | None:
-    """Gauss–Newton covariance s² (JᵀJ)⁻¹ of a least-squares fit, or None if singular."""
-    dof = len(r) - n
-    if dof <= 0:
-        return None
-    try:
-        return np.linalg.inv(J.T @ J) * float(r @ r) / dof
-    except np.linalg.LinAlgError:
-        return None
 
 
 def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search, box,
@@ -280,12 +237,15 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
     t, source, std_t = t_centre, f"{assumption} (nothing off the floor used)", None
     if config.rim_keypoints:
         t, source, std_t = _from_rims(family, obs, config, t_centre, assumption, k1)
+    joint = None
     if config.backboards and search is not None:
         near = None if scan_near_px is None else family.nearest(scan_near_px)
-        t, source, std_t = _from_evidence(family, search, t, source, std_t, config, box, k1,
-                                          near)
+        t, source, std_t, joint = _from_evidence(family, search, t, source, std_t, config, box,
+                                                 k1, near, obs if config.joint_backboards else None)
         if source.endswith("(nothing off the floor used)"):
             source = f"{assumption} (no backboard or rim aligned in view)"
+    if joint is not None:
+        return _joint_provenance(*joint, source)
     camera = family.camera(t)
     std_pp = std_f = None
     if std_t is not None:  # first-order propagation along the line
@@ -301,6 +261,17 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
         "principal_point_px": _entry(camera.K[:2, 2], source, std_pp),
         "camera_centre_cm": _entry(camera.C, "estimated: floor homography and the principal "
                                              "point")}
+
+
+def _joint_provenance(camera: Camera, cov, source: str):
+    """(camera, provenance) of :func:`.camerafit.fit_free`, σ from its covariance."""
+    std = (lambda i: None) if cov is None else (lambda i: np.sqrt(np.diag(cov)[i]))
+    how = "estimated: the floor's lines and the backboards, in one fit"
+    return camera, {
+        "focal_px": _entry(camera.K[0, 0], how, None if cov is None
+                           else camera.K[0, 0] * std(0)),
+        "principal_point_px": _entry(camera.K[:2, 2], source, std(slice(1, 3))),
+        "camera_centre_cm": _entry(camera.C, how, std(slice(6, 9)))}
 
 
 def _rim_residuals(family: PlanarCameras, t: float, X: np.ndarray, px: np.ndarray,
@@ -332,14 +303,17 @@ def _from_rims(family, obs, config, t_centre, assumption, k1):
     if worst > config.max_rim_residual_px:
         return t_centre, (f"{assumption} (the rim keypoints disagree with the floor by "
                           f"{worst:.0f} px)"), None
-    cov = _covariance(fit.jac, fit.fun, 1)
+    cov = covariance(fit.jac, fit.fun, 1)
     std = None if cov is None else float(np.sqrt(cov[0, 0]))
     return t, f"estimated: {int(use.sum())} rim keypoint(s) off the floor", std
 
 
-def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=None):
-    """t maximising the painted backboards' and rims' alignment, then aligned sub-pixel:
-    coarse to fine, or only the fine stage around ``near_t`` when an earlier scan found it.
+def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=None, obs=None):
+    """t maximising the painted backboards' and rims' alignment, coarse to fine (or only the
+    fine stage around ``near_t`` when an earlier scan found it), then finished: with the
+    floor's line samples of ``obs`` (and no lens), the whole camera fitted to them and the
+    backboards (:func:`.camerafit.fit_free`); else ``t`` aligned sub-pixel. → (t, source,
+    σ_t, (camera, covariance) of the joint fit or None).
 
     Members whose camera centre leaves ``box`` are not candidates, and each candidate's
     alignment is docked ``prior_per_1000px`` per 1000 px its principal point lies from the
@@ -361,11 +335,11 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
 
     (base,), (best,), (n_in_view,) = objective(np.array([t]))
     if n_in_view == 0:
-        return t, source, std_t
+        return t, source, std_t, None
     best_t, centre = t, t
     # coarse members 50 px of principal point apart moved the samples 1.6 px (median frame);
     # 100 px apart scored better on the crops than 71, 50 or 17 (docs/MODEL.md). The fine stage
-    # spans ±1 coarse step; align() finishes
+    # spans ±1 coarse step; align() and the joint fit finish
     stages = ((half, 11, 2), (half / 5, 7, 1))
     if near_t is not None:
         stages, centre = stages[1:], near_t
@@ -379,7 +353,7 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
             best_t, best = float(ts[scores.argmax()]), float(scores.max())
         centre = best_t
     if best < base + config.min_evidence_gain:
-        return t, source, std_t
+        return t, source, std_t, None
     after = best + config.prior_per_1000px * abs(best_t - t) * per_px / 1000.0
     aligned, std = evidence.align(best_t)
     if family.lo < aligned < family.hi:
@@ -390,5 +364,14 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
             std = None
     else:
         std = None
-    return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
-                    f"{base:.2f} → {after:.2f})"), std
+    source = (f"estimated: the backboard and rim lines of the image (alignment {base:.2f} → "
+              f"{after:.2f})")
+    if obs is not None and not k1:
+        # from the aligned member, with the structures near its view; starting at the scan's
+        # member instead (one search fewer) was worse on the pool crops (docs/MODEL.md)
+        joint = fit_free(family.camera(best_t), obs.lines_cm, obs.lines_px, obs.lines_normal,
+                         OffFloor(search, family, 0.0, best_t))
+        if joint is not None and centre_in_box(joint[0].C, box):
+            return best_t, f"{source}, then the whole camera on them and the floor's lines", \
+                None, joint
+    return best_t, source, std, None

@@ -135,6 +135,22 @@ class OffFloor:
         score[total > 0] = on[total > 0] / total[total > 0]
         return score, np.where(enough, counts, 0)
 
+    def ridge_targets(self, uv: np.ndarray, radius_px: float):
+        """The ridges near the samples projected at ``uv`` (N, 2) px (NaN: behind the camera)
+        → (indices into ``X`` (K,), ridge points (K, 2) px, unit normals (K, 2)) of the
+        samples that found one within ±``radius_px``; None when fewer than ``MIN_SAMPLES``
+        are in view or fewer than half of that found a ridge."""
+        search = self.search
+        keep, points, normals, halves = self._samples(uv[None], radius_px + 20 * search.scale)
+        if len(points) < MIN_SAMPLES:
+            return None
+        offsets, contrast = search.ridges(points, normals, halves, radius_px)
+        found = contrast >= search.config.min_contrast
+        if found.sum() < MIN_SAMPLES // 2:
+            return None
+        return (np.flatnonzero(keep[0])[found],
+                points[found] + offsets[found, None] * normals[found], normals[found])
+
     def align(self, t: float, radius_px: float = 3.0, iterations: int = 3
               ) -> tuple[float, float | None]:
         """Sub-pixel ``t``: Gauss–Newton on the ridge offsets of the in-view samples.
@@ -143,23 +159,19 @@ class OffFloor:
         moves ``t`` so the projections slide onto them (Huber-weighted). → (t, its standard
         error or None); the input ``t`` when too few samples find a ridge.
         """
-        search = self.search
-        radius = radius_px * search.scale
+        radius = radius_px * self.search.scale
         std = None
         for _ in range(iterations):
             dt = 1e-6 * max(abs(t), 1.0)
             uv = self.project([t, t + dt])
-            keep, points, normals, halves = self._samples(uv[:1], radius + 20 * search.scale)
-            if len(points) < MIN_SAMPLES:
+            found = self.ridge_targets(uv[0], radius)
+            if found is None:
                 return t, std
-            offsets, contrast = search.ridges(points, normals, halves, radius)
-            found = contrast >= search.config.min_contrast
-            if found.sum() < MIN_SAMPLES // 2:
-                return t, std
-            moved = uv[1][keep[0]][found]
-            slope = np.sum((moved - points[found]) * normals[found], axis=1) / dt
-            o = offsets[found]
-            w = np.minimum(1.0, search.scale / np.maximum(np.abs(o - np.median(o)), 1e-9))
+            index, targets, normals = found
+            points = uv[0][index]
+            slope = np.sum((uv[1][index] - points) * normals, axis=1) / dt
+            o = np.sum((targets - points) * normals, axis=1)
+            w = np.minimum(1.0, self.search.scale / np.maximum(np.abs(o - np.median(o)), 1e-9))
             denom = np.sum(w * slope * slope)
             if not np.isfinite(denom) or denom <= 0:
                 return t, std
@@ -167,6 +179,6 @@ class OffFloor:
             residual = o - slope * step
             std = float(np.sqrt(np.sum(w * residual ** 2) / max(len(o) - 1, 1) / denom))
             t = t + step
-            if np.median(np.abs(slope * step)) < CONVERGED_PX * search.scale:
+            if np.median(np.abs(slope * step)) < CONVERGED_PX * self.search.scale:
                 break  # the samples moved by less than a hundredth of a pixel
         return t, std
