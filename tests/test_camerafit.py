@@ -124,13 +124,15 @@ def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(val_cameras):
                               CameraConfig("free", joint_backboards=False), search)
     joint, provenance = estimate_camera(H, truth.image_size, obs, CameraConfig("free"), search)
     pp = provenance["principal_point_px"]
-    assert pp["source"].endswith("then the whole camera on them and the floor's lines")
+    assert "then the whole camera on them and the floor's lines (held at" in pp["source"]
     assert pp["std"] is not None and provenance["focal_px"]["std"] is not None
     error = (lambda c: np.linalg.norm(c.K[:2, 2] - truth.K[:2, 2]))
     assert error(joint) < error(scan), (error(joint), error(scan))
-    # without the floor's lines the scan's member is kept, exact on the floor
+    # the camera released is a member of the floor's family: the floor (the metric) is kept
+    assert np.allclose(joint.floor_homography / joint.floor_homography[2, 2], H, atol=1e-6)
+    # without the floor's lines the scan's member is kept
     alone, provenance = estimate_camera(H, truth.image_size, Observations(obs.floor_cm,
                                                                           obs.floor_px),
                                         CameraConfig("free"), search)
-    assert not provenance["principal_point_px"]["source"].endswith("floor's lines")
+    assert "floor's lines" not in provenance["principal_point_px"]["source"]
     assert np.allclose(alone.floor_homography / alone.floor_homography[2, 2], H, atol=1e-6)

@@ -10,7 +10,8 @@ its line — needs something else:
 - ``free`` (challenge-style crops, principal point anywhere): points off the floor choose the
   member, which leaves the floor — and so the official metric — untouched: the rim keypoints
   (optional, weighted by their scores), then the painted backboard frames and rims of the
-  image (:mod:`.offfloor`). Without them, or when they disagree, the documented assumption:
+  image (:mod:`.offfloor`), finished by one fit of the whole camera to them and the floor's
+  lines (:mod:`.camerafit`). Without them, or when they disagree, the documented assumption:
   the principal point nearest the image centre.
 
 Every estimate records its source and, where the solver gives one, a standard error.
@@ -66,9 +67,10 @@ class CameraConfig:
             against the floor-exact camera whose principal point is nearest the given one.
         joint_backboards: in ``free`` mode, once the backboards chose the member, fit the
             whole camera to them and the floor's line samples together
-            (:func:`.camerafit.fit_free`), so that they may also correct the floor; on the
-            25 pool crops with a rim, bundled model: principal point 20.0 → 16.8 px, focal
-            0.61 → 0.53 %, floor 0.74 → 0.64 cm (docs/MODEL.md).
+            (:func:`.camerafit.fit_free`: they may then correct the floor where its own lines
+            pin it weakly) and keep the member nearest that fit's principal point, so the
+            floor stays exact; on the 25 pool crops with a rim, bundled model: principal
+            point 20.0 → 16.4 px, focal 0.61 → 0.53 % (docs/MODEL.md).
     """
 
     principal_point: str | tuple = "auto"
@@ -245,7 +247,7 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
         if source.endswith("(nothing off the floor used)"):
             source = f"{assumption} (no backboard or rim aligned in view)"
     if joint is not None:
-        return _joint_provenance(*joint, source)
+        return _from_joint(family, *joint, source)
     camera = family.camera(t)
     std_pp = std_f = None
     if std_t is not None:  # first-order propagation along the line
@@ -263,15 +265,21 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
                                              "point")}
 
 
-def _joint_provenance(camera: Camera, cov, source: str):
-    """(camera, provenance) of :func:`.camerafit.fit_free`, σ from its covariance."""
+def _from_joint(family: PlanarCameras, fitted: Camera, cov, source: str):
+    """The floor-exact member nearest the principal point of :func:`.camerafit.fit_free`'s
+    camera (its square pixels would cost the floor what the real cameras' aspect and skew
+    give it), σ from the fit's covariance."""
+    camera = family.camera(family.nearest(fitted.K[:2, 2]))
+    moved = float(np.linalg.norm(camera.K[:2, 2] - fitted.K[:2, 2]))
     std = (lambda i: None) if cov is None else (lambda i: np.sqrt(np.diag(cov)[i]))
-    how = "estimated: the floor's lines and the backboards, in one fit"
     return camera, {
-        "focal_px": _entry(camera.K[0, 0], how, None if cov is None
-                           else camera.K[0, 0] * std(0)),
-        "principal_point_px": _entry(camera.K[:2, 2], source, std(slice(1, 3))),
-        "camera_centre_cm": _entry(camera.C, how, std(slice(6, 9)))}
+        "focal_px": _entry(camera.K[0, 0], "estimated: floor homography and the principal point",
+                           None if cov is None else camera.K[0, 0] * std(0)),
+        "principal_point_px": _entry(camera.K[:2, 2], f"{source} (held at the floor-exact camera "
+                                                      f"nearest it, {moved:.1f} px away)",
+                                     std(slice(1, 3))),
+        "camera_centre_cm": _entry(camera.C, "estimated: floor homography and the principal "
+                                             "point", std(slice(6, 9)))}
 
 
 def _rim_residuals(family: PlanarCameras, t: float, X: np.ndarray, px: np.ndarray,
@@ -355,6 +363,13 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
     if best < base + config.min_evidence_gain:
         return t, source, std_t, None
     after = best + config.prior_per_1000px * abs(best_t - t) * per_px / 1000.0
+    if obs is not None and not k1:
+        joint = fit_free(family.camera(best_t), obs.lines_cm, obs.lines_px, obs.lines_normal,
+                         evidence)
+        if joint is not None and centre_in_box(joint[0].C, box):
+            return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
+                            f"{base:.2f} → {after:.2f}), then the whole camera on them and "
+                            f"the floor's lines"), None, joint
     aligned, std = evidence.align(best_t)
     if family.lo < aligned < family.hi:
         (raw,), (score,), _ = objective(np.array([aligned]))
@@ -366,12 +381,4 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
         std = None
     source = (f"estimated: the backboard and rim lines of the image (alignment {base:.2f} → "
               f"{after:.2f})")
-    if obs is not None and not k1:
-        # from the aligned member, with the structures near its view; starting at the scan's
-        # member instead (one search fewer) was worse on the pool crops (docs/MODEL.md)
-        joint = fit_free(family.camera(best_t), obs.lines_cm, obs.lines_px, obs.lines_normal,
-                         OffFloor(search, family, 0.0, best_t))
-        if joint is not None and centre_in_box(joint[0].C, box):
-            return best_t, f"{source}, then the whole camera on them and the floor's lines", \
-                None, joint
     return best_t, source, std, None
