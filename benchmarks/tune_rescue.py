@@ -48,7 +48,9 @@ POLICIES = {
     "unsure < 0.5, higher confidence": (0.5, "confidence"),
     "every frame, higher confidence": (1.01, "confidence"),
     "unsure < 0.2, higher line alignment": (0.2, "alignment"),
-    "unsure < 0.5, higher line alignment (default)": (0.5, "alignment"),
+    "unsure < 0.5, higher line alignment": (0.5, "alignment"),
+    "unsure < 0.6, higher line alignment (default)": (0.6, "alignment"),
+    "unsure < 0.7, higher line alignment": (0.7, "alignment"),
 }
 
 

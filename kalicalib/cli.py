@@ -126,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rescue", action="store_true",
                    help="weights made by `kalicalib adapt` name their starting weights, which "
                         "by default also register the images the adapted ones fall back on or "
-                        "are unsure of (confidence < 0.5), and the one the painted lines support "
+                        "are unsure of (confidence < 0.6), and the one the painted lines support "
                         "better is kept; never")
     p.add_argument("--tta", action="store_true",
                    help="test-time augmentation: read every image and its mirror, register "

@@ -90,9 +90,10 @@ class RegistrationConfig:
             :class:`~kalicalib.registration.Registrar`); theirs is kept when the adapted one
             fell back or the painted lines support theirs better (line alignment). 0: only
             the fallbacks. Chosen on the four tuning sets (``benchmarks/tune_rescue.py``,
-            docs/ADAPT.md): with four adapted models, 0.5 asks on 35 % of the frames and
-            scored 5.58 against 6.29 for the fallbacks only; judging by confidence instead
-            gave back hold-out gains. No effect without a rescue.
+            docs/ADAPT.md): with four adapted models, 0.5 asked on 35 % of the frames and
+            scored 5.58 against 6.29 for the fallbacks only; 0.6 asks on 49 % and scored
+            5.53, 0.7 on 64 % and 5.51 (within 1 %: the one asking less wins); judging by
+            confidence instead gave back hold-out gains. No effect without a rescue.
         mirror_average: test-time augmentation: the network reads every image and its
             mirror, and the mean of the two heatmaps is registered; the second opinion then
             compares an unsure result with each reading alone. A second network call per
@@ -127,7 +128,7 @@ class RegistrationConfig:
     second_opinion_below: float = 0.2
     mean_on_fallback: bool = True
     last_try_ransac_px: float = 60.0
-    rescue_below: float = 0.5
+    rescue_below: float = 0.6
     mirror_average: bool = False
     camera: CameraConfig = CameraConfig()
     lens: LensConfig = LensConfig()
