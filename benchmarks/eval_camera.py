@@ -7,7 +7,8 @@ the bundled model and by the oracle (ground-truth heatmaps):
 - ``full``: full broadcast frames, 1280×720 (so ``--principal-point auto`` means centre): the
   real pose's R, T with a centred principal point and a horizontal field of view of 34–50°;
 - ``crops``: the challenge views themselves (960×540, principal point anywhere), only those
-  with a rim in view; the centre assumption against the estimate;
+  with a rim in view; the centre assumption against the estimate, and how often the
+  principal point's error lies within 1 and 2 × its reported standard error;
 - ``lens``: full frames with k1 in the real cameras' range (−0.12 … −0.05);
 - ``ball``: a ball 1–4 m above the floor, 8–20 m from the camera, in full frames at
   2560×1440 (a 40–90 px ball: the diameter is measured to a fraction of a pixel); its
@@ -104,6 +105,16 @@ def summary(rows: list[dict]) -> dict:
         values = np.array([r[key] for r in rows if r.get(key) is not None], float)
         if len(values):
             out[key] = {"median": float(np.median(values)), "mean": float(np.mean(values))}
+    sigmas = np.array([r["pp_sigmas"] for r in rows if "pp_sigmas" in r])
+    if len(sigmas):  # a 2-D Gaussian error lies within 1 / 2 × |σ| 63 / 98 % of the time
+        out["pp_std_check"] = {"with_std": len(sigmas),
+                               "within_1_sigma": float(np.mean(sigmas <= 1)),
+                               "within_2_sigma": float(np.mean(sigmas <= 2))}
+    sigmas = np.array([r["k1_sigmas"] for r in rows if "k1_sigmas" in r])
+    if len(sigmas):  # a 1-D Gaussian error lies within 1 / 2 σ 68 / 95 % of the time
+        out["k1_std_check"] = {"with_std": len(sigmas),
+                               "within_1_sigma": float(np.mean(sigmas <= 1)),
+                               "within_2_sigma": float(np.mean(sigmas <= 2))}
     return out
 
 
@@ -132,9 +143,14 @@ def run_frames(kind: str, cameras, renderer, registrar, configs, limit, rng) -> 
                        "calibrate_ms": reg.timings_ms.get("calibrate")}
                 prov = reg.camera_provenance or {}
                 row["pp_source"] = prov.get("principal_point_px", {}).get("source", "")
+                std = prov.get("principal_point_px", {}).get("std")
+                if std is not None and np.linalg.norm(std) > 0:  # the error in reported σ
+                    row["pp_sigmas"] = row["pp_px"] / float(np.linalg.norm(std))
                 row["k1_source"] = prov.get("k1", {}).get("source", "")
                 if kind == "lens" and row["k1_source"].startswith("estimated"):
                     row["k1_pct"] = 100 * abs(reg.camera.kc[0] / truth.kc[0] - 1)
+                    if prov["k1"].get("std"):
+                        row["k1_sigmas"] = abs(reg.camera.kc[0] - truth.kc[0]) / prov["k1"]["std"]
                 results[name].append(row)
     return {name: {source: {**summary([r for r in rows if r["source"] == source
                                        and not r["fallback"]]),

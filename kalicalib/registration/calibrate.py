@@ -33,6 +33,10 @@ from .offfloor import OffFloor
 from .refine import LineSearch
 
 PRINCIPAL_POINT_MODES = ("auto", "centre", "free")
+# the backboards' Gauss–Newton σ treat their ridge samples (4 cm apart along each edge) as
+# independent, which they are not: on the 25 pool crops the principal point's error was 3.1×
+# its σ at the 63rd percentile (a calibrated 2-D σ: 1×), so their σ are reported 3× wider
+EVIDENCE_STD_SCALE = 3.0
 
 
 @dataclass(frozen=True)
@@ -367,10 +371,12 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
         joint = fit_free(family.camera(best_t), obs.lines_cm, obs.lines_px, obs.lines_normal,
                          evidence)
         if joint is not None and centre_in_box(joint[0].C, box):
+            joint = (joint[0], None if joint[1] is None else EVIDENCE_STD_SCALE ** 2 * joint[1])
             return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
                             f"{base:.2f} → {after:.2f}), then the whole camera on them and "
                             f"the floor's lines"), None, joint
     aligned, std = evidence.align(best_t)
+    std = None if std is None else EVIDENCE_STD_SCALE * std
     if family.lo < aligned < family.hi:
         (raw,), (score,), _ = objective(np.array([aligned]))
         if score >= best - 0.02:
