@@ -332,6 +332,8 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
     starting one, so that a chance alignment far away does not beat the lines near the prior.
     """
     evidence = OffFloor(search, family, k1, t)
+    if len(evidence.X) == 0:  # no backboard or rim near the view: nothing to score
+        return t, source, std_t, None
     span = family.hi - family.lo
     pp_t = family.principal_point(t)
     per_px = np.linalg.norm(family.principal_point(t + 1e-3 * span) - pp_t) / (1e-3 * span)
