@@ -372,7 +372,9 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
     if obs is not None and not k1:
         joint = fit_free(family.camera(best_t), obs.lines_cm, obs.lines_px, obs.lines_normal,
                          evidence)
-        if joint is not None and centre_in_box(joint[0].C, box):
+        # the camera released is the member nearest its principal point (_from_joint)
+        if joint is not None and centre_in_box(
+                family.centres(np.array([family.nearest(joint[0].K[:2, 2])]))[0], box):
             joint = (joint[0], None if joint[1] is None else EVIDENCE_STD_SCALE ** 2 * joint[1])
             return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
                             f"{base:.2f} → {after:.2f}), then the whole camera on them and "

@@ -4,8 +4,10 @@
   f, R, C on the floor keypoints and the line samples (trf, soft-L1).
 - :func:`fit_free`: everything free, on the floor's line samples and the ridges of the
   backboards and rims (:class:`~.offfloor.OffFloor`). A floor homography leaves one parameter
-  of the camera open and the backboard scan picks it; this fit lets the backboards also
-  correct the floor where its own lines pin it down weakly (a tight crop sees few lines).
+  of the camera open and the backboard scan picks it; inside this fit the backboards may also
+  correct the floor where its own lines pin it down weakly (a tight crop sees few lines), which
+  moves the principal point they imply. (:mod:`.calibrate` then keeps the floor-exact camera
+  nearest that point: square pixels cannot hold the real cameras' floors exactly.)
 
 The residual of a sample is its projection's distance along the line's image normal to the
 ridge found for it (point-to-line, as :mod:`.linefit`); Gauss–Newton with Huber weights (H&Z
@@ -123,7 +125,9 @@ def fit_free(camera: Camera, lines_cm: np.ndarray, lines_px: np.ndarray,
             every backboard and rim sample within ±``radius_px`` (at 960 wide) of its
             projection.
     Returns:
-        (camera, (9, 9) covariance of (log f, u₀, v₀, ω, C) or None), or None when too few
+        (camera, (9, 9) Gauss–Newton covariance of (log f, u₀, v₀, ω, C) or None: it treats
+        the samples as independent, so it is too narrow, see ``calibrate.EVIDENCE_STD_SCALE``),
+        or None when too few
         samples find a ridge, the fit leaves the camera below the floor, or it moves the
         floor's line samples by more than ``MAX_FLOOR_MOVE_PX`` rms (the lines' own evidence
         allows no more).
@@ -134,7 +138,6 @@ def fit_free(camera: Camera, lines_cm: np.ndarray, lines_px: np.ndarray,
     f, pp, R, C = float(camera.K[0, 0]), camera.K[:2, 2].astype(float), camera.R, camera.C
     lines = np.column_stack([lines_cm, np.zeros(len(lines_cm))])
     start = project(f, pp, R, C, lines)[0]
-    J = r = None
     for _ in range(rounds):
         found = evidence.ridge_targets(project(f, pp, R, C, evidence.X)[0], radius_px * scale)
         if found is None:
@@ -146,11 +149,11 @@ def fit_free(camera: Camera, lines_cm: np.ndarray, lines_px: np.ndarray,
                             np.sum((uv_b - targets) * normals, axis=1)]) / scale
         J = np.vstack([lines_normal[:, :1] * lu + lines_normal[:, 1:] * lv,
                        normals[:, :1] * bu + normals[:, 1:] * bv]) / scale
-        w = np.sqrt(np.minimum(1.0, HUBER_PX / np.maximum(np.abs(r), 1e-12)))
-        column = np.linalg.norm(w[:, None] * J, axis=0)
-        column[column == 0] = 1.0
         if not np.all(np.isfinite(r)):
             return None
+        w = np.sqrt(np.minimum(1.0, HUBER_PX / np.maximum(np.abs(r), 1e-12)))  # √ IRLS weight
+        column = np.linalg.norm(w[:, None] * J, axis=0)
+        column[column == 0] = 1.0
         step = np.linalg.lstsq(w[:, None] * J / column, -w * r, rcond=None)[0] / column
         f, pp = f * float(np.exp(step[0])), pp + step[1:3]
         R, C = cv2.Rodrigues(step[3:6])[0] @ R, C + step[6:9]
@@ -164,8 +167,7 @@ def fit_free(camera: Camera, lines_cm: np.ndarray, lines_px: np.ndarray,
     fitted = Camera(K=K, R=R, T=-R @ C, image_size=camera.image_size)
     if fitted.C[2] >= 0:
         return None
-    w = np.sqrt(np.minimum(1.0, HUBER_PX / np.maximum(np.abs(r), 1e-12)))
-    return fitted, covariance(w[:, None] * J, w * r, 9)
+    return fitted, covariance(w[:, None] * J, w * r, 9)  # the last round's system
 
 
 __all__ = ["covariance", "fit_free", "project", "project_with_jacobian", "refine_fixed"]
