@@ -53,8 +53,8 @@ class CameraConfig:
             poses they moved the principal point further from the truth than the centre
             assumption (median 140 vs 90 px); exact rims bring it to 11.5 px.
         backboards: in ``free`` mode, align the painted backboards and rims of the image
-            (:mod:`.offfloor`; on held-out crops with a rim, 90 → 35 px median for the
-            bundled model's floor, 88 → 20 px for the true floor).
+            (:mod:`.offfloor`; on held-out crops with a rim, with ``joint_backboards``,
+            90 → 32 px median for the bundled model, 88 → 26 px for the oracle).
         min_rim_score: rim keypoints below this peak probability are not used.
         max_rim_residual_px: a rim keypoint further than this (at 960 wide) from every
             camera of the family disagrees with the floor and is not used.
@@ -74,7 +74,8 @@ class CameraConfig:
             (:func:`.camerafit.fit_free`: they may then correct the floor where its own lines
             pin it weakly) and keep the member nearest that fit's principal point, so the
             floor stays exact; on the 25 pool crops with a rim, bundled model: principal
-            point 20.0 → 16.4 px, focal 0.61 → 0.53 % (docs/MODEL.md).
+            point 20.0 → 16.4 px, focal 0.61 → 0.53 % (held-out: 34.6 → 32.4 px, 0.94 →
+            0.84 %; docs/MODEL.md).
     """
 
     principal_point: str | tuple = "auto"
