@@ -11,6 +11,7 @@ from kalicalib.challenge import read_ground_truth
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
 from kalicalib.homography import PlanarCameras
+from kalicalib.registration import calibrate
 from kalicalib.registration.calibrate import CameraConfig, Observations, estimate_camera
 from kalicalib.registration.camerafit import fit_free, project, project_with_jacobian
 from kalicalib.registration.offfloor import offfloor_samples_cm
@@ -136,3 +137,26 @@ def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(val_cameras):
                                         CameraConfig("free"), search)
     assert "floor's lines" not in provenance["principal_point_px"]["source"]
     assert np.allclose(alone.floor_homography / alone.floor_homography[2, 2], H, atol=1e-6)
+
+
+def test_the_backboards_sigma_is_reported_wider_than_the_solvers(val_cameras, monkeypatch):
+    """The Gauss–Newton σ treats correlated ridge samples as independent; the stage reports it
+    ``EVIDENCE_STD_SCALE`` times wider (calibrated on the pool crops, docs/MODEL.md)."""
+    scale = calibrate.EVIDENCE_STD_SCALE
+    truth = val_cameras[110]
+    image = SyntheticRenderer(seed=7).render_camera(truth, 110).image
+    H = truth.floor_homography / truth.floor_homography[2, 2]
+    search = LineSearch(image)
+    idx, points, normals, half = search.visible(H, 10)
+    offsets, contrast = search.ridges(points, normals, half, 3.0)
+    on = contrast >= search.config.min_contrast
+    obs = Observations(np.zeros((0, 2)), np.zeros((0, 2)), lines_cm=search.X[idx][on],
+                       lines_px=points[on] + offsets[on, None] * normals[on],
+                       lines_normal=normals[on])
+    stds = []
+    for factor in (1.0, scale):
+        monkeypatch.setattr(calibrate, "EVIDENCE_STD_SCALE", factor)
+        _, provenance = estimate_camera(H, truth.image_size, obs, CameraConfig("free"), search)
+        stds.append(np.array(provenance["principal_point_px"]["std"]))
+    assert scale >= 2
+    assert np.allclose(stds[1], scale * stds[0], rtol=1e-4)
