@@ -30,9 +30,7 @@ from kalicalib.network.meta import BUNDLED_WEIGHTS
 from kalicalib.registration import RegistrationConfig
 
 from eval_tuning_sets import SETS
-from tune_rescue import registrations, replay, tuning_sets
-
-REPO = Path(__file__).resolve().parents[1]
+from tune_rescue import registrations, replay, tuning_arguments, tuning_sets
 
 
 def main() -> dict:
@@ -40,10 +38,7 @@ def main() -> dict:
     parser.add_argument("--tuned", nargs="+", required=True, metavar="NAME=UNBLENDED.pt",
                         help="unblended adapted weights (their start must be the bundled model)")
     parser.add_argument("--shares", type=float, nargs="+", default=[0.75, 0.85, 0.9])
-    parser.add_argument("--work", default="/tmp/kalicalib-tuning-sets")
-    parser.add_argument("--cache", default="/tmp/kalicalib-tune-blend")
-    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results"
-                                             / "tuning_sets_blend_share.json"))
+    tuning_arguments(parser, "/tmp/kalicalib-tune-blend", "tuning_sets_blend_share.json")
     args = parser.parse_args()
     tuned = dict(item.split("=", 1) for item in args.tuned)
     work, seeds, hold_out, training = tuning_sets(args.work)

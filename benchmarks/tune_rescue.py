@@ -67,6 +67,14 @@ def tuning_sets(work_root: str) -> tuple[Path, list[int], list[int], list[int]]:
             [s for _, f, s in SETS.values() if f == "train"])
 
 
+def tuning_arguments(parser: argparse.ArgumentParser, cache: str, out: str) -> None:
+    """The options every tuning-set replay takes: the rendered sets, the registration cache
+    and the results file (``out`` under benchmarks/results)."""
+    parser.add_argument("--work", default="/tmp/kalicalib-tuning-sets")
+    parser.add_argument("--cache", default=cache)
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / out))
+
+
 def registrations(weights: str | None, folder: Path, cache: Path, desc: str) -> list[dict]:
     """Per frame of ``folder``: status, confidence and error of ``weights`` (no rescue)."""
     if cache.is_file():
@@ -108,10 +116,7 @@ def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--adapted", nargs="+", required=True, metavar="NAME=RELEASE",
                         help="adapted releases (their start must be the bundled model)")
-    parser.add_argument("--work", default="/tmp/kalicalib-tuning-sets")
-    parser.add_argument("--cache", default="/tmp/kalicalib-tune-rescue")
-    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results"
-                                             / "tuning_sets_rescue_contest.json"))
+    tuning_arguments(parser, "/tmp/kalicalib-tune-rescue", "tuning_sets_rescue_contest.json")
     args = parser.parse_args()
     models = dict(item.split("=", 1) for item in args.adapted)
     work, seeds, hold_out, training = tuning_sets(args.work)

@@ -107,7 +107,10 @@ def test_a_fit_that_must_move_the_floor_lines_is_refused(val_cameras):
     assert fit_free(start, *[a[:10] for a in _lines_of(truth)], ExactEvidence(truth)) is None
 
 
-def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(val_cameras):
+@pytest.fixture(scope="module")
+def rendered_crop(val_cameras):
+    """A held-out crop with a backboard (pose 110), its true floor, its ridge search and the
+    observations the camera stage gets: the floor keypoints and the floor's line ridges."""
     truth = val_cameras[110]
     image = SyntheticRenderer(seed=7).render_camera(truth, 110).image
     H = truth.floor_homography / truth.floor_homography[2, 2]
@@ -121,6 +124,11 @@ def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(val_cameras):
     obs = Observations(PAPER_GRID.grid_points_cm[inl], uv, lines_cm=search.X[idx][on],
                        lines_px=points[on] + offsets[on, None] * normals[on],
                        lines_normal=normals[on])
+    return truth, H, search, obs
+
+
+def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(rendered_crop):
+    truth, H, search, obs = rendered_crop
     scan, _ = estimate_camera(H, truth.image_size, obs,
                               CameraConfig("free", joint_backboards=False), search)
     joint, provenance = estimate_camera(H, truth.image_size, obs, CameraConfig("free"), search)
@@ -139,20 +147,11 @@ def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(val_cameras):
     assert np.allclose(alone.floor_homography / alone.floor_homography[2, 2], H, atol=1e-6)
 
 
-def test_the_backboards_sigma_is_reported_wider_than_the_solvers(val_cameras, monkeypatch):
+def test_the_backboards_sigma_is_reported_wider_than_the_solvers(rendered_crop, monkeypatch):
     """The Gauss–Newton σ treats correlated ridge samples as independent; the stage reports it
     ``EVIDENCE_STD_SCALE`` times wider (calibrated on the pool crops, docs/MODEL.md)."""
     scale = calibrate.EVIDENCE_STD_SCALE
-    truth = val_cameras[110]
-    image = SyntheticRenderer(seed=7).render_camera(truth, 110).image
-    H = truth.floor_homography / truth.floor_homography[2, 2]
-    search = LineSearch(image)
-    idx, points, normals, half = search.visible(H, 10)
-    offsets, contrast = search.ridges(points, normals, half, 3.0)
-    on = contrast >= search.config.min_contrast
-    obs = Observations(np.zeros((0, 2)), np.zeros((0, 2)), lines_cm=search.X[idx][on],
-                       lines_px=points[on] + offsets[on, None] * normals[on],
-                       lines_normal=normals[on])
+    truth, H, search, obs = rendered_crop
     stds = []
     for factor in (1.0, scale):
         monkeypatch.setattr(calibrate, "EVIDENCE_STD_SCALE", factor)
