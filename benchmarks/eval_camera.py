@@ -8,7 +8,9 @@ the bundled model and by the oracle (ground-truth heatmaps):
   real pose's R, T with a centred principal point and a horizontal field of view of 34–50°;
 - ``crops``: the challenge views themselves (960×540, principal point anywhere), only those
   with a rim in view; the centre assumption against the estimate, and how often the
-  principal point's error lies within 1 and 2 × its reported standard error;
+  principal point's error lies within 1 and 2 × its reported standard error. ``--shifts N``
+  adds N more crops of each view, the window moved by up to a quarter of the frame each way
+  (the principal point with it): more views for a decision on the small pose pool;
 - ``lens``: full frames with k1 in the real cameras' range (−0.12 … −0.05);
 - ``ball``: a ball 1–4 m above the floor, 8–20 m from the camera, in full frames at
   2560×1440 (a 40–90 px ball: the diameter is measured to a fraction of a pixel); its
@@ -20,7 +22,7 @@ Choices of the camera stage are made on the training pose pool (``--poses
 ../shared/data/poses/dsr_val_2022-04.json --limit 97 --out F``), and the held-out poses are
 measured once afterwards.
 
-Usage: python benchmarks/eval_camera.py [--limit N] [--sets S ...] [--poses P]
+Usage: python benchmarks/eval_camera.py [--limit N] [--sets S ...] [--poses P] [--shifts N]
        [--out benchmarks/results/camera.json]
 """
 
@@ -66,6 +68,17 @@ def full_frame_camera(pose: Camera, rng, k1: float = 0.0) -> Camera:
     f = w / 2 / np.tan(np.deg2rad(rng.uniform(34, 50)) / 2)
     K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])
     return Camera(K=K, R=pose.R, T=pose.T, kc=np.array([k1, 0, 0, 0, 0.0]), image_size=FULL_SIZE)
+
+
+def shifted_crops(cameras, shifts: int, rng) -> list[Camera]:
+    """Each camera, then ``shifts`` more of it through windows moved by up to ¼ of the frame."""
+    out = []
+    for camera in cameras:
+        w, h = camera.image_size
+        out.append(camera)
+        out += [camera.cropped(rng.uniform(-w / 4, w / 4), rng.uniform(-h / 4, h / 4), (w, h))
+                for _ in range(shifts)]
+    return out
 
 
 def in_view(camera: Camera, points_cm: np.ndarray, margin: float = 5.0) -> np.ndarray:
@@ -207,17 +220,20 @@ def main() -> dict:
     parser.add_argument("--poses", type=Path, default=POSES,
                         help="challenge-format poses; for decisions, the training pose pool "
                              "(dsr_val_2022-04.json) instead of the held-out ones")
+    parser.add_argument("--shifts", type=int, default=0,
+                        help="crops: this many more windows of each view, shifted")
     args = parser.parse_args()
     if not args.poses.is_file():
         sys.exit(f"{args.poses}: the poses are not available")
     _, cameras = read_ground_truth(args.poses)
     renderer = SyntheticRenderer(SEED, appearance=AppearanceConfig(families="holdout"))
     registrar = Registrar.from_checkpoint()
-    rng = np.random.default_rng(SEED)
+    rng, shift_rng = np.random.default_rng(SEED), np.random.default_rng(SEED + 1)
     configs = {"previous": PREVIOUS, "default": DEFAULT}
     runs = {
         "full": lambda: run_frames("full", cameras, renderer, registrar, configs, args.limit, rng),
-        "crops": lambda: run_frames("crops", cameras, renderer, registrar, {
+        "crops": lambda: run_frames("crops", shifted_crops(cameras, args.shifts, shift_rng),
+                                    renderer, registrar, {
             **configs, "rim keypoints": dataclasses.replace(
                 DEFAULT, camera=CameraConfig(rim_keypoints=True))}, args.limit, rng),
         "lens": lambda: run_frames("lens", cameras, renderer, registrar, {

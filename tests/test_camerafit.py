@@ -107,12 +107,10 @@ def test_a_fit_that_must_move_the_floor_lines_is_refused(val_cameras):
     assert fit_free(start, *[a[:10] for a in _lines_of(truth)], ExactEvidence(truth)) is None
 
 
-@pytest.fixture(scope="module")
-def rendered_crop(val_cameras):
-    """A held-out crop with a backboard (pose 110), its true floor, its ridge search and the
-    observations the camera stage gets: the floor keypoints and the floor's line ridges."""
-    truth = val_cameras[110]
-    image = SyntheticRenderer(seed=7).render_camera(truth, 110).image
+def _stage_inputs(truth: Camera, index: int):
+    """A render of ``truth``, its true floor, its ridge search and the observations the camera
+    stage gets: the floor keypoints and the floor's line ridges."""
+    image = SyntheticRenderer(seed=7).render_camera(truth, index).image
     H = truth.floor_homography / truth.floor_homography[2, 2]
     search = LineSearch(image)
     idx, points, normals, half = search.visible(H, 10)
@@ -125,6 +123,12 @@ def rendered_crop(val_cameras):
                        lines_px=points[on] + offsets[on, None] * normals[on],
                        lines_normal=normals[on])
     return truth, H, search, obs
+
+
+@pytest.fixture(scope="module")
+def rendered_crop(val_cameras):
+    """A held-out crop with a backboard (pose 110) and the camera stage's inputs."""
+    return _stage_inputs(val_cameras[110], 110)
 
 
 def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(rendered_crop):
@@ -159,3 +163,22 @@ def test_the_backboards_sigma_is_reported_wider_than_the_solvers(rendered_crop, 
         stds.append(np.array(provenance["principal_point_px"]["std"]))
     assert scale >= 2
     assert np.allclose(stds[1], scale * stds[0], rtol=1e-4)
+
+
+def test_a_start_already_aligned_is_still_finished_on_the_backboards(val_cameras):
+    """A crop whose principal point is the image centre: the centre member already aligns,
+    so no member beats it by ``min_evidence_gain``; the evidence is in view and is used."""
+    pose = val_cameras[43]  # its crop's principal point 383 px from the centre: moved there
+    w, h = pose.image_size
+    u, v = pose.K[:2, 2]
+    truth, H, search, obs = _stage_inputs(pose.cropped(u - (w - 1) / 2, v - (h - 1) / 2,
+                                                       (w, h)), 43)
+    error = (lambda c: np.linalg.norm(c.K[:2, 2] - truth.K[:2, 2]))
+    before, provenance = estimate_camera(H, truth.image_size, obs,
+                                         CameraConfig("free", finish_aligned_above=1.01), search)
+    assert provenance["principal_point_px"]["source"].startswith("assumed")
+    after, provenance = estimate_camera(H, truth.image_size, obs, CameraConfig("free"), search)
+    source = provenance["principal_point_px"]["source"]
+    assert source.startswith("estimated: the backboard and rim lines"), source
+    assert error(after) < 5.0, (error(after), error(before))
+    assert np.allclose(after.floor_homography / after.floor_homography[2, 2], H, atol=1e-6)

@@ -59,7 +59,9 @@ class CameraConfig:
         max_rim_residual_px: a rim keypoint further than this (at 960 wide) from every
             camera of the family disagrees with the floor and is not used.
         min_evidence_gain: the off-floor image evidence must beat the rim-keypoint (or
-            assumed) camera's by this share of aligned samples to replace it.
+            assumed) camera's by this share of aligned samples to replace it, unless that
+            camera is itself aligned by ``finish_aligned_above``: then the evidence is in view
+            and real, and the scan's best member is finished on it.
         prior_per_1000px: alignment docked per 1000 px of principal-point move (a weak
             prior toward the starting point against chance alignments far away).
         search_px: how far from the centre assumption the principal point is searched; on
@@ -84,6 +86,7 @@ class CameraConfig:
     min_rim_score: float = 0.5
     max_rim_residual_px: float = 12.0
     min_evidence_gain: float = 0.1
+    finish_aligned_above: float = 0.5
     prior_per_1000px: float = 0.1
     search_px: float = 500.0
     joint_refinement: bool = False
@@ -367,7 +370,7 @@ def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=Non
         if scores.max() > best:
             best_t, best = float(ts[scores.argmax()]), float(scores.max())
         centre = best_t
-    if best < base + config.min_evidence_gain:
+    if best < base + config.min_evidence_gain and base < config.finish_aligned_above:
         return t, source, std_t, None
     after = best + config.prior_per_1000px * abs(best_t - t) * per_px / 1000.0
     if obs is not None and not k1:
