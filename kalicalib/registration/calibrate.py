@@ -60,8 +60,8 @@ class CameraConfig:
             camera of the family disagrees with the floor and is not used.
         min_evidence_gain: the off-floor image evidence must beat the rim-keypoint (or
             assumed) camera's by this share of aligned samples to replace it, unless that
-            camera is itself aligned by ``finish_aligned_above``: then the evidence is in view
-            and real, and the scan's best member is finished on it.
+            camera is itself aligned by ``finish_aligned_above`` (a share; above 1: never):
+            then the evidence is in view and real, and the scan's best member is finished on it.
         prior_per_1000px: alignment docked per 1000 px of principal-point move (a weak
             prior toward the starting point against chance alignments far away).
         search_px: how far from the centre assumption the principal point is searched; on
@@ -102,6 +102,8 @@ class CameraConfig:
                                            f"{self.min_rim_score}"),
             (self.max_rim_residual_px > 0, f"max_rim_residual_px must be positive, got "
                                            f"{self.max_rim_residual_px}"),
+            (self.finish_aligned_above >= 0, f"finish_aligned_above must be ≥ 0, got "
+                                             f"{self.finish_aligned_above}"),
         ], "camera config")
 
 
