@@ -139,14 +139,13 @@ def main() -> dict:
     result = {"pool": POOL.name, "frames": args.frames, "sets": {}}
     for weights in args.weights:
         for second_opinion in (True,) if args.default_only else (True, False):
+            registrar = Registrar.from_checkpoint(None if weights == "bundled" else weights)
+            if not second_opinion:
+                registrar.config = dataclasses.replace(registrar.config, second_opinion_below=0.0)
             row = f"{weights}{'' if second_opinion else ', no second opinion'}"
             for name, (court, _, _, seed, _) in sets.items():
-                registrar = Registrar.from_checkpoint(None if weights == "bundled" else weights,
-                                                      court=court)
-                if not second_opinion:
-                    registrar.config = dataclasses.replace(registrar.config,
-                                                           second_opinion_below=0.0)
-                figures = evaluate(set_folder(work, court, seed), registrar, f"{name} / {row}")
+                figures = evaluate(set_folder(work, court, seed), registrar.for_court(court),
+                                   f"{name} / {row}")
                 result["sets"].setdefault(name, {})[row] = figures
                 print(f"| {name} | {row} | {figures['mean_cm']:.2f} | {figures['median_cm']:.2f} "
                       f"| {figures['fallbacks']} |", flush=True)

@@ -53,8 +53,8 @@ class CameraConfig:
             poses they moved the principal point further from the truth than the centre
             assumption (median 140 vs 90 px); exact rims bring it to 11.5 px.
         backboards: in ``free`` mode, align the painted backboards and rims of the image
-            (:mod:`.offfloor`; on held-out crops with a rim, with ``joint_backboards``,
-            90 → 32 px median for the bundled model, 88 → 26 px for the oracle).
+            (:mod:`.offfloor`; held-out crops with a rim, all defaults: 90 → 27 px median for
+            the first bundled model, 88 → 20 px for the oracle).
         min_rim_score: rim keypoints below this peak probability are not used.
         max_rim_residual_px: a rim keypoint further than this (at 960 wide) from every
             camera of the family disagrees with the floor and is not used.
