@@ -9,8 +9,13 @@ from the lines: :mod:`kalicalib.registration.calibrate`) ≤ 5 ms more. Last, th
 opinion (the mirrored image's network pass and post-processing, on the frames the default
 leaves unsure) averaged over all frames.
 
-Usage: python benchmarks/bench_postprocess.py [--frames 40] [--seed 20]
-→ prints the figures, writes results/postprocess.json.
+``--poses F`` registers the challenge views of a pose file instead (e.g.
+``../shared/data/poses/dsr_val.json``: frames rendered from the real poses, 960×540, so the
+principal point is free and the backboard scan runs wherever a backboard is in view) and also
+reports the camera stage on the views with a rim in view apart.
+
+Usage: python benchmarks/bench_postprocess.py [--frames 40] [--seed 20] [--poses F]
+→ prints the figures, writes results/postprocess.json (postprocess_poses.json with --poses).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -25,6 +31,7 @@ import cv2
 import numpy as np
 import torch
 
+from kalicalib.challenge import read_ground_truth
 from kalicalib.registration import Registrar, RegistrationConfig, register_heatmaps
 from kalicalib.registration.calibrate import CameraConfig
 from kalicalib.registration.keypoints import softmax
@@ -42,29 +49,49 @@ CONFIGS = {
 }
 
 
+def _in_view(camera, points_cm: np.ndarray, margin: float = 5.0) -> np.ndarray:
+    uv, ok = camera.world_to_image(points_cm)
+    w, h = camera.image_size
+    with np.errstate(invalid="ignore"):
+        return ok & (uv[:, 0] > margin) & (uv[:, 0] < w - margin) & (uv[:, 1] > margin) & (
+            uv[:, 1] < h - margin)
+
+
 def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--seed", type=int, default=20)
+    parser.add_argument("--poses", type=Path, default=None,
+                        help="render the challenge views of this pose file instead")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
     registrar = Registrar.from_checkpoint()
     renderer = SyntheticRenderer(seed=args.seed, appearance=AppearanceConfig(families="holdout"))
+    if args.poses is not None:
+        if not args.poses.is_file():
+            sys.exit(f"{args.poses}: the poses are not available")
+        cameras = read_ground_truth(args.poses)[1][:args.frames]
+        images = [renderer.render_camera(camera, i).image for i, camera in enumerate(cameras)]
+        rims_cm = registrar.grid.points_cm[list(registrar.grid.rim_indices)]
+        with_rim = [bool(_in_view(camera, rims_cm).any()) for camera in cameras]
+    else:
+        images, with_rim = [renderer.frame(i).image for i in range(args.frames)], None
     items, network_ms = [], []
-    for i in range(args.frames):
-        image = renderer.frame(i).image
+    for image in images:
         start = time.perf_counter()
         logits = registrar.network(registrar.preprocess([image]))[0]
         network_ms.append(1e3 * (time.perf_counter() - start))
         items.append((image, softmax(logits, axis=0)))
-    result = {"frames": args.frames, "threads": 1, "size": list(items[0][0].shape[1::-1]),
+    result = {"frames": len(items), "threads": 1, "size": list(items[0][0].shape[1::-1]),
+              "poses": None if args.poses is None else args.poses.name,
               "network_ms": float(np.mean(network_ms)), "load_average": list(os.getloadavg()),
               "post_ms": {}}
     # every configuration on a frame before the next frame: the machine's speed drifts by
     # more than the differences between rows within minutes, and this way they share it
     times = {name: [] for name in CONFIGS}
     stages = {name: {} for name in CONFIGS}
+    calibrate_ms = {name: [] for name in CONFIGS}  # frame by frame
     for image, probs in items:
         for name, config in CONFIGS.items():
             start = time.perf_counter()
@@ -73,6 +100,7 @@ def main() -> dict:
             times[name].append(1e3 * (time.perf_counter() - start))
             for key, value in reg.timings_ms.items():
                 stages[name].setdefault(key, []).append(value)
+            calibrate_ms[name].append(reg.timings_ms.get("calibrate", 0.0))  # 0: a fallback
     for name in CONFIGS:
         result["post_ms"][name] = {
             "mean": float(np.mean(times[name])), "p90": float(np.percentile(times[name], 90)),
@@ -89,6 +117,15 @@ def main() -> dict:
         - post["vote + refine, floor-exact camera"]["stages"]["calibrate"])
     print(f"{'added by the full camera':34s} {result['full_camera_added_ms']:6.1f} ms "
           f"(its stage alone: {result['full_camera_stage_added_ms']:.1f} ms)")
+    if with_rim is not None:  # the backboard scan runs on these: the stage on them apart
+        rim = np.array(with_rim)
+        added = (np.array(calibrate_ms["vote + refine + full camera (default)"])
+                 - np.array(calibrate_ms["vote + refine, floor-exact camera"]))
+        result["full_camera_stage_added_ms_by_view"] = {
+            "rim in view": {"views": int(rim.sum()), "mean": float(np.mean(added[rim]))},
+            "no rim in view": {"views": int((~rim).sum()), "mean": float(np.mean(added[~rim]))}}
+        for key, row in result["full_camera_stage_added_ms_by_view"].items():
+            print(f"{'  its stage, ' + key:34s} {row['mean']:6.1f} ms ({row['views']} views)")
     # the second opinion: the mirrored image through network and post-processing, on the
     # frames the default leaves unsure; its cost averaged over every frame
     asked, second_ms = 0, 0.0
@@ -104,7 +141,8 @@ def main() -> dict:
                                 "added_ms_per_frame": second_ms / len(items)}
     print(f"{'second opinion, per frame':34s} {second_ms / len(items):6.1f} ms "
           f"(asked on {asked} of {len(items)})")
-    out = Path(__file__).resolve().parent / "results" / "postprocess.json"
+    out = Path(__file__).resolve().parent / "results" / (
+        "postprocess.json" if args.poses is None else "postprocess_poses.json")
     out.write_text(json.dumps(result, indent=2) + "\n")
     return result
 

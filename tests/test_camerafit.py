@@ -11,9 +11,11 @@ from kalicalib.challenge import read_ground_truth
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
 from kalicalib.homography import PlanarCameras
-from kalicalib.registration import calibrate
-from kalicalib.registration.calibrate import CameraConfig, Observations, estimate_camera
+from kalicalib.registration import backboards, postprocess, register_heatmaps
+from kalicalib.registration.calibrate import (CameraConfig, Observations, begin_camera,
+                                             estimate_camera)
 from kalicalib.registration.camerafit import fit_free, project, project_with_jacobian
+from kalicalib.registration.lens import LensEstimate
 from kalicalib.registration.offfloor import offfloor_samples_cm
 from kalicalib.registration.refine import LineSearch, line_samples_cm
 from kalicalib.synthetic import SyntheticRenderer
@@ -154,11 +156,11 @@ def test_the_camera_stage_fits_the_whole_camera_on_a_rendered_crop(rendered_crop
 def test_the_backboards_sigma_is_reported_wider_than_the_solvers(rendered_crop, monkeypatch):
     """The Gauss–Newton σ treats correlated ridge samples as independent; the stage reports it
     ``EVIDENCE_STD_SCALE`` times wider (calibrated on the pool crops, docs/MODEL.md)."""
-    scale = calibrate.EVIDENCE_STD_SCALE
+    scale = backboards.EVIDENCE_STD_SCALE
     truth, H, search, obs = rendered_crop
     stds = []
     for factor in (1.0, scale):
-        monkeypatch.setattr(calibrate, "EVIDENCE_STD_SCALE", factor)
+        monkeypatch.setattr(backboards, "EVIDENCE_STD_SCALE", factor)
         _, provenance = estimate_camera(H, truth.image_size, obs, CameraConfig("free"), search)
         stds.append(np.array(provenance["principal_point_px"]["std"]))
     assert scale >= 2
@@ -182,3 +184,42 @@ def test_a_start_already_aligned_is_still_finished_on_the_backboards(val_cameras
     assert source.startswith("estimated: the backboard and rim lines"), source
     assert error(after) < 5.0, (error(after), error(before))
     assert np.allclose(after.floor_homography / after.floor_homography[2, 2], H, atol=1e-6)
+
+
+def test_begin_camera_holds_the_scans_member_until_it_is_finished(rendered_crop, monkeypatch):
+    """The lens estimate comes between the scan and its finish: the start is the scan's
+    floor-exact member, and the joint fit runs only when ``finish()`` asks for it."""
+    truth, H, search, obs = rendered_crop
+    calls = []
+    fit = backboards.fit_free
+    monkeypatch.setattr(backboards, "fit_free", lambda *a, **k: calls.append(1) or fit(*a, **k))
+    start = begin_camera(H, truth.image_size, obs, CameraConfig("free"), search)
+    assert calls == [] and start.estimated
+    assert np.allclose(start.camera.floor_homography / start.camera.floor_homography[2, 2], H,
+                       atol=1e-6)
+    camera, provenance = start.finish()
+    assert calls == [1]
+    again, _ = estimate_camera(H, truth.image_size, obs, CameraConfig("free"), search)
+    assert np.allclose(camera.K, again.K) and np.allclose(camera.R, again.R)
+    assert "then the whole camera" in provenance["principal_point_px"]["source"]
+
+
+def test_a_lens_frame_does_not_pay_for_the_pinhole_joint_fit(rendered_crop, monkeypatch):
+    """When the lens test finds a k1, the camera is estimated again through the lens (aligned,
+    no joint fit): the pinhole camera's joint fit would be thrown away, so it is not run."""
+    truth, H, search, obs = rendered_crop
+    image = search.image.astype(np.uint8)
+    probs = frame_targets(truth, PAPER_GRID, truth.image_size)["target"]
+    calls = []
+    fit = backboards.fit_free
+    monkeypatch.setattr(backboards, "fit_free", lambda *a, **k: calls.append(1) or fit(*a, **k))
+    plain = register_heatmaps(probs, PAPER_GRID, truth.image_size, image_bgr=image)
+    assert plain.ok and len(calls) == 1
+    assert plain.camera_provenance["k1"]["source"].startswith("assumed")
+    calls.clear()
+    monkeypatch.setattr(postprocess, "estimate_k1", lambda search, H, K, config: LensEstimate(
+        -0.001, None, 100, "estimated: a stand-in, too small to move the backboards", H))
+    bent = register_heatmaps(probs, PAPER_GRID, truth.image_size, image_bgr=image)
+    assert bent.ok and calls == [] and bent.camera.kc[0] == -0.001
+    assert bent.camera_provenance["principal_point_px"]["source"].startswith(
+        "estimated: the backboard and rim lines")

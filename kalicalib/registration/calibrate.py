@@ -10,7 +10,7 @@ its line — needs something else:
 - ``free`` (challenge-style crops, principal point anywhere): points off the floor choose the
   member, which leaves the floor — and so the official metric — untouched: the rim keypoints
   (optional, weighted by their scores), then the painted backboard frames and rims of the
-  image (:mod:`.offfloor`), finished by one fit of the whole camera to them and the floor's
+  image (:mod:`.backboards`), finished by one fit of the whole camera to them and the floor's
   lines (:mod:`.camerafit`). Without them, or when they disagree, the documented assumption:
   the principal point nearest the image centre.
 
@@ -20,6 +20,7 @@ Every estimate records its source and, where the solver gives one, a standard er
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -28,15 +29,11 @@ from ..camera import Camera
 from ..challenge import CHALLENGE_SIZE
 from ..errors import DegenerateGeometryError, InputError, KalicalibError, check_config
 from ..homography import PlanarCameras, focal_from_homography, pose_from_homography
-from .camerafit import covariance, fit_free, refine_fixed
-from .offfloor import OffFloor
+from .backboards import finish, scan
+from .camerafit import covariance, refine_fixed
 from .refine import LineSearch
 
 PRINCIPAL_POINT_MODES = ("auto", "centre", "free")
-# the backboards' Gauss–Newton σ treat their ridge samples (4 cm apart along each edge) as
-# independent, which they are not: on the 25 pool crops the principal point's error was 3.1×
-# its σ at the 63rd percentile (a calibrated 2-D σ: 1×), so their σ are reported 3× wider
-EVIDENCE_STD_SCALE = 3.0
 
 
 @dataclass(frozen=True)
@@ -184,23 +181,35 @@ def estimate_camera(H: np.ndarray, image_size, obs: Observations,
     Raises:
         DegenerateGeometryError: no camera above the floor fits ``H``.
     """
+    return begin_camera(H, image_size, obs, config, search, k1, camera_box_cm,
+                        scan_near_px).finish()
+
+
+@dataclass
+class CameraStart:
+    """A camera estimate before its last and costliest step (the joint fit or sub-pixel
+    alignment of the backboard scan's member). ``camera``: the member chosen so far, with k1;
+    ``estimated``: whether its principal point came from evidence, not the assumption;
+    ``finish()`` → (camera, provenance), what :func:`estimate_camera` returns."""
+
+    camera: Camera
+    estimated: bool
+    finish: Callable[[], tuple[Camera, dict]]
+
+
+def begin_camera(H: np.ndarray, image_size, obs: Observations,
+                 config: CameraConfig = CameraConfig(), search: LineSearch | None = None,
+                 k1: float = 0.0, camera_box_cm=None, scan_near_px=None) -> CameraStart:
+    """:func:`estimate_camera` (same arguments) up to its last step, for a caller that decides
+    in between whether it is needed: the lens estimate normalises by ``.camera``, and a k1
+    means the camera is estimated again through the lens."""
     mode = resolve_mode(config.principal_point, image_size)
     family = PlanarCameras(H, image_size, obs.floor_px if len(obs.floor_px) else None)
     if isinstance(mode, str):
-        camera, provenance = _free(family, obs, config, search, camera_box_cm, k1,
-                                   scan_near_px)
-    else:
-        camera, provenance = _fixed(family, mode, obs, config)
-    return with_k1(camera, k1), provenance
-
-
-def centre_in_box(C: np.ndarray, box) -> np.ndarray:
-    """Whether camera centres C (3,) or (T, 3) cm lie in ``box`` ((x0, x1), (y0, y1), (z0, z1))
-    — always True for ``box`` None."""
-    if box is None:
-        return np.ones(np.shape(C)[:-1], bool)
-    b = np.asarray(box, float)
-    return np.all((b[:, 0] <= C) & (C <= b[:, 1]), axis=-1)
+        return _free(family, obs, config, search, camera_box_cm, k1, scan_near_px)
+    camera, provenance = _fixed(family, mode, obs, config)
+    camera = with_k1(camera, k1)
+    return CameraStart(camera, False, lambda: (camera, provenance))
 
 
 def with_k1(camera: Camera, k1: float) -> Camera:
@@ -243,22 +252,42 @@ def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: Cam
 
 
 def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search, box,
-          k1: float, scan_near_px=None):
+          k1: float, scan_near_px=None) -> CameraStart:
     t_centre = family.nearest()
     assumption = "assumed: nearest the image centre on the floor's principal-point line"
     t, source, std_t = t_centre, f"{assumption} (nothing off the floor used)", None
     if config.rim_keypoints:
         t, source, std_t = _from_rims(family, obs, config, t_centre, assumption, k1)
-    joint = None
+    found = None
     if config.backboards and search is not None:
         near = None if scan_near_px is None else family.nearest(scan_near_px)
-        t, source, std_t, joint = _from_evidence(family, search, t, source, std_t, config, box,
-                                                 k1, near, obs if config.joint_backboards else None)
-        if source.endswith("(nothing off the floor used)"):
+        found = scan(family, search, t, config, box, k1, near)
+        if found is None and source.endswith("(nothing off the floor used)"):
             source = f"{assumption} (no backboard or rim aligned in view)"
-    if joint is not None:
-        return _from_joint(family, *joint, source)
-    camera = family.camera(t)
+    if found is None:
+        camera = family.camera(t)
+        return CameraStart(with_k1(camera, k1), source.startswith("estimated"),
+                           lambda: _released(family, t, source, std_t, k1, camera))
+    chosen = family.camera(found.t)
+
+    def finished():
+        best_t, std, joint, after = finish(family, found, chosen, box,
+                                           obs if config.joint_backboards else None)
+        line = (f"estimated: the backboard and rim lines of the image (alignment "
+                f"{found.base:.2f} → {after:.2f})")
+        if joint is not None:
+            return _from_joint(family, *joint, f"{line}, then the whole camera on them and "
+                                               f"the floor's lines")
+        return _released(family, best_t, line, std, k1, chosen if best_t == found.t else None)
+
+    return CameraStart(with_k1(chosen, k1), True, finished)
+
+
+def _released(family: PlanarCameras, t: float, source: str, std_t, k1: float,
+              camera: Camera | None = None):
+    """The member at ``t`` (``camera``, when already built) with k1, its provenance, σ
+    propagated from σ_t along the line."""
+    camera = family.camera(t) if camera is None else camera
     std_pp = std_f = None
     if std_t is not None:  # first-order propagation along the line
         dt = 1e-4 * (family.hi - family.lo)
@@ -266,7 +295,7 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
         a, b = family.intrinsics([ta, tb])
         std_pp = np.abs(b[:2, 2] - a[:2, 2]) / (tb - ta) * std_t
         std_f = abs(b[0, 0] - a[0, 0]) / (tb - ta) * std_t
-    return camera, {
+    return with_k1(camera, k1), {
         "focal_px": _entry(camera.K[0, 0], "estimated: floor homography and " + (
             "the assumed principal point" if source.startswith("assumed")
             else "the principal point"), std_f),
@@ -324,77 +353,3 @@ def _from_rims(family, obs, config, t_centre, assumption, k1):
     cov = covariance(fit.jac, fit.fun, 1)
     std = None if cov is None else float(np.sqrt(cov[0, 0]))
     return t, f"estimated: {int(use.sum())} rim keypoint(s) off the floor", std
-
-
-def _from_evidence(family, search, t, source, std_t, config, box, k1, near_t=None, obs=None):
-    """t maximising the painted backboards' and rims' alignment, coarse to fine (or only the
-    fine stage around ``near_t`` when an earlier scan found it), then finished: with the
-    floor's line samples of ``obs`` (and no lens), the whole camera fitted to them and the
-    backboards (:func:`.camerafit.fit_free`); else ``t`` aligned sub-pixel. → (t, source,
-    σ_t, (camera, covariance) of the joint fit or None).
-
-    Members whose camera centre leaves ``box`` are not candidates, and each candidate's
-    alignment is docked ``prior_per_1000px`` per 1000 px its principal point lies from the
-    starting one, so that a chance alignment far away does not beat the lines near the prior.
-    """
-    evidence = OffFloor(search, family, k1, t)
-    if len(evidence.X) == 0:  # no backboard or rim near the view: nothing to score
-        return t, source, std_t, None
-    span = family.hi - family.lo
-    pp_t = family.principal_point(t)
-    per_px = np.linalg.norm(family.principal_point(t + 1e-3 * span) - pp_t) / (1e-3 * span)
-    half = min(config.search_px / max(per_px, 1e-12), 0.49 * span)
-
-    def objective(ts: np.ndarray, every: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(alignment, alignment less the prior and the box, samples in view) per member."""
-        raw, counts = evidence.scores(ts, every)
-        scores = raw - config.prior_per_1000px * np.abs(ts - t) * per_px / 1000.0
-        if box is not None:
-            scores[~centre_in_box(family.centres(ts), box)] = -1.0
-        return raw, scores, counts
-
-    (base,), (best,), (n_in_view,) = objective(np.array([t]))
-    if n_in_view == 0:
-        return t, source, std_t, None
-    best_t, centre = t, t
-    # coarse members 50 px of principal point apart moved the samples 1.6 px (median frame);
-    # 100 px apart scored better on the crops than 71, 50 or 17 (docs/MODEL.md). The fine stage
-    # spans ±1 coarse step; align() and the joint fit finish
-    stages = ((half, 11, 2), (half / 5, 7, 1))
-    if near_t is not None:
-        stages, centre = stages[1:], near_t
-    for width, count, every in stages:
-        ts = np.linspace(centre - width, centre + width, count)
-        ts = ts[(ts > family.lo) & (ts < family.hi)]
-        if len(ts) == 0:
-            continue
-        _, scores, _ = objective(ts, every)
-        if scores.max() > best:
-            best_t, best = float(ts[scores.argmax()]), float(scores.max())
-        centre = best_t
-    if best < base + config.min_evidence_gain and base < config.finish_aligned_above:
-        return t, source, std_t, None
-    after = best + config.prior_per_1000px * abs(best_t - t) * per_px / 1000.0
-    if obs is not None and not k1:
-        joint = fit_free(family.camera(best_t), obs.lines_cm, obs.lines_px, obs.lines_normal,
-                         evidence)
-        # the camera released is the member nearest its principal point (_from_joint)
-        if joint is not None and centre_in_box(
-                family.centres(np.array([family.nearest(joint[0].K[:2, 2])]))[0], box):
-            joint = (joint[0], None if joint[1] is None else EVIDENCE_STD_SCALE ** 2 * joint[1])
-            return best_t, (f"estimated: the backboard and rim lines of the image (alignment "
-                            f"{base:.2f} → {after:.2f}), then the whole camera on them and "
-                            f"the floor's lines"), None, joint
-    aligned, std = evidence.align(best_t)
-    std = None if std is None else EVIDENCE_STD_SCALE * std
-    if family.lo < aligned < family.hi:
-        (raw,), (score,), _ = objective(np.array([aligned]))
-        if score >= best - 0.02:
-            best_t, after = aligned, float(raw)
-        else:
-            std = None
-    else:
-        std = None
-    source = (f"estimated: the backboard and rim lines of the image (alignment {base:.2f} → "
-              f"{after:.2f})")
-    return best_t, source, std, None

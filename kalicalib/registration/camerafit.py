@@ -100,15 +100,17 @@ def project_with_jacobian(f: float, pp: np.ndarray, R: np.ndarray, C: np.ndarray
     Xc = (X - C) @ R.T
     z = Xc[:, 2]
     a, b = Xc[:, 0] / z, Xc[:, 1] / z
-    uv = np.column_stack([f * a + pp[0], f * b + pp[1]])
-    zero = np.zeros(len(X))
-    du = np.column_stack([f / z, zero, -f * a / z])  # ∂u/∂Xc
-    dv = np.column_stack([zero, f / z, -f * b / z])
+    fa, fb, fz = f * a, f * b, f / z
+    uv = np.column_stack([fa + pp[0], fb + pp[1]])
     Ju, Jv = np.empty((len(X), 9)), np.empty((len(X), 9))
-    Ju[:, 0], Ju[:, 1], Ju[:, 2] = f * a, 1.0, 0.0
-    Jv[:, 0], Jv[:, 1], Jv[:, 2] = f * b, 0.0, 1.0
-    Ju[:, 3:6], Jv[:, 3:6] = np.cross(Xc, du), np.cross(Xc, dv)  # ∂u/∂ω_k = (Xc × ∂u/∂Xc)_k
-    Ju[:, 6:9], Jv[:, 6:9] = -du @ R, -dv @ R
+    Ju[:, 0], Ju[:, 1], Ju[:, 2] = fa, 1.0, 0.0
+    Jv[:, 0], Jv[:, 1], Jv[:, 2] = fb, 0.0, 1.0
+    # ∂u/∂ω = Xc × ∂u/∂Xc with ∂u/∂Xc = (f/z, 0, −f a/z), and likewise v, written out
+    Ju[:, 3], Ju[:, 4], Ju[:, 5] = -fa * b, f + fa * a, -fb
+    Jv[:, 3], Jv[:, 4], Jv[:, 5] = -f - fb * b, fb * a, fa
+    # ∂u/∂C = −(∂u/∂Xc) R
+    Ju[:, 6:9] = -fz[:, None] * (R[0][None] - a[:, None] * R[2][None])
+    Jv[:, 6:9] = -fz[:, None] * (R[1][None] - b[:, None] * R[2][None])
     return uv, z, Ju, Jv
 
 
@@ -154,7 +156,11 @@ def fit_free(camera: Camera, lines_cm: np.ndarray, lines_px: np.ndarray,
         w = np.sqrt(np.minimum(1.0, HUBER_PX / np.maximum(np.abs(r), 1e-12)))  # √ IRLS weight
         column = np.linalg.norm(w[:, None] * J, axis=0)
         column[column == 0] = 1.0
-        step = np.linalg.lstsq(w[:, None] * J / column, -w * r, rcond=None)[0] / column
+        A = w[:, None] * J / column
+        try:  # the normal equations of the column-scaled system: 9 × 9, well conditioned
+            step = np.linalg.solve(A.T @ A, A.T @ (-w * r)) / column
+        except np.linalg.LinAlgError:
+            step = np.linalg.lstsq(A, -w * r, rcond=None)[0] / column
         f, pp = f * float(np.exp(step[0])), pp + step[1:3]
         R, C = cv2.Rodrigues(step[3:6])[0] @ R, C + step[6:9]
         if np.median(np.abs(J @ step)) < CONVERGED_PX:
@@ -164,7 +170,7 @@ def fit_free(camera: Camera, lines_cm: np.ndarray, lines_px: np.ndarray,
     if not rms <= MAX_FLOOR_MOVE_PX * scale:  # NaN too: a line sample went behind the camera
         return None
     K = np.array([[f, 0, pp[0]], [0, f, pp[1]], [0, 0, 1.0]])
-    fitted = Camera(K=K, R=R, T=-R @ C, image_size=camera.image_size)
+    fitted = Camera.built(K, R, -R @ C, camera.image_size)  # R: a product of rotations
     if fitted.C[2] >= 0:
         return None
     return fitted, covariance(w[:, None] * J, w * r, 9)  # the last round's system

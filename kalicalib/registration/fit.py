@@ -20,9 +20,10 @@ from ..court import KeypointGrid
 from ..errors import KalicalibError, check_config
 from ..homography import (apply_homography, estimate_homography, homography_to_camera,
                           normalized_homography)
-from .calibrate import CameraConfig, centre_in_box
-from .lens import LensConfig
+from .backboards import centre_in_box
+from .calibrate import CameraConfig
 from .keypoints import DECODERS, Keypoints
+from .lens import LensConfig
 from .refine import RefineConfig
 
 

@@ -65,20 +65,25 @@ class OffFloor:
         self.search, self.family, self.k1 = search, family, float(k1)
         X, width, part = _stacked(search.court)
         base = np.column_stack([X[:, :2], np.ones(len(X))]) @ family.H.T
+        self._at_near = None  # (near_t, (1, N, 2) px): the scan's start asks for it first
         if near_t is not None:
             wd, ht = search.size
             q = self._project(X, base, [near_t])[0]
             near = (q[:, 0] > -wd / 2) & (q[:, 0] < 1.5 * wd) & (q[:, 1] > -ht / 2) & (
                 q[:, 1] < 1.5 * ht)
-            kept = np.bincount(part[near], minlength=part[-1] + 1) > 0
-            X, width, part, base = (a[kept[part]] for a in (X, width, part, base))
+            kept = (np.bincount(part[near], minlength=part[-1] + 1) > 0)[part]
+            X, width, part, base = (a[kept] for a in (X, width, part, base))
+            self._at_near = (float(near_t), q[kept][None])
         self.X, self.width_cm = X, width
         # a sample whose successor is another polyline
         self.last = np.append(part[1:] != part[:-1], True) if len(part) else np.zeros(0, bool)
+        self._ends = np.flatnonzero(self.last)
         self._base = base  # H (x, y, 1): the part of every member's projection the floor fixes
 
     def project(self, ts) -> np.ndarray:
         """(T, N, 2) px of the samples for the members at ``ts``; NaN behind the camera."""
+        if self._at_near is not None and np.shape(ts) == (1,) and ts[0] == self._at_near[0]:
+            return self._at_near[1].copy()
         return self._project(self.X, self._base, ts)
 
     def _project(self, X: np.ndarray, base: np.ndarray, ts) -> np.ndarray:
@@ -98,16 +103,15 @@ class OffFloor:
         """In-view samples of members (T, N, 2) px → (mask (T, N), points (M, 2), unit
         normals (M, 2), half widths (M,)) of the kept samples, member by member."""
         step = np.diff(uv, axis=1, append=uv[:, -1:])
-        last = np.flatnonzero(self.last)
-        step[:, last] = uv[:, last] - uv[:, last - 1]  # at a polyline's end, look backward
+        ends = self._ends
+        step[:, ends] = uv[:, ends] - uv[:, ends - 1]  # at a polyline's end, look backward
         length = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])
         wd, ht = self.search.size
-        with np.errstate(invalid="ignore", divide="ignore"):
-            half = 0.5 * self.width_cm[None] * length / STEP_CM  # samples ≤ STEP_CM apart
-            keep = np.isfinite(length) & (length > 1e-6) & (half > 0.25) & (
-                half < 12 * self.search.scale)
-            keep &= (uv[..., 0] > margin) & (uv[..., 0] < wd - 1 - margin)
-            keep &= (uv[..., 1] > margin) & (uv[..., 1] < ht - 1 - margin)
+        # NaN (behind the camera) fails every comparison; nothing here divides by zero
+        half = 0.5 * self.width_cm[None] * length / STEP_CM  # samples ≤ STEP_CM apart
+        keep = (length > 1e-6) & (half > 0.25) & (half < 12 * self.search.scale)
+        keep &= (uv[..., 0] > margin) & (uv[..., 0] < wd - 1 - margin)
+        keep &= (uv[..., 1] > margin) & (uv[..., 1] < ht - 1 - margin)
         t = step[keep] / length[keep][:, None]
         return keep, uv[keep], np.column_stack([-t[:, 1], t[:, 0]]), half[keep]
 

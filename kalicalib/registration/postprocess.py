@@ -22,8 +22,9 @@ from ..court import PAPER_GRID, KeypointGrid
 from ..errors import DegenerateGeometryError, InputError, KalicalibError, as_array
 from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
 from ..homography import normalized_homography
+from .backboards import centre_in_box
+from .calibrate import Observations, begin_camera, estimate_camera, resolve_mode, with_k1
 from .fallback import camera_at_size, mean_camera
-from .calibrate import Observations, centre_in_box, estimate_camera, resolve_mode, with_k1
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
 from .lens import LensEstimate, estimate_k1
@@ -178,19 +179,20 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
         obs.lines_cm, obs.lines_px, obs.lines_normal = matches
     H = reg.homography_court_to_image
     try:
-        camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
-                                             camera_box_cm=config.camera_box_cm)
-        _check_box(camera, config.camera_box_cm)
+        start = begin_camera(H, reg.image_size, obs, config.camera, search,
+                             camera_box_cm=config.camera_box_cm)
         lens = LensEstimate(0.0, None, 0, "assumed: 0 (lens estimation off)")
         if config.lens.enabled and search is not None:
-            lens = estimate_k1(search, H, camera.K, config.lens)
-        if lens.k1:
-            H, obs = lens.H, _undistorted(obs, with_k1(camera, lens.k1))
-            found = provenance["principal_point_px"]["source"].startswith("estimated")
+            lens = estimate_k1(search, H, start.camera.K, config.lens)
+        if lens.k1:  # the camera again, through the lens (the start's finish is not needed)
+            H, obs = lens.H, _undistorted(obs, with_k1(start.camera, lens.k1))
             camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
                                                  lens.k1, config.camera_box_cm,
-                                                 camera.K[:2, 2] if found else None)
-            _check_box(camera, config.camera_box_cm)
+                                                 start.camera.K[:2, 2] if start.estimated
+                                                 else None)
+        else:
+            camera, provenance = start.finish()
+        _check_box(camera, config.camera_box_cm)
         provenance["k1"] = lens.as_dict()
         H = normalized_homography(camera.floor_homography)
         changes = dict(camera=camera, homography_court_to_image=H,

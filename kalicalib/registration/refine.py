@@ -197,31 +197,39 @@ class LineSearch:
         """(offsets (O,), their step, (M, O) response in the best channel and polarity)."""
         step = 0.5 if radius_px <= 4 * self.scale else 1.0  # wide searches need less detail
         offsets = np.arange(-radius_px, radius_px + step / 2, step, dtype=np.float32)
-        side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float32)[:, None]
-        p, n = points.astype(np.float32), normals.astype(np.float32)
+        side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float32)[None, :]
+        p, n = points.T.astype(np.float32), normals.T.astype(np.float32)
         o = len(offsets)
-        maps = []  # x then y: the samples, then one side's, then the other's
+        # one map row per offset, one column per sample (long contiguous rows: quick numpy),
+        # x then y: the samples, then one side's, then the other's
+        maps = []
         for c in (0, 1):
-            m = np.empty((len(p), 3 * o), np.float32)
-            base = np.multiply(offsets[None, :], n[:, c:c + 1], out=m[:, :o])
-            base += p[:, c:c + 1]
-            across = side * n[:, c:c + 1]
-            np.subtract(base, across, out=m[:, o:2 * o])
-            np.add(base, across, out=m[:, 2 * o:])
+            m = np.empty((3 * o, len(points)), np.float32)
+            base = np.multiply(offsets[:, None], n[c:c + 1], out=m[:o])
+            base += p[c:c + 1]
+            across = side * n[c:c + 1]
+            np.subtract(base, across, out=m[o:2 * o])
+            np.add(base, across, out=m[2 * o:])
             maps.append(m)
         values = cv2.remap(self.image, maps[0], maps[1], cv2.INTER_LINEAR,
                            borderMode=cv2.BORDER_REPLICATE).astype(np.float32, copy=False)
-        values = values.reshape(len(points), 3 * o, -1)
-        centre, left, right = values[:, :o], values[:, o:2 * o], values[:, 2 * o:]
-        to_left, to_right = centre - left, centre - right
-        # bright: above both sides; dark: below both; less the asymmetry, since a player or
-        # a board edge on one side makes the sides differ
-        response = np.maximum(np.minimum(to_left, to_right), -np.maximum(to_left, to_right))
-        response -= 0.5 * np.abs(left - right)
-        best = response[..., 0]  # the best channel (slices: a reduction over 3 is slow)
-        for k in range(1, response.shape[2]):
-            best = np.maximum(best, response[..., k])
-        return offsets, step, best
+        values = values.reshape(3 * o, len(points), -1)
+        centre, left, right = values[:o], values[o:2 * o], values[2 * o:]
+        # bright: above both sides, c − max(l, r); dark: below both, min(l, r) − c; less half
+        # the asymmetry |l − r|, since a player or a board edge on one side makes them differ
+        # (in place: the same values as min(c − l, c − r) etc., with fewer passes)
+        high, low = np.maximum(left, right), np.minimum(left, right)
+        response = centre - high
+        high -= low
+        low -= centre
+        np.maximum(response, low, out=response)
+        high *= 0.5
+        response -= high
+        flat = response.reshape(-1, response.shape[2])
+        best = flat[:, 0]  # the best channel (column by column: a reduction over 3 is slow)
+        for k in range(1, flat.shape[1]):
+            best = np.maximum(best, flat[:, k])
+        return offsets, step, np.ascontiguousarray(best.reshape(o, len(points)).T)
 
     def score(self, H: np.ndarray, radius_px: float | None = None,
               every: int = 1) -> tuple[float, int]:
