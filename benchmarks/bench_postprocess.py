@@ -38,6 +38,8 @@ from kalicalib.registration.keypoints import softmax
 from kalicalib.registration.lens import LensConfig
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 
+from eval_camera import in_view  # beside this script: the same test of what a view shows
+
 CONFIGS = {
     "keypoints only (one RANSAC pass)": RegistrationConfig(voting=False, refine_lines=False),
     "refine": RegistrationConfig(voting=False, refine_lines=True),
@@ -47,14 +49,6 @@ CONFIGS = {
         camera=CameraConfig(principal_point="free", backboards=False)),
     "vote + refine + full camera (default)": RegistrationConfig(voting=True, refine_lines=True),
 }
-
-
-def _in_view(camera, points_cm: np.ndarray, margin: float = 5.0) -> np.ndarray:
-    uv, ok = camera.world_to_image(points_cm)
-    w, h = camera.image_size
-    with np.errstate(invalid="ignore"):
-        return ok & (uv[:, 0] > margin) & (uv[:, 0] < w - margin) & (uv[:, 1] > margin) & (
-            uv[:, 1] < h - margin)
 
 
 def main() -> dict:
@@ -74,7 +68,7 @@ def main() -> dict:
         cameras = read_ground_truth(args.poses)[1][:args.frames]
         images = [renderer.render_camera(camera, i).image for i, camera in enumerate(cameras)]
         rims_cm = registrar.grid.points_cm[list(registrar.grid.rim_indices)]
-        with_rim = [bool(_in_view(camera, rims_cm).any()) for camera in cameras]
+        with_rim = [bool(in_view(camera, rims_cm).any()) for camera in cameras]
     else:
         images, with_rim = [renderer.frame(i).image for i in range(args.frames)], None
     items, network_ms = [], []

@@ -7,7 +7,8 @@ The stages, in the order the data flows:
 - :mod:`.vote`, :mod:`.refine` — hypotheses judged by the painted lines, and the fit refined
   against them (:mod:`.linefit`: the point-to-line least squares);
 - :mod:`.calibrate` — the full camera beyond the floor: principal point and focal length
-  (:mod:`.offfloor`: the backboards and rims of the image; :mod:`.camerafit`: least squares
+  (:mod:`.backboards`: the scan for the member whose backboards and rims lie on the image,
+  scored by :mod:`.offfloor`; :mod:`.camerafit`: least squares
   of the whole camera), lens k1 (:mod:`.lens`);
 - :mod:`.fallback` — the mean camera returned when no fit is plausible;
 - :mod:`.postprocess` — the chain above for one image (:func:`register_heatmaps`);

@@ -163,8 +163,10 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
     (:func:`.calibrate.estimate_camera`), radial distortion k1 from the straight lines by
     ``config.lens`` (:func:`.lens.estimate_k1`, which needs ``search``), and their provenance.
 
-    With k1, the floor homography fitted together with it (undistorted pixels) replaces the
-    input one and the camera is estimated again. The floor-exact camera is kept when an
+    k1 is tested with the camera the evidence chose before that camera is finished
+    (:func:`.calibrate.begin_camera`): with k1, the floor homography fitted together with it
+    (undistorted pixels) replaces the input one and the camera is estimated again, through the
+    lens, so the pinhole camera's finish is never paid for. The floor-exact camera is kept when an
     estimate fails the plausibility checks. ``matches``: the line refinement's (court cm,
     px, normals).
     """
