@@ -28,8 +28,8 @@ from .linefit import denormalized, normalized, point_jacobians, project, soft_l1
 from .refine import LineSearch
 
 FIT_EVALUATIONS = 30  # each fit of the k1 test; the bench frames' converge within 13
-# relative ftol / xtol of those fits: on the 40 bench frames 1e-5 moved k1 by at most 4e-5
-# (1e-6: 11 evaluations a fit, 1e-5: 9.6)
+# relative ftol / xtol of those fits: on the 40 bench frames 1e-5 rather than 1e-6 moved k1 by
+# at most 4e-5; started from the linearised step they take 4.3 function evaluations, not 5.2
 FIT_TOL = 1e-5
 SEARCH_SHARE = 1.2  # line samples searched per one the fit uses (99 % find their line)
 
