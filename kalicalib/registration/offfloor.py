@@ -75,9 +75,9 @@ class OffFloor:
             X, width, part, base = (a[kept] for a in (X, width, part, base))
             self._at_near = (float(near_t), q[kept][None])
         self.X, self.width_cm = X, width
-        # a sample whose successor is another polyline
-        self.last = np.append(part[1:] != part[:-1], True) if len(part) else np.zeros(0, bool)
-        self._ends = np.flatnonzero(self.last)
+        # the last sample of each polyline (its successor is another polyline)
+        self._ends = (np.flatnonzero(np.append(part[1:] != part[:-1], True)) if len(part)
+                      else np.zeros(0, int))
         self._base = base  # H (x, y, 1): the part of every member's projection the floor fixes
 
     def project(self, ts) -> np.ndarray:
