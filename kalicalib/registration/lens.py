@@ -19,6 +19,7 @@ pixel measurably; k1 is then assumed 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -28,10 +29,7 @@ from .linefit import denormalized, normalized, point_jacobians, project, soft_l1
 from .refine import LineSearch
 
 FIT_EVALUATIONS = 30  # each fit of the k1 test; the bench frames' converge within 13
-# relative ftol / xtol of those fits: on the 40 bench frames 1e-5 rather than 1e-6 moved k1 by
-# at most 4e-5; started from the linearised step they take 4.3 function evaluations, not 5.2
-FIT_TOL = 1e-5
-SEARCH_SHARE = 1.2  # line samples searched per one the fit uses (99 % find their line)
+SEARCH_SHARE = 2  # line samples searched per one the fit uses
 
 
 @dataclass(frozen=True)
@@ -95,20 +93,34 @@ def _soft_l1(r: np.ndarray) -> float:
     return float(np.sum(2.0 * (np.sqrt(1.0 + r * r) - 1.0)))
 
 
-def _linearised_gain(r: np.ndarray, J: np.ndarray) -> tuple[float, list[np.ndarray]]:
+def _linearised_gain(r: np.ndarray, J: np.ndarray) -> float:
     """The misfit gain of k1 predicted by one reweighted Gauss–Newton step from the pinhole
-    fit: the pinhole's 8 parameters alone against those and k1 (soft-L1 weights at ``r``).
-    → (gain, [the 8-parameter step, the 9-parameter step]; empty when undetermined)."""
+    fit: the pinhole's 8 parameters alone against those and k1 (soft-L1 weights at ``r``)."""
     w = 1.0 / np.sqrt(np.sqrt(1.0 + r * r))  # √ of soft-L1's IRLS weight
     Q, R = np.linalg.qr(w[:, None] * J)
     c = Q.T @ (-w * r)
     if np.abs(np.diag(R)).min() <= 1e-12 * np.abs(R).max():
-        return 0.0, []  # the lines do not determine the 9 parameters: no gain to predict
-    out, steps = [], []
+        return 0.0  # the lines do not determine the 9 parameters: no gain to predict
+    out = []
     for k in (8, 9):  # the pinhole's 8 columns are the leading block of the same QR
-        steps.append(np.linalg.solve(R[:k, :k], c[:k]))
-        out.append(_soft_l1(r + J[:, :k] @ steps[-1]))
-    return 1.0 - out[1] / max(out[0], 1e-12), steps
+        step = np.linalg.solve(R[:k, :k], c[:k])
+        out.append(_soft_l1(r + J[:, :k] @ step))
+    return 1.0 - out[1] / max(out[0], 1e-12)
+
+
+def _remembered(fn: Callable[[np.ndarray], np.ndarray], size: int = 4):
+    """``fn`` of a parameter vector, its last ``size`` answers kept (they are pure)."""
+    kept: dict[bytes, np.ndarray] = {}
+
+    def remembered(params: np.ndarray) -> np.ndarray:
+        key = np.asarray(params, float).tobytes()
+        if key not in kept:
+            if len(kept) >= size:
+                kept.pop(next(iter(kept)))
+            kept[key] = fn(params)
+        return kept[key]
+
+    return remembered
 
 
 def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
@@ -181,25 +193,25 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
         J[:, 8] = f * r2 * across / scale
         return J
 
-    def fit(k1_free: bool, step: np.ndarray) -> np.ndarray:
-        """The 9 parameters of the robust fit, k1 held at 0 or free, from the linearised
-        step; both fits run to convergence on one budget, so their costs compare the
-        models, not the solver."""
+    # both fits start where the linearised test looked, and end where they are compared
+    residuals, jacobian = _remembered(residuals), _remembered(jacobian)
+
+    def fit(k1_free: bool) -> np.ndarray:
+        """The 9 parameters of the robust fit, k1 held at 0 or free; both fits run to
+        convergence on one budget, so their costs compare the models, not the solver."""
         if not k1_free:  # the pinhole: 8 unbounded parameters
             h = soft_l1_fit(lambda h: residuals(np.r_[h, 0.0]),
-                            lambda h: jacobian(np.r_[h, 0.0])[:, :8], h0 + step, 1.0,
-                            FIT_EVALUATIONS, FIT_TOL)
+                            lambda h: jacobian(np.r_[h, 0.0])[:, :8], h0, 1.0, FIT_EVALUATIONS)
             return np.r_[h, 0.0]
         # unbounded (quicker); a k1 outside ``k1_bounds`` is refused below
-        return soft_l1_fit(residuals, jacobian, np.r_[h0, 0.0] + step, 1.0, FIT_EVALUATIONS,
-                           FIT_TOL)
+        return soft_l1_fit(residuals, jacobian, np.r_[h0, 0.0], 1.0, FIT_EVALUATIONS)
 
-    predicted, steps = _linearised_gain(residuals(np.r_[h0, 0.0]), jacobian(np.r_[h0, 0.0]))
+    predicted = _linearised_gain(residuals(np.r_[h0, 0.0]), jacobian(np.r_[h0, 0.0]))
     if predicted < config.min_gain / 2:  # the two fits below cost a few ms: skip hopeless ones
         return LensEstimate(0.0, None, int(found.sum()), (
             f"assumed: 0 (a linearised fit says k1 would lower the line misfit by only "
             f"{100 * max(predicted, 0.0):.0f} %)"))
-    pinhole, lens = fit(False, steps[0]), fit(True, steps[1])
+    pinhole, lens = fit(False), fit(True)
     k1 = float(lens[8])
     r = residuals(lens)
     gain = 1.0 - _soft_l1(r) / max(_soft_l1(residuals(pinhole)), 1e-12)

@@ -117,19 +117,24 @@ def _soft_l1(r: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
 
 def soft_l1_fit(residuals: Callable[[np.ndarray], np.ndarray],
                 jacobian: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
-                scale: float, max_nfev: int = 60, tol: float = 1e-6) -> np.ndarray:
+                scale: float, max_nfev: int = 60) -> np.ndarray:
     """Minimise ½ Σ s² ρ((rᵢ(x)/s)²), soft-L1 ρ, from ``x0`` (P,); ``residuals`` → (M,),
-    ``jacobian`` → (M, P), M ≥ P; ``tol``: MINPACK's relative ftol and xtol. Returns the
-    solution x (P,)."""
+    ``jacobian`` → (M, P), M ≥ P. Returns the solution x (P,)."""
+    last = [None, None]  # MINPACK asks for the Jacobian where it just evaluated the residuals
+
+    def robust(x):
+        if last[0] is None or not np.array_equal(x, last[0]):
+            last[:] = np.array(x), _soft_l1(residuals(x), scale)
+        return last[1]
 
     def fun(x):
-        return _soft_l1(residuals(x), scale)[0]
+        return robust(x)[0]
 
     def jac(x):
-        return _soft_l1(residuals(x), scale)[1][:, None] * jacobian(x)
+        return robust(x)[1][:, None] * jacobian(x)
 
     # leastsq calls MINPACK's lmder with exactly the settings of least_squares(method="lm")
     # (diag None, factor 100, gtol 1e-8) without its per-evaluation wrappers (a fit ~¼
     # quicker here); full_output keeps it from warning when max_nfev ends the search
-    return leastsq(fun, np.asarray(x0, float), Dfun=jac, full_output=True, ftol=tol,
-                   xtol=tol, gtol=1e-8, maxfev=max_nfev)[0]
+    return leastsq(fun, np.asarray(x0, float), Dfun=jac, full_output=True, ftol=1e-6,
+                   xtol=1e-6, gtol=1e-8, maxfev=max_nfev)[0]

@@ -183,18 +183,17 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
     try:
         start = begin_camera(H, reg.image_size, obs, config.camera, search,
                              camera_box_cm=config.camera_box_cm)
+        camera, provenance = start.finish()
+        _check_box(camera, config.camera_box_cm)
         lens = LensEstimate(0.0, None, 0, "assumed: 0 (lens estimation off)")
         if config.lens.enabled and search is not None:
-            lens = estimate_k1(search, H, start.camera.K, config.lens)
-        if lens.k1:  # the camera again, through the lens (the start's finish is not needed)
-            H, obs = lens.H, _undistorted(obs, with_k1(start.camera, lens.k1))
+            lens = estimate_k1(search, H, camera.K, config.lens)
+        if lens.k1:  # the camera again, through the lens
+            H, obs = lens.H, _undistorted(obs, with_k1(camera, lens.k1))
             camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
                                                  lens.k1, config.camera_box_cm,
-                                                 start.camera.K[:2, 2] if start.estimated
-                                                 else None)
-        else:
-            camera, provenance = start.finish()
-        _check_box(camera, config.camera_box_cm)
+                                                 camera.K[:2, 2] if start.estimated else None)
+            _check_box(camera, config.camera_box_cm)
         provenance["k1"] = lens.as_dict()
         H = normalized_homography(camera.floor_homography)
         changes = dict(camera=camera, homography_court_to_image=H,
