@@ -65,15 +65,16 @@ class OffFloor:
         self.search, self.family, self.k1 = search, family, float(k1)
         X, width, part = _stacked(search.court)
         base = np.column_stack([X[:, :2], np.ones(len(X))]) @ family.H.T
-        self._at_near = None  # (near_t, (1, N, 2) px): the scan's start asks for it first
+        self._front = np.sign(base[:, 2]).mean()  # the floor's side of the camera, > 0 or < 0
+        self._at_near = None  # (near_t, (u, v) (1, N) px): the scan's start asks for it first
         if near_t is not None:
             wd, ht = search.size
-            q = self._project(X, base, [near_t])[0]
-            near = (q[:, 0] > -wd / 2) & (q[:, 0] < 1.5 * wd) & (q[:, 1] > -ht / 2) & (
-                q[:, 1] < 1.5 * ht)
+            u, v = self._project(X, base, [near_t])
+            near = (u[0] > -wd / 2) & (u[0] < 1.5 * wd) & (v[0] > -ht / 2) & (v[0] < 1.5 * ht)
             kept = (np.bincount(part[near], minlength=part[-1] + 1) > 0)[part]
             X, width, part, base = (a[kept] for a in (X, width, part, base))
-            self._at_near = (float(near_t), q[kept][None])
+            self._at_near = (float(near_t), (u[:, kept], v[:, kept]))
+            self._front = np.sign(base[:, 2]).mean() if len(base) else 1.0
         self.X, self.width_cm = X, width
         # the last sample of each polyline (its successor is another polyline)
         self._ends = (np.flatnonzero(np.append(part[1:] != part[:-1], True)) if len(part)
@@ -82,38 +83,57 @@ class OffFloor:
 
     def project(self, ts) -> np.ndarray:
         """(T, N, 2) px of the samples for the members at ``ts``; NaN behind the camera."""
+        return np.stack(self._planes(ts), axis=2)
+
+    def _planes(self, ts) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`project` as its (T, N) u and v planes (what the sampling reads)."""
         if self._at_near is not None and np.shape(ts) == (1,) and ts[0] == self._at_near[0]:
-            return self._at_near[1].copy()
+            return self._at_near[1][0].copy(), self._at_near[1][1].copy()
         return self._project(self.X, self._base, ts)
 
-    def _project(self, X: np.ndarray, base: np.ndarray, ts) -> np.ndarray:
-        ts = np.asarray(ts, float)
-        h = base[None] + X[None, :, 2:3] * self.family.z_columns(ts)[:, None, :]
+    def _project(self, X: np.ndarray, base: np.ndarray, ts) -> tuple[np.ndarray, np.ndarray]:
+        q = self.family.z_columns(np.asarray(ts, float))
+        z = X[None, :, 2]
+        h = [base[None, :, c] + z * q[:, c:c + 1] for c in range(3)]
+        front = h[2] * self._front > 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            uv = np.where((h[..., 2:3] * np.sign(base[:, 2:3]).mean()) > 0,
-                          h[..., :2] / h[..., 2:3], np.nan)
+            u, v = (np.where(front, h[c] / h[2], np.nan) for c in (0, 1))
         if self.k1:
             K = self.family.intrinsics(ts)
-            f, pp = K[:, 0, 0][:, None, None], K[:, None, :2, 2]
-            x = (uv - pp) / f
-            uv = f * x * (1 + self.k1 * np.sum(x * x, axis=2, keepdims=True)) + pp
-        return uv
+            f, pu, pv = K[:, 0, 0][:, None], K[:, 0, 2][:, None], K[:, 1, 2][:, None]
+            x, y = (u - pu) / f, (v - pv) / f
+            g = 1 + self.k1 * (x * x + y * y)
+            u, v = f * x * g + pu, f * y * g + pv
+        return u, v
 
-    def _samples(self, uv: np.ndarray, margin: float):
-        """In-view samples of members (T, N, 2) px → (mask (T, N), points (M, 2), unit
-        normals (M, 2), half widths (M,)) of the kept samples, member by member."""
-        step = np.diff(uv, axis=1, append=uv[:, -1:])
+    def _in_view(self, uv: tuple[np.ndarray, np.ndarray], margin: float):
+        """Which samples of members, their (T, N) u and v planes px, are in view → (mask
+        (T, N), (u, v, steps u, steps v, step lengths, half widths), each (T, N))."""
+        u, v = uv
         ends = self._ends
-        step[:, ends] = uv[:, ends] - uv[:, ends - 1]  # at a polyline's end, look backward
-        length = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])
+        steps = []
+        for c in (u, v):
+            step = np.diff(c, axis=1, append=c[:, -1:])
+            step[:, ends] = c[:, ends] - c[:, ends - 1]  # at a polyline's end, look backward
+            steps.append(step)
+        su, sv = steps
+        length = np.sqrt(su * su + sv * sv)
         wd, ht = self.search.size
         # NaN (behind the camera) fails every comparison; nothing here divides by zero
         half = 0.5 * self.width_cm[None] * length / STEP_CM  # samples ≤ STEP_CM apart
         keep = (length > 1e-6) & (half > 0.25) & (half < 12 * self.search.scale)
-        keep &= (uv[..., 0] > margin) & (uv[..., 0] < wd - 1 - margin)
-        keep &= (uv[..., 1] > margin) & (uv[..., 1] < ht - 1 - margin)
-        t = step[keep] / length[keep][:, None]
-        return keep, uv[keep], np.column_stack([-t[:, 1], t[:, 0]]), half[keep]
+        keep &= (u > margin) & (u < wd - 1 - margin)
+        keep &= (v > margin) & (v < ht - 1 - margin)
+        return keep, (u, v, su, sv, length, half)
+
+    @staticmethod
+    def _gathered(planes, mask: np.ndarray):
+        """(points (M, 2) px, unit normals (M, 2), half widths (M,)) of the samples in
+        ``mask`` (T, N), member by member."""
+        u, v, su, sv, length, half = planes
+        kept = length[mask]
+        normals = np.column_stack([-(sv[mask] / kept), su[mask] / kept])
+        return np.column_stack([u[mask], v[mask]]), normals, half[mask]
 
     def scores(self, ts, every: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """(T,) share of in-view samples on a ridge and (T,) samples in view, per member;
@@ -122,8 +142,7 @@ class OffFloor:
         if len(self.X) == 0:
             return np.zeros(len(ts)), np.zeros(len(ts), int)
         radius = self.search.config.score_radius_px * self.search.scale
-        keep, points, normals, halves = self._samples(self.project(ts),
-                                                      radius + 20 * self.search.scale)
+        keep, planes = self._in_view(self._planes(ts), radius + 20 * self.search.scale)
         counts = keep.sum(axis=1)
         enough = counts >= MIN_SAMPLES
         score = np.zeros(len(counts))
@@ -131,8 +150,7 @@ class OffFloor:
         sub[:, np.arange(keep.shape[1]) % every != 0] = False
         if not sub.any():
             return score, np.where(enough, counts, 0)
-        pick = sub[keep]
-        contrast = self.search.contrasts(points[pick], normals[pick], halves[pick], radius)
+        contrast = self.search.contrasts(*self._gathered(planes, sub), radius)
         member = np.nonzero(sub)[0]
         on = np.bincount(member, contrast >= self.search.config.min_contrast, len(counts))
         total = np.bincount(member, minlength=len(counts))
@@ -145,7 +163,9 @@ class OffFloor:
         samples that found one within ±``radius_px``; None when fewer than ``MIN_SAMPLES``
         are in view or fewer than half of that found a ridge."""
         search = self.search
-        keep, points, normals, halves = self._samples(uv[None], radius_px + 20 * search.scale)
+        keep, planes = self._in_view((uv[None, :, 0], uv[None, :, 1]),
+                                     radius_px + 20 * search.scale)
+        points, normals, halves = self._gathered(planes, keep)
         if len(points) < MIN_SAMPLES:
             return None
         offsets, contrast = search.ridges(points, normals, halves, radius_px)
