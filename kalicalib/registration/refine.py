@@ -117,9 +117,14 @@ class LineSearch:
                  config: RefineConfig = RefineConfig(), exact: bool = True):
         """``exact`` False keeps the channels as uint8 (remapped values rounded to whole
         grey levels): cheaper to build, for the frame-to-frame line lock of video."""
-        # all channels in one image: one remap samples the three at once
-        self.image = image_bgr.astype(np.float32) if exact else np.ascontiguousarray(image_bgr)
-        self.size = (image_bgr.shape[1], image_bgr.shape[0])
+        # all channels in one image, so that one remap samples them at once; padded to four,
+        # on which OpenCV's remap is twice as quick as on three (the values are the same)
+        ht, wd = image_bgr.shape[:2]
+        channels = np.asarray(image_bgr).reshape(ht, wd, -1)
+        self.channels = min(channels.shape[2], 4)
+        self.image = np.zeros((ht, wd, 4), np.float32 if exact else np.uint8)
+        self.image[..., :self.channels] = channels[..., :self.channels]
+        self.size = (wd, ht)
         self.scale = self.size[0] / CHALLENGE_SIZE[0]
         self.court, self.config = court, config
         self.X, self.T = line_samples_cm(court, config.step_cm)
@@ -213,7 +218,7 @@ class LineSearch:
             maps.append(m)
         values = cv2.remap(self.image, maps[0], maps[1], cv2.INTER_LINEAR,
                            borderMode=cv2.BORDER_REPLICATE).astype(np.float32, copy=False)
-        values = values.reshape(3 * o, len(points), -1)
+        values = values.reshape(3 * o, len(points), 4)
         centre, left, right = values[:o], values[o:2 * o], values[2 * o:]
         # bright: above both sides, c − max(l, r); dark: below both, min(l, r) − c; less half
         # the asymmetry |l − r|, since a player or a board edge on one side makes them differ
@@ -225,9 +230,9 @@ class LineSearch:
         np.maximum(response, low, out=response)
         high *= 0.5
         response -= high
-        flat = response.reshape(-1, response.shape[2])
+        flat = response.reshape(-1, 4)
         best = flat[:, 0]  # the best channel (column by column: a reduction over 3 is slow)
-        for k in range(1, flat.shape[1]):
+        for k in range(1, self.channels):
             best = np.maximum(best, flat[:, k])
         return offsets, step, np.ascontiguousarray(best.reshape(o, len(points)).T)
 
