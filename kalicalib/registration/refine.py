@@ -119,12 +119,15 @@ class LineSearch:
         grey levels): cheaper to build, for the frame-to-frame line lock of video."""
         # all channels in one image, so that one remap samples them at once; padded to four,
         # on which OpenCV's remap is twice as quick as on three (the values are the same)
-        ht, wd = image_bgr.shape[:2]
-        channels = np.asarray(image_bgr).reshape(ht, wd, -1)
-        self.channels = min(channels.shape[2], 4)
-        self.image = np.zeros((ht, wd, 4), np.float32 if exact else np.uint8)
-        self.image[..., :self.channels] = channels[..., :self.channels]
-        self.size = (wd, ht)
+        image = np.asarray(image_bgr)
+        if image.dtype not in (np.uint8, np.float32):
+            image = image.astype(np.float32)
+        self.channels = 1 if image.ndim == 2 else image.shape[2]
+        if self.channels != 4:  # the fourth channel is not read
+            image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGRA if self.channels == 1
+                                 else cv2.COLOR_BGR2BGRA)
+        self.image = image.astype(np.float32) if exact else image
+        self.size = (image.shape[1], image.shape[0])
         self.scale = self.size[0] / CHALLENGE_SIZE[0]
         self.court, self.config = court, config
         self.X, self.T = line_samples_cm(court, config.step_cm)
