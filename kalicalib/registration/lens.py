@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import check_config
 from ..homography import normalized_homography
-from .linefit import denormalized, normalized, point_jacobians, project, soft_l1_fit
+from .linefit import denormalized, normalized, project, soft_l1_fit
 from .refine import LineSearch
 
 FIT_EVALUATIONS = 30  # each fit of the k1 test; the bench frames' converge within 13
@@ -166,35 +166,39 @@ def estimate_k1(search: LineSearch, H: np.ndarray, K: np.ndarray,
     # one column at a time: the fits call back here a dozen times each
     (t0, t1), (p0, p1) = Ti_inv[:2, 2], pp
     q0, q1, n0, n1 = (np.ascontiguousarray(c) for c in (q[:, 0], q[:, 1], n[:, 0], n[:, 1]))
+    Xn0, Xn1 = Xn[:, 0], Xn[:, 1]
+    # remembered: the solver asks for the residuals and the Jacobian at one point, and both
+    # fits start where the linearised test looked
 
-    def normalised(params: np.ndarray, derivatives: bool = False):
-        """The pinhole projection's normalised image coordinates (x0, x1), r², and its
-        derivatives du, dv (M, 8) with respect to the homography when asked."""
-        if derivatives:
-            u, v, du, dv = point_jacobians(params[:8], Xn)
-        else:
-            (u, v, _), du, dv = project(params[:8], Xn), None, None
+    @_remembered
+    def normalised(h: np.ndarray):
+        """The pinhole projection (u, v, w) of the 8 parameters ``h``, its normalised image
+        coordinates (x0, x1) and r² (the residuals and the Jacobian at one point share it)."""
+        u, v, w = project(h, Xn)
         x0, x1 = (s_img * u + t0 - p0) / f, (s_img * v + t1 - p1) / f
-        return x0, x1, x0 * x0 + x1 * x1, du, dv
+        return u, v, w, x0, x1, x0 * x0 + x1 * x1
 
+    @_remembered
     def residuals(params: np.ndarray) -> np.ndarray:
-        x0, x1, r2, _, _ = normalised(params)
+        _, _, _, x0, x1, r2 = normalised(params[:8])
         g = 1.0 + params[8] * r2
         return ((f * x0 * g + p0 - q0) * n0 + (f * x1 * g + p1 - q1) * n1) / scale
 
+    @_remembered
     def jacobian(params: np.ndarray) -> np.ndarray:
-        x0, x1, r2, du, dv = normalised(params, derivatives=True)
+        u, v, w, x0, x1, r2 = normalised(params[:8])
         k1 = params[8]
         g, across = 1.0 + k1 * r2, x0 * n0 + x1 * n1
         # d(distorted)/d(pinhole px) = (1 + k1 r²) I + 2 k1 x xᵀ; its normal component
         m0, m1 = g * n0 + 2.0 * k1 * x0 * across, g * n1 + 2.0 * k1 * x1 * across
+        # the chain rule through linefit.point_jacobians's ∂u, ∂v, column by column
+        x, y, inv = Xn0 / w, Xn1 / w, 1.0 / w
         J = np.empty((len(Xn), 9))
-        J[:, :8] = s_img * (m0[:, None] * du + m1[:, None] * dv) / scale
+        J[:, :8] = s_img * np.column_stack([
+            m0 * x, m0 * y, m0 * inv, m1 * x, m1 * y, m1 * inv,
+            m0 * (-u * x) + m1 * (-v * x), m0 * (-u * y) + m1 * (-v * y)]) / scale
         J[:, 8] = f * r2 * across / scale
         return J
-
-    # both fits start where the linearised test looked, and end where they are compared
-    residuals, jacobian = _remembered(residuals), _remembered(jacobian)
 
     def fit(k1_free: bool) -> np.ndarray:
         """The 9 parameters of the robust fit, k1 held at 0 or free; both fits run to
