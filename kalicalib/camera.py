@@ -64,12 +64,15 @@ class Camera:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def built(cls, K: np.ndarray, R: np.ndarray, T: np.ndarray, image_size) -> "Camera":
+    def built(cls, K: np.ndarray, R: np.ndarray, T: np.ndarray, image_size,
+              kc: np.ndarray | None = None) -> "Camera":
         """A camera from values this package computed and knows valid — float arrays, K
-        with positive focal lengths and ``K[2] = (0, 0, 1)``, R a proper rotation — without
-        the checks of the constructor (a tenth of a millisecond, paid per hypothesis)."""
+        with positive focal lengths and ``K[2] = (0, 0, 1)``, R a proper rotation, kc (5,)
+        or None for none — without the checks of the constructor (a tenth of a millisecond,
+        paid per hypothesis)."""
         camera = object.__new__(cls)
-        for name, value in (("K", K), ("R", R), ("T", T), ("kc", np.zeros(5)),
+        for name, value in (("K", K), ("R", R), ("T", T),
+                            ("kc", np.zeros(5) if kc is None else kc),
                             ("image_size", tuple(int(round(float(v))) for v in image_size))):
             object.__setattr__(camera, name, value)
         return camera

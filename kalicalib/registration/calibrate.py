@@ -216,8 +216,8 @@ def with_k1(camera: Camera, k1: float) -> Camera:
     """``camera`` with radial distortion k1 (the other coefficients zero)."""
     if not k1:
         return camera
-    return Camera(K=camera.K, R=camera.R, T=camera.T, kc=np.array([k1, 0, 0, 0, 0.0]),
-                  image_size=camera.image_size)
+    return Camera.built(camera.K, camera.R, camera.T, camera.image_size,
+                        np.array([k1, 0, 0, 0, 0.0]))
 
 
 def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: CameraConfig):

@@ -154,20 +154,26 @@ class LineSearch:
             # NaN and ±inf fail these comparisons
             ok = (w * sign > 0) & (u > margin_px) & (u < wd - 1 - margin_px)
             ok &= (v > margin_px) & (v < ht - 1 - margin_px)
-        rows, idx = np.nonzero(ok)
-        u, v, w, tx, ty = u[rows, idx], v[rows, idx], w[rows, idx], self._tx[idx], self._ty[idx]
-        h = H[rows]
+        if len(H) == 1:  # one homography (the common call): its entries as scalars
+            rows, idx = None, np.flatnonzero(ok[0])
+            u, v, w, h = u[0, idx], v[0, idx], w[0, idx], H[0]
+        else:
+            rows, idx = np.nonzero(ok)
+            u, v, w, h = u[rows, idx], v[rows, idx], w[rows, idx], H[rows]
+        tx, ty = self._tx[idx], self._ty[idx]
         # d(u, v)/d(x, y) of the projection, applied to the line's tangent and normal
-        j00, j01 = (h[:, 0, 0] - u * h[:, 2, 0]) / w, (h[:, 0, 1] - u * h[:, 2, 1]) / w
-        j10, j11 = (h[:, 1, 0] - v * h[:, 2, 0]) / w, (h[:, 1, 1] - v * h[:, 2, 1]) / w
+        j00, j01 = (h[..., 0, 0] - u * h[..., 2, 0]) / w, (h[..., 0, 1] - u * h[..., 2, 1]) / w
+        j10, j11 = (h[..., 1, 0] - v * h[..., 2, 0]) / w, (h[..., 1, 1] - v * h[..., 2, 1]) / w
         tangent_u, tangent_v = j00 * tx + j01 * ty, j10 * tx + j11 * ty
         length = np.sqrt(tangent_u ** 2 + tangent_v ** 2)
         across = np.sqrt((j01 * tx - j00 * ty) ** 2 + (j11 * tx - j10 * ty) ** 2)
         half_width = 0.5 * self.court.line_width_cm * across
         keep = (length > 1e-9) & (half_width > 0.25) & (half_width < 12 * self.scale)
         normals = np.column_stack([-tangent_v, tangent_u])[keep] / length[keep, None]
-        cut = np.cumsum(np.bincount(rows[keep], minlength=len(H)))[:-1]
         points = np.column_stack([u[keep], v[keep]])
+        if rows is None:
+            return [(idx[keep], points, normals, half_width[keep])]
+        cut = np.cumsum(np.bincount(rows[keep], minlength=len(H)))[:-1]
         return list(zip(np.split(idx[keep], cut), np.split(points, cut), np.split(normals, cut),
                         np.split(half_width[keep], cut)))
 
