@@ -11,11 +11,11 @@ from kalicalib.challenge import read_ground_truth
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
 from kalicalib.homography import PlanarCameras
-from kalicalib.registration import backboards, postprocess, register_heatmaps
-from kalicalib.registration.calibrate import (CameraConfig, Observations, begin_camera,
-                                             estimate_camera)
+from kalicalib.registration import (RegistrationConfig, backboards, calibrate, postprocess,
+                                    register_heatmaps)
+from kalicalib.registration.calibrate import CameraConfig, Observations, estimate_camera
 from kalicalib.registration.camerafit import fit_free, project, project_with_jacobian
-from kalicalib.registration.lens import LensEstimate
+from kalicalib.registration.lens import LensConfig, LensEstimate
 from kalicalib.registration.offfloor import offfloor_samples_cm
 from kalicalib.registration.refine import LineSearch, line_samples_cm
 from kalicalib.synthetic import SyntheticRenderer
@@ -186,40 +186,30 @@ def test_a_start_already_aligned_is_still_finished_on_the_backboards(val_cameras
     assert np.allclose(after.floor_homography / after.floor_homography[2, 2], H, atol=1e-6)
 
 
-def test_begin_camera_holds_the_scans_member_until_it_is_finished(rendered_crop, monkeypatch):
-    """The lens estimate comes between the scan and its finish: the start is the scan's
-    floor-exact member, and the joint fit runs only when ``finish()`` asks for it."""
+def test_the_lens_test_normalises_by_the_camera_the_pinhole_stage_released(rendered_crop,
+                                                                          monkeypatch):
+    """k1 is relative to the focal length and centred on the principal point, so the camera
+    the lens test normalises by decides the k1 — and the floor fitted with it. It is the one
+    the pinhole stage releases (finished: aligned or jointly fitted), not the scan's member; with a
+    k1 the camera is estimated again through the lens, and its principal point comes from the
+    backboards again."""
     truth, H, search, obs = rendered_crop
-    calls = []
-    fit = backboards.fit_free
-    monkeypatch.setattr(backboards, "fit_free", lambda *a, **k: calls.append(1) or fit(*a, **k))
-    start = begin_camera(H, truth.image_size, obs, CameraConfig("free"), search)
-    assert calls == [] and start.estimated
-    assert np.allclose(start.camera.floor_homography / start.camera.floor_homography[2, 2], H,
-                       atol=1e-6)
-    camera, provenance = start.finish()
-    assert calls == [1]
-    again, _ = estimate_camera(H, truth.image_size, obs, CameraConfig("free"), search)
-    assert np.allclose(camera.K, again.K) and np.allclose(camera.R, again.R)
-    assert "then the whole camera" in provenance["principal_point_px"]["source"]
-
-
-def test_a_lens_frame_does_not_pay_for_the_pinhole_joint_fit(rendered_crop, monkeypatch):
-    """When the lens test finds a k1, the camera is estimated again through the lens (aligned,
-    no joint fit): the pinhole camera's joint fit would be thrown away, so it is not run."""
-    truth, H, search, obs = rendered_crop
-    image = search.image.astype(np.uint8)
+    image = search.image[..., :3].astype(np.uint8)
     probs = frame_targets(truth, PAPER_GRID, truth.image_size)["target"]
-    calls = []
-    fit = backboards.fit_free
-    monkeypatch.setattr(backboards, "fit_free", lambda *a, **k: calls.append(1) or fit(*a, **k))
-    plain = register_heatmaps(probs, PAPER_GRID, truth.image_size, image_bgr=image)
-    assert plain.ok and len(calls) == 1
-    assert plain.camera_provenance["k1"]["source"].startswith("assumed")
-    calls.clear()
-    monkeypatch.setattr(postprocess, "estimate_k1", lambda search, H, K, config: LensEstimate(
-        -0.001, None, 100, "estimated: a stand-in, too small to move the backboards", H))
+    off = RegistrationConfig(lens=LensConfig(enabled=False))
+    plain = register_heatmaps(probs, PAPER_GRID, truth.image_size, off, image_bgr=image)
+    assert plain.camera_provenance["principal_point_px"]["source"].startswith("estimated")
+    scanned = []
+    scan = calibrate.scan
+    monkeypatch.setattr(calibrate, "scan", lambda *a, **k: scanned.append(scan(*a, **k))
+                        or scanned[-1])
+    seen = []
+    monkeypatch.setattr(postprocess, "estimate_k1", lambda search, H, K, config: seen.append(
+        K.copy()) or LensEstimate(-0.001, None, 100, "estimated: a stand-in", H))
     bent = register_heatmaps(probs, PAPER_GRID, truth.image_size, image_bgr=image)
-    assert bent.ok and calls == [] and bent.camera.kc[0] == -0.001
+    assert len(seen) == 1 and np.array_equal(seen[0], plain.camera.K)
+    member = scanned[0].evidence.family.camera(scanned[0].t)
+    assert np.linalg.norm(member.K[:2, 2] - seen[0][:2, 2]) > 1.0  # the finish moved it
+    assert bent.ok and bent.camera.kc[0] == -0.001 and len(scanned) == 2
     assert bent.camera_provenance["principal_point_px"]["source"].startswith(
         "estimated: the backboard and rim lines")

@@ -198,6 +198,26 @@ def test_the_ridge_search_equals_a_per_channel_reference(frame, radius):
     np.testing.assert_array_equal(search.contrasts(points, normals, half, radius), contrast)
 
 
+def test_the_ridge_search_reads_the_image_channels_and_nothing_else(frame):
+    """The channels are padded to four for the remap: a grey image searches as its three-
+    channel copy, and the padding never answers (a step edge, which no channel sees as a
+    ridge, keeps a negative contrast instead of the padding's zero)."""
+    image, truth = frame
+    _, points, normals, half = LineSearch(image).visible(_perturbed(truth, 4.0), 30.0)
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    for radius in (12.0, 1.5):
+        a = LineSearch(grey).ridges(points, normals, half, radius)
+        b = LineSearch(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)).ridges(points, normals, half,
+                                                                         radius)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+    step = np.zeros((540, 960, 3), np.uint8)
+    step[:, 480:] = 200
+    across = np.tile([[1.0, 0.0]], (5, 1))
+    at = np.column_stack([np.full(5, 480.0), np.linspace(100, 400, 5)])
+    assert (LineSearch(step).contrasts(at, across, np.full(5, 2.0), 1.5) < 0).all()
+
+
 def test_visible_samples_are_in_view_with_unit_normals_across_their_lines(frame):
     image, truth = frame
     H = normalized_homography(truth.floor_homography)

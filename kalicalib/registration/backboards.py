@@ -7,9 +7,7 @@ scores members along it, coarse to fine, by how well their painted backboard fra
 lie on ridges of the image (:class:`.offfloor.OffFloor`); :func:`finish` takes the best one
 to the end: with the floor's line samples (and no lens), one fit of the whole camera to them
 and the backboards (:func:`.camerafit.fit_free`), else the member aligned sub-pixel
-(:meth:`.offfloor.OffFloor.align`). The two steps are apart so that a caller can put the lens
-estimate between them: it normalises by the scan's member, and when it finds a k1 the camera
-is estimated again through the lens, so a finish before it would be thrown away.
+(:meth:`.offfloor.OffFloor.align`).
 """
 
 from __future__ import annotations

@@ -20,7 +20,6 @@ Every estimate records its source and, where the solver gives one, a standard er
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -174,42 +173,19 @@ def estimate_camera(H: np.ndarray, image_size, obs: Observations,
             camera carries it, and the backboards are scored through it.
         camera_box_cm: ((x0, x1), (y0, y1), (z0, z1)) the camera centre must lie in, or None.
         scan_near_px: (2,) a principal point px the backboards already gave (before the lens
-            was known): ``free`` mode then scans only its neighbourhood (the fine stage).
+            was known): ``free`` mode then scores the member nearest it alone, and aligns it.
     Returns:
         the camera and a provenance mapping ``{"focal_px", "principal_point_px",
         "camera_centre_cm"}``, each ``{"value", "source", "std"}``.
     Raises:
         DegenerateGeometryError: no camera above the floor fits ``H``.
     """
-    return begin_camera(H, image_size, obs, config, search, k1, camera_box_cm,
-                        scan_near_px).finish()
-
-
-@dataclass
-class CameraStart:
-    """A camera estimate before its last and costliest step (the joint fit or sub-pixel
-    alignment of the backboard scan's member). ``camera``: the member chosen so far, with k1;
-    ``estimated``: whether its principal point came from evidence, not the assumption;
-    ``finish()`` → (camera, provenance), what :func:`estimate_camera` returns."""
-
-    camera: Camera
-    estimated: bool
-    finish: Callable[[], tuple[Camera, dict]]
-
-
-def begin_camera(H: np.ndarray, image_size, obs: Observations,
-                 config: CameraConfig = CameraConfig(), search: LineSearch | None = None,
-                 k1: float = 0.0, camera_box_cm=None, scan_near_px=None) -> CameraStart:
-    """:func:`estimate_camera` (same arguments) up to its last step, for a caller that decides
-    in between whether it is needed: the lens estimate normalises by ``.camera``, and a k1
-    means the camera is estimated again through the lens."""
     mode = resolve_mode(config.principal_point, image_size)
     family = PlanarCameras(H, image_size, obs.floor_px if len(obs.floor_px) else None)
     if isinstance(mode, str):
         return _free(family, obs, config, search, camera_box_cm, k1, scan_near_px)
     camera, provenance = _fixed(family, mode, obs, config)
-    camera = with_k1(camera, k1)
-    return CameraStart(camera, False, lambda: (camera, provenance))
+    return with_k1(camera, k1), provenance
 
 
 def with_k1(camera: Camera, k1: float) -> Camera:
@@ -252,7 +228,7 @@ def _fixed(family: PlanarCameras, pp: np.ndarray, obs: Observations, config: Cam
 
 
 def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search, box,
-          k1: float, scan_near_px=None) -> CameraStart:
+          k1: float, scan_near_px=None) -> tuple[Camera, dict]:
     t_centre = family.nearest()
     assumption = "assumed: nearest the image centre on the floor's principal-point line"
     t, source, std_t = t_centre, f"{assumption} (nothing off the floor used)", None
@@ -265,22 +241,16 @@ def _free(family: PlanarCameras, obs: Observations, config: CameraConfig, search
         if found is None and source.endswith("(nothing off the floor used)"):
             source = f"{assumption} (no backboard or rim aligned in view)"
     if found is None:
-        camera = family.camera(t)
-        return CameraStart(with_k1(camera, k1), source.startswith("estimated"),
-                           lambda: _released(family, t, source, std_t, k1, camera))
+        return _released(family, t, source, std_t, k1)
     chosen = family.camera(found.t)
-
-    def finished():
-        best_t, std, joint, after = finish(family, found, chosen, box,
-                                           obs if config.joint_backboards else None)
-        line = (f"estimated: the backboard and rim lines of the image (alignment "
-                f"{found.base:.2f} → {after:.2f})")
-        if joint is not None:
-            return _from_joint(family, *joint, f"{line}, then the whole camera on them and "
-                                               f"the floor's lines")
-        return _released(family, best_t, line, std, k1, chosen if best_t == found.t else None)
-
-    return CameraStart(with_k1(chosen, k1), True, finished)
+    best_t, std, joint, after = finish(family, found, chosen, box,
+                                       obs if config.joint_backboards else None)
+    line = (f"estimated: the backboard and rim lines of the image (alignment "
+            f"{found.base:.2f} → {after:.2f})")
+    if joint is not None:
+        return _from_joint(family, *joint, f"{line}, then the whole camera on them and the "
+                                           f"floor's lines")
+    return _released(family, best_t, line, std, k1, chosen if best_t == found.t else None)
 
 
 def _released(family: PlanarCameras, t: float, source: str, std_t, k1: float,

@@ -23,7 +23,7 @@ from ..errors import DegenerateGeometryError, InputError, KalicalibError, as_arr
 from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
 from ..homography import normalized_homography
 from .backboards import centre_in_box
-from .calibrate import Observations, begin_camera, estimate_camera, resolve_mode, with_k1
+from .calibrate import Observations, estimate_camera, resolve_mode, with_k1
 from .fallback import camera_at_size, mean_camera
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
@@ -163,11 +163,11 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
     (:func:`.calibrate.estimate_camera`), radial distortion k1 from the straight lines by
     ``config.lens`` (:func:`.lens.estimate_k1`, which needs ``search``), and their provenance.
 
-    k1 is tested with the camera the evidence chose before that camera is finished
-    (:func:`.calibrate.begin_camera`): with k1, the floor homography fitted together with it
-    (undistorted pixels) replaces the input one and the camera is estimated again, through the
-    lens, so the pinhole camera's finish is never paid for. The floor-exact camera is kept when an
-    estimate fails the plausibility checks. ``matches``: the line refinement's (court cm,
+    k1 is tested with the camera the pinhole stage released (its intrinsics normalise the
+    lines); with k1, the floor homography fitted together with it (undistorted pixels)
+    replaces the input one and the camera is estimated again, through the lens (the backboards
+    score only the member nearest the pinhole camera's principal point, then align it). The
+    floor-exact camera is kept when an estimate fails the plausibility checks. ``matches``: the line refinement's (court cm,
     px, normals).
     """
     if not reg.ok:
@@ -181,18 +181,18 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
         obs.lines_cm, obs.lines_px, obs.lines_normal = matches
     H = reg.homography_court_to_image
     try:
-        start = begin_camera(H, reg.image_size, obs, config.camera, search,
-                             camera_box_cm=config.camera_box_cm)
-        camera, provenance = start.finish()
+        camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
+                                             camera_box_cm=config.camera_box_cm)
         _check_box(camera, config.camera_box_cm)
         lens = LensEstimate(0.0, None, 0, "assumed: 0 (lens estimation off)")
         if config.lens.enabled and search is not None:
             lens = estimate_k1(search, H, camera.K, config.lens)
         if lens.k1:  # the camera again, through the lens
             H, obs = lens.H, _undistorted(obs, with_k1(camera, lens.k1))
+            found = provenance["principal_point_px"]["source"].startswith("estimated")
             camera, provenance = estimate_camera(H, reg.image_size, obs, config.camera, search,
                                                  lens.k1, config.camera_box_cm,
-                                                 camera.K[:2, 2] if start.estimated else None)
+                                                 camera.K[:2, 2] if found else None)
             _check_box(camera, config.camera_box_cm)
         provenance["k1"] = lens.as_dict()
         H = normalized_homography(camera.floor_homography)
