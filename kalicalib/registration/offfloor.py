@@ -112,9 +112,10 @@ class OffFloor:
         u, v = uv
         ends = self._ends
         steps = []
-        for c in (u, v):
-            step = np.diff(c, axis=1, append=c[:, -1:])
-            step[:, ends] = c[:, ends] - c[:, ends - 1]  # at a polyline's end, look backward
+        for c in (u, v):  # to the next sample; at a polyline's end (the last is one), backward
+            step = np.empty_like(c)
+            np.subtract(c[:, 1:], c[:, :-1], out=step[:, :-1])
+            step[:, ends] = c[:, ends] - c[:, ends - 1]
             steps.append(step)
         su, sv = steps
         length = np.sqrt(su * su + sv * sv)
