@@ -228,18 +228,21 @@ def main() -> dict:
     _, cameras = read_ground_truth(args.poses)
     renderer = SyntheticRenderer(SEED, appearance=AppearanceConfig(families="holdout"))
     registrar = Registrar.from_checkpoint()
-    rng, shift_rng = np.random.default_rng(SEED), np.random.default_rng(SEED + 1)
+    # one stream per set, so that a set draws the same frames whichever others run
+    rng = {name: stream_rng(SEED, f"eval_camera {name}") for name in ("full", "lens", "ball")}
+    shift_rng = np.random.default_rng(SEED + 1)
     configs = {"previous": PREVIOUS, "default": DEFAULT}
     runs = {
-        "full": lambda: run_frames("full", cameras, renderer, registrar, configs, args.limit, rng),
+        "full": lambda: run_frames("full", cameras, renderer, registrar, configs, args.limit,
+                                   rng["full"]),
         "crops": lambda: run_frames("crops", shifted_crops(cameras, args.shifts, shift_rng),
                                     renderer, registrar, {
             **configs, "rim keypoints": dataclasses.replace(
-                DEFAULT, camera=CameraConfig(rim_keypoints=True))}, args.limit, rng),
+                DEFAULT, camera=CameraConfig(rim_keypoints=True))}, args.limit, None),
         "lens": lambda: run_frames("lens", cameras, renderer, registrar, {
             "no lens": dataclasses.replace(DEFAULT, lens=LensConfig(enabled=False)),
-            "default": DEFAULT}, args.limit, rng),
-        "ball": lambda: run_balls(cameras, renderer, registrar, args.limit, rng)}
+            "default": DEFAULT}, args.limit, rng["lens"]),
+        "ball": lambda: run_balls(cameras, renderer, registrar, args.limit, rng["ball"])}
     results = {"poses": args.poses.name, "appearance": "holdout", "seed": SEED,
                **{name: runs[name]() for name in args.sets}}
     Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
