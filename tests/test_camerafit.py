@@ -190,9 +190,9 @@ def test_the_lens_test_normalises_by_the_camera_the_pinhole_stage_released(rende
                                                                           monkeypatch):
     """k1 is relative to the focal length and centred on the principal point, so the camera
     the lens test normalises by decides the k1 — and the floor fitted with it. It is the one
-    the pinhole stage releases (finished: aligned or jointly fitted), not the scan's member; with a
-    k1 the camera is estimated again through the lens, and its principal point comes from the
-    backboards again."""
+    the pinhole stage releases (finished: aligned or jointly fitted), not the scan's member;
+    with a k1 the camera is estimated again through the lens, and its principal point comes
+    from the backboards again."""
     truth, H, search, obs = rendered_crop
     image = search.image[..., :3].astype(np.uint8)
     probs = frame_targets(truth, PAPER_GRID, truth.image_size)["target"]

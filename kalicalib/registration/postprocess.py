@@ -167,8 +167,8 @@ def calibrate_registration(reg: Registration, grid: KeypointGrid, config: Regist
     lines); with k1, the floor homography fitted together with it (undistorted pixels)
     replaces the input one and the camera is estimated again, through the lens (the backboards
     score only the member nearest the pinhole camera's principal point, then align it). The
-    floor-exact camera is kept when an estimate fails the plausibility checks. ``matches``: the line refinement's (court cm,
-    px, normals).
+    floor-exact camera is kept when an estimate fails the plausibility checks. ``matches``:
+    the line refinement's (court cm, px, normals).
     """
     if not reg.ok:
         return reg
