@@ -10,6 +10,7 @@ import kalicalib.registration.refine as refine
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
+from kalicalib.errors import InputError
 from kalicalib.homography import homography_to_camera, normalized_homography
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import RegistrationConfig, register_heatmaps
@@ -211,6 +212,8 @@ def test_the_ridge_search_reads_the_image_channels_and_nothing_else(frame):
                                                                          radius)
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y)
+    with pytest.raises(InputError, match=r"image: expected .* got shape \(540, 960, 2\)"):
+        LineSearch(np.zeros((540, 960, 2), np.uint8))
     step = np.zeros((540, 960, 3), np.uint8)
     step[:, 480:] = 200
     across = np.tile([[1.0, 0.0]], (5, 1))

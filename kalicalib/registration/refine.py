@@ -26,7 +26,7 @@ import numpy as np
 
 from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec, court_markings_cm
-from ..errors import check_config
+from ..errors import InputError, check_config
 from ..homography import normalized_homography
 from .linefit import LineTerms, denormalized, normalized, soft_l1_fit
 
@@ -122,7 +122,10 @@ class LineSearch:
         image = np.asarray(image_bgr)
         if image.dtype not in (np.uint8, np.float32):
             image = image.astype(np.float32)
-        self.channels = 1 if image.ndim == 2 else image.shape[2]
+        self.channels = 1 if image.ndim == 2 else image.shape[-1]
+        if image.ndim not in (2, 3) or self.channels not in (1, 3, 4):
+            raise InputError(f"image: expected (H, W), (H, W, 3) or (H, W, 4), got shape "
+                             f"{image.shape}")
         if self.channels != 4:  # the fourth channel is not read
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGRA if self.channels == 1
                                  else cv2.COLOR_BGR2BGRA)
