@@ -86,9 +86,9 @@ class OffFloor:
         return np.stack(self._planes(ts), axis=2)
 
     def _planes(self, ts) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`project` as its (T, N) u and v planes (what the sampling reads)."""
+        """:meth:`project` as its (T, N) u and v planes (what the sampling reads; read only)."""
         if self._at_near is not None and np.shape(ts) == (1,) and ts[0] == self._at_near[0]:
-            return self._at_near[1][0].copy(), self._at_near[1][1].copy()
+            return self._at_near[1]
         return self._project(self.X, self._base, ts)
 
     def _project(self, X: np.ndarray, base: np.ndarray, ts) -> tuple[np.ndarray, np.ndarray]:
