@@ -50,6 +50,17 @@ def _court_option(p, help_text: str) -> None:
                    help=f"{help_text} (default fiba)")
 
 
+def _backend_options(p) -> None:
+    p.add_argument("--backend", choices=("auto", "torch", "onnx"),
+                   help="network runtime; auto (the default for a .pt on CPU): onnxruntime on "
+                        "an export made once into ~/.cache/kalicalib ($KALICALIB_CACHE), torch "
+                        "when that cannot be done; onnx: an .onnx file (its default)")
+    p.add_argument("--precision", choices=("int8", "fp32"),
+                   help="network precision with onnxruntime: int8 (the default of auto: a "
+                        "static int8 model, used when its check against fp32 passed, else fp32 "
+                        "saying why) or fp32 (the default of onnx and torch)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="kalicalib",
@@ -108,11 +119,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", help="checkpoint .pt or exported .onnx (default: bundled model)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--overlay", action="store_true", help="also write <stem>.png overlays")
-    p.add_argument("--backend", choices=("torch", "onnx", "auto"),
-                   help="network runtime (default: by the weights' suffix; auto: onnxruntime "
-                        "on a cached export of a .pt, as `kalicalib video` does)")
+    _backend_options(p)
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
-    p.add_argument("--batch-size", type=_count, default=1, help="images per network call")
+    p.add_argument("--batch-size", type=_count, default=4,
+                   help="images per network call (default 4)")
+    p.add_argument("--no-pipeline", action="store_true",
+                   help="one stage at a time: decode a batch, run the network, post-process, "
+                        "then the next (by default the three overlap; same outputs)")
     p.add_argument("--decoder", choices=("argmax", "channel"), default="argmax",
                    help="keypoint decoder: argmax region (official code, default) or whole "
                         "channel (paper)")
@@ -188,9 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="video file (mp4, mov, mkv, avi …) or a folder of frames")
     p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
     p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
-    p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
-                   help="network runtime; auto (default): onnxruntime on CPU when installed, "
-                        "the checkpoint exported once into ~/.cache/kalicalib ($KALICALIB_CACHE)")
+    _backend_options(p)
     _court_option(p, "the venue's court: followed, drawn in overlays and minimaps")
     p.add_argument("--start", type=float, metavar="T", help="first second to process")
     p.add_argument("--end", type=float, metavar="T", help="stop at this second")
@@ -237,6 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "model knew); 1 = fine-tuned alone (default 0.75, "
                         "chosen on the project's tuning sets; docs/ADAPT.md)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
+    p.add_argument("--precision", choices=("int8", "fp32"),
+                   help="of the network that labels the frames on CPU (onnxruntime): int8 "
+                        "(default, when its check against fp32 passed) or fp32")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(job=_job("adapt:run"))
 

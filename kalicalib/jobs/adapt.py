@@ -51,7 +51,7 @@ CHECK_FRAMES = 100  # the model after the last round is judged on this many fram
 
 def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=None,
           rounds: int = 2, budget_minutes: float = 15.0, max_frames: int = 500,
-          device: str = "cpu", progress: bool = True,
+          device: str = "cpu", progress: bool = True, precision: str | None = None,
           pseudo: PseudoLabelConfig = PseudoLabelConfig(),
           finetune: FinetuneConfig = FinetuneConfig()) -> dict:
     """Adapt ``weights`` (default: the bundled model) to ``inputs``; returns the report."""
@@ -89,8 +89,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         checked = list(range(0, len(frames), max(1, len(frames) // CHECK_FRAMES)))[:CHECK_FRAMES]
         for k in range(len(state["rounds"]), rounds):
             t0 = time.perf_counter()
-            labelling = _label(current, out_dir, frames, court, pseudo, device, progress,
-                               f"round {k + 1}")
+            labelling = _label(current, out_dir, frames, court, pseudo, (device, precision),
+                               progress, f"round {k + 1}")
             kept = [f for f, v in zip(frames, labelling) if v["kept"]]
             if len(kept) + len(exact) < MIN_KEPT:
                 raise InputError(
@@ -130,7 +130,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         # check and the labelled error measure it so
         tmp = with_meta(current, out_dir / "model.pt.tmp", {"rescue": weights_reference(path)})
         check = [frames[i] for i in checked]
-        final = _label(tmp, out_dir, check, court, pseudo, device, progress, "check")
+        final = _label(tmp, out_dir, check, court, pseudo, (device, precision), progress,
+                       "check")
         report = {**identity, "blend": finetune.blend, "budget_minutes": budget_minutes,
                   "frames": len(frames),
                   "rounds": state["rounds"], "stopped": stopped, "check_frames": len(check),
@@ -139,8 +140,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                   "seconds": round(spent + time.perf_counter() - t0, 1)}
         if exact:
             report["labelled_error_cm"] = {
-                "before": _labelled_error(path, exact, device, court),
-                "after": _labelled_error(tmp, exact, device, court)}
+                "before": _labelled_error(path, exact, (device, precision), court),
+                "after": _labelled_error(tmp, exact, (device, precision), court)}
         tmp.replace(out_dir / "model.pt")
         write_json(out_dir / "report.json", report)
         plot_adaptation(report, out_dir / "report.png")
@@ -187,11 +188,13 @@ def _split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
 
 
 def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
-           pseudo: PseudoLabelConfig, device: str, progress: bool, desc: str) -> list[dict]:
+           pseudo: PseudoLabelConfig, runtime: tuple, progress: bool, desc: str
+           ) -> list[dict]:
     """Register and judge every frame; a video sample must also agree with its kept
     neighbours (within NEIGHBOUR_FRAMES frames of the same input)."""
+    device, precision = runtime  # the network's: int8 by default on CPU
     registrar = Registrar.from_checkpoint(weights, device=device, court=court,
-                                          backend="auto" if device == "cpu" else "torch")
+                                          precision=precision)
     out = []
     for frame in tqdm(frames, desc=f"{desc}: labelling", unit="frame", disable=not progress):
         image = read_image(out_dir / frame["file"])
@@ -230,9 +233,10 @@ def _exact_labels(labels) -> list[tuple[Path, object]]:
     return list(zip(images, cameras))
 
 
-def _labelled_error(weights: Path, exact: list, device: str, court: str) -> dict:
+def _labelled_error(weights: Path, exact: list, runtime: tuple, court: str) -> dict:
+    device, precision = runtime  # the network's: int8 by default on CPU
     registrar = Registrar.from_checkpoint(weights, device=device, court=court,
-                                          backend="auto" if device == "cpu" else "torch")
+                                          precision=precision)
     errors = []
     for image_path, camera in exact:
         reg = registrar.register(read_image(image_path))
@@ -247,6 +251,7 @@ def run(args) -> int:
     report = adapt(args.inputs, args.out, weights=args.weights, court=args.court,
                    labels=args.labels, rounds=args.rounds, budget_minutes=args.budget_minutes,
                    max_frames=args.max_frames, device=args.device, progress=not args.quiet,
+                   precision=args.precision,
                    finetune=FinetuneConfig(zoom=ZoomConfig(share=args.zoom_share),
                                            blend=FinetuneConfig.blend if args.blend is None
                                            else args.blend))

@@ -31,6 +31,7 @@ from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig, parse_principal_point
 from ..viz.overlay import overlay_image
+from .pipeline import pipelined
 
 FLUSH_EVERY_S = 2.0  # how often a running batch rewrites predictions.json
 
@@ -153,12 +154,12 @@ def _entry(record: dict) -> dict:
 
 
 def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
-            backend: str | None = None, device: str = "cpu", batch_size: int = 1,
+            backend: str | None = None, device: str = "cpu", batch_size: int = 4,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
             refine: bool = True, principal_point="auto", court: str = "fiba",
-            second_opinion: bool = True, tta: bool = False, rescue: bool = True
-            ) -> PredictSummary:
+            second_opinion: bool = True, tta: bool = False, rescue: bool = True,
+            precision: str | None = None, pipeline: bool = True) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
@@ -172,6 +173,12 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     overlays are in its frame. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
+
+    ``backend`` and ``precision``: the network's runtime
+    (:func:`~kalicalib.registration.backends.load_backend`; by default onnxruntime, int8
+    when its check passed, for a checkpoint on CPU). ``pipeline``: decoding, the network and
+    the post-processing of successive batches of ``batch_size`` images overlap (threads);
+    the outputs are the same as one stage after another.
     """
     if batch_size < 1:
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
@@ -188,13 +195,15 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
                                     mirror_average=tta,
                                     **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
-                           registrar, progress, config, flush_every_s, court_spec, rescue)
+                           registrar, progress, config, flush_every_s, court_spec, rescue,
+                           precision, pipeline)
     summary.notes = notes + summary.notes
     return summary
 
 
 def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
-             progress, config, flush_every_s, court, rescue=True) -> PredictSummary:
+             progress, config, flush_every_s, court, rescue=True, precision=None,
+             pipeline=True) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
@@ -214,21 +223,33 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
         registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
-                                              config=config, court=court, rescue=rescue)
+                                              config=config, court=court, rescue=rescue,
+                                              precision=precision)
         summary.notes += [n for n in (registrar.court_note, registrar.rescue_note) if n]
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
-    flushed = time.monotonic()
+    flushed = [time.monotonic()]
+    chunks = [todo[start:start + batch_size] for start in range(0, len(todo), batch_size)]
+
+    def done(chunk, results):
+        for i, record in zip(chunk, results):
+            records[i] = record
+        bar.update(len(chunk))
+        if time.monotonic() - flushed[0] >= flush_every_s:
+            _write_predictions(out_dir, records)
+            flushed[0] = time.monotonic()
+
     try:
-        for start in range(0, len(todo), batch_size):
-            chunk = todo[start:start + batch_size]
-            results = _run_batch(registrar, [paths[i] for i in chunk],
-                                 [out_dir / stems[i] for i in chunk], overlay, weights_id)
-            for i, record in zip(chunk, results):
-                records[i] = record
-            bar.update(len(chunk))
-            if time.monotonic() - flushed >= flush_every_s:
-                _write_predictions(out_dir, records)
-                flushed = time.monotonic()
+        if pipeline:
+            pipelined(chunks,
+                      lambda chunk: (chunk, _load_batch(registrar, [paths[i] for i in chunk],
+                                                        [out_dir / stems[i] for i in chunk])),
+                      lambda item: (item[0], _read_batch(registrar, item[1])),
+                      lambda item: done(item[0], _finish_batch(registrar, item[1], overlay,
+                                                               weights_id)))
+        else:
+            for chunk in chunks:
+                done(chunk, _run_batch(registrar, [paths[i] for i in chunk],
+                                       [out_dir / stems[i] for i in chunk], overlay, weights_id))
     finally:  # also when interrupted: the per-item files let a rerun go on from here
         bar.close()
         _write_predictions(out_dir, records)
@@ -260,19 +281,64 @@ def _error_record(path: Path, message: str) -> dict:
     return {"input": str(path), "status": "error", "error": message}
 
 
-def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
-               weights_id: str | None) -> list[dict]:
-    """Register one batch; unreadable images and failing items become error records."""
-    images, records = {}, {}
+@dataclass
+class _Batch:
+    """One batch on its way through the stages: its inputs, the decoded images, the records
+    of the items done so far (errors), the network input and then the network's reading."""
+
+    paths: list[Path]
+    stems: list[Path]
+    images: dict = field(default_factory=dict)
+    records: dict = field(default_factory=dict)
+    x: object = None
+    preprocess_ms: float = 0.0
+    reading: object = None
+
+
+def _load_batch(registrar, paths: list[Path], stems: list[Path]) -> _Batch:
+    """Decode and preprocess; unreadable images become error records."""
+    batch = _Batch(paths, stems)
     for j, path in enumerate(paths):
         try:
-            images[j] = read_image(path)
+            batch.images[j] = read_image(path)
         except KalicalibError as exc:
-            records[j] = _error_record(path, str(exc))
+            batch.records[j] = _error_record(path, str(exc))
+    if batch.images:
+        t0 = time.perf_counter()
+        try:
+            batch.x = registrar.preprocess([batch.images[j] for j in sorted(batch.images)])
+        except KalicalibError:  # registered one by one in _finish_batch
+            batch.x = None
+        batch.preprocess_ms = 1e3 * (time.perf_counter() - t0) / len(batch.images)
+    return batch
+
+
+def _read_batch(registrar, batch: _Batch) -> _Batch:
+    """The network's reading of the batch in one call (None when it fails: then
+    :func:`_finish_batch` registers the images one by one)."""
+    if batch.x is not None:
+        try:
+            batch.reading = registrar.read_batch([batch.images[j] for j in sorted(batch.images)],
+                                                 batch.x, batch.preprocess_ms)
+        except KalicalibError:
+            batch.reading = None
+        batch.x = None  # the network input is no longer needed
+    return batch
+
+
+def _finish_batch(registrar, batch: _Batch, overlay: bool, weights_id: str | None
+                  ) -> list[dict]:
+    """Post-process and write the batch's outputs; failing items become error records."""
+    images, records, paths, stems = batch.images, batch.records, batch.paths, batch.stems
     readable = sorted(images)
-    try:
-        results = dict(zip(readable, registrar.register_batch([images[j] for j in readable])))
-    except KalicalibError:  # isolate the item that failed
+    results = None
+    if batch.reading is not None:
+        try:
+            results = dict(zip(readable, registrar.register_reading(
+                [images[j] for j in readable], batch.reading)))
+        except KalicalibError:
+            results = None
+    if results is None:  # isolate the item that failed
         results = {}
         for j in readable:
             try:
@@ -295,6 +361,14 @@ def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
     return [records[j] for j in range(len(paths))]
 
 
+def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
+               weights_id: str | None) -> list[dict]:
+    """Register one batch, the stages one after another; unreadable images and failing
+    items become error records."""
+    batch = _read_batch(registrar, _load_batch(registrar, paths, stems))
+    return _finish_batch(registrar, batch, overlay, weights_id)
+
+
 def run(args) -> int:
     """``kalicalib predict``: exit 0 when at least one image was registered (ok or
     fallback), 2 when none was; SIGTERM, like Ctrl-C, still writes predictions.json."""
@@ -302,6 +376,7 @@ def run(args) -> int:
     try:
         summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
+                          precision=args.precision, pipeline=not args.no_pipeline,
                           progress=not args.quiet, decoder=args.decoder,
                           voting=not args.no_voting, refine=not args.no_refine,
                           second_opinion=not args.no_second_opinion, tta=args.tta,

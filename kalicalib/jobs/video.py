@@ -80,14 +80,16 @@ def _resume_point(path: Path, offline: bool) -> tuple[int, int, int]:
 def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None, end_s=None,
           overlay: bool = False, minimap: bool = False, points_path=None, court: str = "fiba",
           keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
-          backend: str = "auto", keyframe_voting: str = "unfollowed") -> dict:
+          backend: str | None = None, keyframe_voting: str = "unfollowed",
+          precision: str | None = None) -> dict:
     """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary."""
     court_spec = court_named(court)
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=court_spec,
                          keyframe_voting=keyframe_voting)
-    registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
+    registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend,
+                                                   precision=precision)
     for note in (registrations.registrar.court_note, registrations.registrar.rescue_note):
         if note:
             print(f"note: {note}", file=sys.stderr)
@@ -218,7 +220,8 @@ def run(args) -> int:
                     start_s=args.start, end_s=args.end, overlay=args.overlay,
                     minimap=args.minimap, points_path=args.points, court=args.court,
                     keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet,
-                    backend=args.backend, keyframe_voting=args.keyframe_voting)
+                    backend=args.backend, keyframe_voting=args.keyframe_voting,
+                    precision=args.precision)
     for item in summary["unreadable_frames"]:
         print(f"error: frame {item['frame']}: {item['error']}", file=sys.stderr)
     if summary["stopped"]:

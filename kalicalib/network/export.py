@@ -48,6 +48,15 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
     Raises:
         InputError: unreadable weights, or the exported model disagrees with eager.
     """
+    data, diff, size = export_onnx_bytes(weights, opset, tolerance, seed, where=onnx_path)
+    atomic_write_bytes(onnx_path, data)
+    return ExportReport(Path(onnx_path), diff, size)
+
+
+def export_onnx_bytes(weights, opset: int = 18, tolerance: float = 1e-3, seed: int = 0,
+                      where=None) -> tuple[bytes, float, tuple[int, int]]:
+    """:func:`export_onnx` into memory: ``(serialised model, max abs diff, (W, H))``;
+    ``where`` names the output in messages."""
     onnx = optional_import("onnx", "kalicalib[onnx]")
     model, meta = load_checkpoint(weights, map_location="cpu")
     w, h = (int(s) for s in meta["input_size"])
@@ -67,10 +76,9 @@ def export_onnx(weights, onnx_path, opset: int = 18, tolerance: float = 1e-3,
     batch = torch.randn(3, 3, h, w, generator=generator)
     diff = _max_abs_diff(model, data, batch)
     if not diff <= tolerance:
-        raise InputError(f"{onnx_path}: the exported model differs from eager by {diff:.3g} "
-                         f"(> {tolerance:g}); not written")
-    atomic_write_bytes(onnx_path, data)
-    return ExportReport(Path(onnx_path), diff, (w, h))
+        raise InputError(f"{str(where or weights)!r}: the exported model differs from eager by "
+                         f"{diff:.3g} (> {tolerance:g}); not written")
+    return data, diff, (w, h)
 
 
 @contextlib.contextmanager
@@ -132,4 +140,4 @@ def _max_abs_diff(model, onnx_bytes: bytes, batch) -> float:
     return float(np.abs(ours - eager).max())
 
 
-__all__ = ["export_onnx", "ExportReport"]
+__all__ = ["export_onnx", "export_onnx_bytes", "ExportReport"]

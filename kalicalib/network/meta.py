@@ -11,6 +11,7 @@ one parser.
 
 from __future__ import annotations
 
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +25,8 @@ CHECKPOINT_FORMAT = "kalicalib-checkpoint-1"
 RELEASE_FORMAT = "kalicalib-release-1"
 ONNX_META_KEY = "kalicalib_meta"  # metadata_props key of an exported ONNX model
 NORMALIZATIONS = ("imagenet", "none")
+MIN_INPUT_PX, MAX_INPUT_PX = 16, 8192  # a network input side, px
+MAX_WEIGHTS_BYTES = 2 << 30  # ONNX's protobuf limit; the bundled model is 29 MB
 BUNDLED_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "model.pt"
 
 
@@ -36,8 +39,36 @@ def bundled_weights_path() -> Path:
 
 
 def weights_path(weights) -> Path:
-    """``weights`` as a path; None or ``"bundled"`` is the bundled model."""
-    return bundled_weights_path() if weights in (None, "bundled") else Path(weights)
+    """``weights`` as a path; None or ``"bundled"`` is the bundled model.
+
+    A path that exists must be a regular file (not a device, a FIFO or a folder) of at most
+    :data:`MAX_WEIGHTS_BYTES`, checked from its metadata alone before anything reads it
+    (else InputError); a missing path is returned for the caller to report.
+    """
+    if weights in (None, "bundled"):
+        return bundled_weights_path()
+    path = Path(weights)
+    check_weights_file(path)
+    return path
+
+
+def check_weights_file(path: Path) -> None:
+    """InputError unless ``path`` is missing or a regular file of plausible size."""
+    try:
+        info = path.stat()
+    except OSError:
+        return
+    where = repr(str(path))
+    if stat.S_ISDIR(info.st_mode):
+        raise InputError(f"{where}: weights must be a file, not a folder")
+    if not stat.S_ISREG(info.st_mode):
+        kind = ("a FIFO" if stat.S_ISFIFO(info.st_mode) else "a device"
+                if stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode) else "a socket"
+                if stat.S_ISSOCK(info.st_mode) else "not a regular file")
+        raise InputError(f"{where}: weights must be a regular file, this is {kind}")
+    if info.st_size > MAX_WEIGHTS_BYTES:
+        raise InputError(f"{where}: {info.st_size / 2**30:.1f} GiB is not a plausible weights "
+                         f"file (at most {MAX_WEIGHTS_BYTES >> 30} GiB)")
 
 
 def weights_reference(path) -> str:
@@ -73,6 +104,9 @@ class ModelMeta:
         except (TypeError, ValueError):
             raise InputError(f"{where}: meta.input_size must be [W, H], got "
                              f"{meta['input_size']!r}") from None
+        if not (MIN_INPUT_PX <= w <= MAX_INPUT_PX and MIN_INPUT_PX <= h <= MAX_INPUT_PX):
+            raise InputError(f"{where}: meta.input_size must be [W, H] of {MIN_INPUT_PX}–"
+                             f"{MAX_INPUT_PX} px each, got {meta['input_size']!r}")
         normalize = meta.get("normalize", "imagenet")
         if normalize not in NORMALIZATIONS:
             raise InputError(f"{where}: normalize must be 'imagenet' or 'none', got {normalize!r}")

@@ -1,32 +1,40 @@
-"""Network runtimes for the registrar: eager PyTorch or onnxruntime.
+"""Network runtimes for the registrar: eager PyTorch or onnxruntime, fp32 or int8.
 
 Both are callables ``(B, 3, H, W) float32 → (B, C, H/4, W/4) logits`` with a ``meta``
 mapping (:class:`~kalicalib.network.meta.ModelMeta`); both are optional dependencies
 (torch is a dependency, onnxruntime the extra ``kalicalib[onnx]``), imported only when a
 backend is built, so that either runtime works without the other.
 
-``backend="auto"`` runs a ``.pt`` checkpoint with onnxruntime on CPU when it is installed:
-the checkpoint is exported once (verified against eager, :mod:`kalicalib.network.export`)
-into :func:`cache_dir` under its SHA-256. On the 2-core CPU this registers a 960×540 frame
-in 0.28 s instead of 0.43 s, and a cached run never imports torch (about 4 s of start-up).
+``backend="auto"`` (the default for a ``.pt`` checkpoint on CPU) runs it with onnxruntime
+when that is installed: the checkpoint is exported once (verified against eager,
+:mod:`kalicalib.network.export`) into :func:`cache_dir` under its SHA-256, and by default
+(``precision="int8"``) quantised once to static int8 (:mod:`.quantize`), which is used only
+when its check against fp32, recorded in the cache entry, passed; otherwise the fp32 export
+is used and the reason printed. Every cached file is checked against the digest its entry
+records before it is run (:mod:`.onnx_cache`). A cached run never imports torch.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError, one_line, optional_import
 from ..files import file_sha256
-from ..network.meta import ONNX_META_KEY
+from ..network.meta import ONNX_META_KEY, ModelMeta
+from . import onnx_cache
+from .onnx_cache import cache_dir, say_once
 
 BACKENDS = ("torch", "onnx", "auto")
+PRECISIONS = ("int8", "fp32")
 TORCH = "torch==2.13.0"  # the pinned build; on a GPU machine install its CUDA build
-CACHE_ENV = "KALICALIB_CACHE"
+CACHE_ENV = onnx_cache.CACHE_ENV
 EXPORT_OPSET = 18
 
 
@@ -41,6 +49,7 @@ class TorchBackend:
         model, self.meta = weights.load_checkpoint(path, map_location="cpu")
         self.device = self.torch.device(device)
         self.model = model.to(self.device).eval()
+        self.precision = "fp32"
 
     def __call__(self, batch: np.ndarray) -> np.ndarray:
         with self.torch.inference_mode():
@@ -51,7 +60,10 @@ class TorchBackend:
 class OnnxBackend:
     """An exported network (``kalicalib export``) run by onnxruntime."""
 
-    def __init__(self, path, device: str = "cpu"):
+    def __init__(self, path, device: str = "cpu", data: bytes | None = None,
+                 precision: str = "fp32"):
+        """``path`` names the model in messages; ``data``, when given, is the serialised
+        model itself (already checked), else the file is read."""
         ort = optional_import("onnxruntime", "kalicalib[onnx]")
         providers = ["CPUExecutionProvider"]
         if device.startswith("cuda"):
@@ -62,68 +74,165 @@ class OnnxBackend:
         options = ort.SessionOptions()
         # idle worker threads would otherwise spin and slow the post-processing down
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        where = repr(str(path))
         try:
-            self.session = ort.InferenceSession(str(path), options, providers=providers)
+            self.session = ort.InferenceSession(data if data is not None else str(path),
+                                                options, providers=providers)
         except Exception as exc:  # onnxruntime raises its own exception types
-            raise InputError(f"{path}: not a readable ONNX model ({one_line(exc)})") from None
+            raise InputError(f"{where}: not a readable ONNX model ({one_line(exc)})") from None
         self.input_name = self.session.get_inputs()[0].name
+        self.precision = precision
         meta = self.session.get_modelmeta().custom_metadata_map
         if ONNX_META_KEY not in meta:
-            raise InputError(f"{path}: ONNX model has no {ONNX_META_KEY!r} metadata "
+            raise InputError(f"{where}: ONNX model has no {ONNX_META_KEY!r} metadata "
                              "(export it with `kalicalib export`)")
-        self.meta = json.loads(meta[ONNX_META_KEY])
+        try:
+            self.meta = json.loads(meta[ONNX_META_KEY])
+        except ValueError as exc:
+            raise InputError(f"{where}: its {ONNX_META_KEY!r} metadata is not JSON "
+                             f"({one_line(exc)})") from None
+        ModelMeta.from_dict({"net": {}, **self.meta} if isinstance(self.meta, dict)
+                            else self.meta, where)
 
     def __call__(self, batch: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: batch})[0]
 
 
-def cache_dir() -> Path:
-    """Where exported networks are kept: ``$KALICALIB_CACHE``, else
-    ``$XDG_CACHE_HOME/kalicalib``, else ``~/.cache/kalicalib``."""
-    if os.environ.get(CACHE_ENV):
-        return Path(os.environ[CACHE_ENV])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "kalicalib"
-
-
 def cached_onnx(path: Path) -> Path:
-    """The ONNX export of checkpoint ``path``: made on first use, then read from the cache
-    (keyed by the checkpoint's SHA-256, so a retrained file is exported again)."""
-    digest = file_sha256(path, "weights")[:16]
-    out = cache_dir() / f"{digest}-opset{EXPORT_OPSET}.onnx"
-    if not out.is_file():
+    """The fp32 ONNX export of checkpoint ``path`` as a file (made on first use); see
+    :func:`cached_model`. A cache that cannot be written gives a temporary file."""
+    model = cached_model(path)
+    if model.path is not None:
+        return model.path
+    fd, name = tempfile.mkstemp(prefix="kalicalib-", suffix=".onnx")
+    with os.fdopen(fd, "wb") as handle:
+        handle.write(model.data)
+    return Path(name)
+
+
+def cached_model(path: Path, precision: str = "fp32") -> onnx_cache.CachedModel:
+    """The ONNX export of checkpoint ``path`` at ``precision``, checked, from the cache (keyed
+    by the checkpoint's SHA-256, so a retrained file is exported again), made on first use.
+
+    For ``"int8"`` the entry may record a refusal (``data`` None, ``entry["check"]["reason"]``).
+    """
+    digest = file_sha256(path, "weights")
+    name = f"{digest[:16]}-opset{EXPORT_OPSET}"
+    expect = {"source_sha256": digest, "opset": EXPORT_OPSET}
+    fp32 = onnx_cache.lookup(name, {**expect, "precision": "fp32"})
+    if fp32 is None:
         export = optional_import("kalicalib.network.export", "kalicalib[onnx]")
-        print(f"kalicalib: exporting {path.name} to ONNX once → {out}", file=sys.stderr)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        export.export_onnx(path, out, opset=EXPORT_OPSET)
-    return out
+        print(f"kalicalib: exporting {path.name} to ONNX once → {cache_dir() / name}.onnx",
+              file=sys.stderr)
+        data, diff, _ = export.export_onnx_bytes(path, opset=EXPORT_OPSET, where=path)
+        fp32 = onnx_cache.store(name, data, {**expect, "precision": "fp32",
+                                             "max_abs_diff_vs_eager": diff})
+    if precision == "fp32":
+        return fp32
+    return _cached_int8(path, name, expect, fp32)
 
 
-def _auto_backend(path: Path, device: str):
+def _cached_int8(path: Path, name: str, expect: dict,
+                 fp32: onnx_cache.CachedModel) -> onnx_cache.CachedModel:
+    from . import quantize
+
+    expect = {**expect, "precision": "int8", "fp32_sha256": fp32.entry["onnx_sha256"],
+              "recipe": quantize.RECIPE}
+    found = onnx_cache.lookup(f"{name}-int8", expect)
+    if found is not None:
+        return found
+    print(f"kalicalib: quantising {path.name} to int8 once and checking it against fp32 on "
+          f"{quantize.CHECK_FRAMES} rendered frames", file=sys.stderr)
+    meta = json.loads(_onnx_meta(fp32.data))
+    data, check = quantize.build_int8(fp32.data, meta)
+    return onnx_cache.store(f"{name}-int8", data, {**expect, "check": check})
+
+
+def _onnx_meta(data: bytes) -> str:
+    onnx = optional_import("onnx", "kalicalib[onnx]")
+    props = {p.key: p.value for p in onnx.load_from_string(data).metadata_props}
+    return props[ONNX_META_KEY]
+
+
+def _onnx_backend(path: Path, device: str, precision: str, source: str):
+    """onnxruntime on the cached export of checkpoint ``path`` (``source`` ``"pt"``) or of
+    the ONNX file ``path`` itself (``"onnx"``, for int8 only)."""
+    if precision == "int8":
+        model = cached_model(path, "int8") if source == "pt" else _int8_of_onnx(path, device)
+        if model.data is not None:
+            return OnnxBackend(model.path or path, device, model.data, "int8")
+        say_once(f"running {path.name} in fp32, not int8: its int8 model failed its check "
+                 f"({model.entry.get('check', {}).get('reason', 'no reason recorded')})")
+    if source == "onnx":
+        return OnnxBackend(path, device)
+    model = cached_model(path)
+    return OnnxBackend(model.path or path, device, model.data)
+
+
+def _int8_of_onnx(path: Path, device: str) -> onnx_cache.CachedModel:
+    """The int8 model of the ONNX file ``path`` (checked, cached by its SHA-256)."""
+    from . import quantize
+
+    OnnxBackend(path, device)  # a readable model with kalicalib meta, else a one-line error
+    data = path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    expect = {"source_sha256": digest, "precision": "int8", "recipe": quantize.RECIPE}
+    name = f"{digest[:16]}-onnx-int8"
+    found = onnx_cache.lookup(name, expect)
+    if found is not None:
+        return found
+    print(f"kalicalib: quantising {path.name} to int8 once and checking it against fp32",
+          file=sys.stderr)
+    int8, check = quantize.build_int8(data, json.loads(_onnx_meta(data)))
+    return onnx_cache.store(name, int8, {**expect, "check": check})
+
+
+def _auto_backend(path: Path, device: str, precision: str):
     """onnxruntime on a cached export when it can run here, else eager torch (saying why)."""
     if device != "cpu":
         return TorchBackend(path, device)
     try:
         optional_import("onnxruntime", "kalicalib[onnx]")
-        return OnnxBackend(cached_onnx(path), device)
+        return _onnx_backend(path, device, precision, "pt")
     except Exception as exc:  # export or runtime trouble of any kind: torch still works
-        print(f"kalicalib: running {path.name} with torch, not onnxruntime ({one_line(exc)})",
-              file=sys.stderr)
+        say_once(f"running {path.name} with torch, not onnxruntime ({one_line(exc)})")
         return TorchBackend(path, device)
 
 
-def load_backend(path: Path, backend: str | None = None, device: str = "cpu"):
-    """The runtime for a weights file; ``backend`` defaults to the file's suffix, ``"auto"``
-    prefers onnxruntime (see the module docstring)."""
+def default_backend(path: Path, device: str = "cpu") -> str:
+    """``"onnx"`` for an ``.onnx`` file, else ``"auto"`` on CPU and ``"torch"`` on a GPU."""
+    if path.suffix.lower() == ".onnx":
+        return "onnx"
+    return "auto" if device == "cpu" else "torch"
+
+
+def load_backend(path: Path, backend: str | None = None, device: str = "cpu",
+                 precision: str | None = None):
+    """The runtime for a weights file.
+
+    ``backend`` defaults to :func:`default_backend`; ``"auto"`` prefers onnxruntime (see the
+    module docstring). ``precision`` defaults to ``"int8"`` where ``auto`` runs a checkpoint
+    on CPU, else ``"fp32"``; ``"int8"`` also quantises an ``.onnx`` file run by ``onnx``.
+    """
     is_onnx = path.suffix.lower() == ".onnx"
-    backend = backend or ("onnx" if is_onnx else "torch")
+    backend = backend or default_backend(path, device)
     if backend not in BACKENDS:
         raise InputError(f"backend: must be one of {BACKENDS}, got {backend!r}")
+    if precision is None:
+        precision = "int8" if backend == "auto" and not is_onnx and device == "cpu" else "fp32"
+    if precision not in PRECISIONS:
+        raise InputError(f"precision: must be one of {PRECISIONS}, got {precision!r}")
+    if precision == "int8" and (backend == "torch" or device != "cpu"):
+        raise InputError(f"precision: int8 runs with onnxruntime on CPU (--backend auto or "
+                         f"onnx, --device cpu), not with {backend} on {device}")
     if backend == "auto":
-        return OnnxBackend(path, device) if is_onnx else _auto_backend(path, device)
+        return (_onnx_backend(path, device, precision, "onnx") if is_onnx
+                else _auto_backend(path, device, precision))
     if backend == "onnx" and not is_onnx:
-        raise InputError(f"{path}: the onnx backend needs an .onnx file "
+        raise InputError(f"{str(path)!r}: the onnx backend needs an .onnx file "
                          "(make one with `kalicalib export`)")
     if backend == "torch" and is_onnx:
-        raise InputError(f"{path}: an ONNX file needs --backend onnx")
-    return OnnxBackend(path, device) if backend == "onnx" else TorchBackend(path, device)
+        raise InputError(f"{str(path)!r}: an ONNX file needs --backend onnx")
+    if backend == "onnx":
+        return _onnx_backend(path, device, precision, "onnx")
+    return TorchBackend(path, device)

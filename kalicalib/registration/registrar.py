@@ -23,7 +23,7 @@ the venue; the rescue takes part of it back where the adapted weights' evidence 
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -84,11 +84,14 @@ class Registrar:
     @classmethod
     def from_checkpoint(cls, path=None, device: str = "cpu", backend: str | None = None,
                         config: RegistrationConfig = RegistrationConfig(),
-                        court: CourtSpec | str | None = None, rescue: bool = True
-                        ) -> "Registrar":
+                        court: CourtSpec | str | None = None, rescue: bool = True,
+                        precision: str | None = None) -> "Registrar":
         """Load a checkpoint (``.pt``) or an exported ``.onnx`` file (default: bundled model).
 
-        ``backend`` is ``"torch"`` or ``"onnx"``; by default it follows the file suffix.
+        ``backend`` is ``"torch"``, ``"onnx"`` or ``"auto"``; by default ``"auto"`` for a
+        checkpoint on CPU (onnxruntime, int8 when its check passed; torch on a GPU) and
+        ``"onnx"`` for an ``.onnx`` file. ``precision`` (``"int8"`` or ``"fp32"``) defaults to
+        int8 where ``auto`` runs a checkpoint on CPU (:mod:`~kalicalib.registration.backends`).
         ``court`` (a :class:`CourtSpec` or ``"fiba"``, ``"nba"``, ``"ncaa"``; default the
         weights' grid court) is the court registered. ``rescue``: load the starting weights
         an adapted model names (meta ``rescue``) as its rescue; a missing file leaves
@@ -97,7 +100,7 @@ class Registrar:
         path = weights_path(path)
         if not path.is_file():
             raise InputError(f"{path}: weights not found")
-        network = load_backend(path, backend, device)
+        network = load_backend(path, backend, device, precision)
         registrar = cls.from_meta(network, network.meta, config, str(path))
         reference = network.meta.get("rescue")
         if rescue and reference:
@@ -105,7 +108,7 @@ class Registrar:
             if start.is_file():
                 registrar.rescue = cls.from_checkpoint(
                     start, device, backend if backend in (None, "auto") else None, config,
-                    rescue=False)
+                    rescue=False, precision=precision if backend in (None, "auto") else None)
             else:
                 registrar.rescue_note = (f"{start}, the starting weights {path.name} names, is "
                                          "missing: its fallbacks are not rescued")
@@ -165,8 +168,19 @@ class Registrar:
         """Register a list of BGR images (sizes may differ) in one network call."""
         if len(images) == 0:
             return []
+        return self.register_reading(images, self.read_batch(images))
+
+    def read_batch(self, images, x: np.ndarray | None = None,
+                   preprocess_ms: float = 0.0) -> "NetworkReading":
+        """The network's reading of ``images`` in one call (with ``mirror_average`` also of
+        their mirrors): :meth:`register_batch` up to the post-processing, so that a caller
+        can overlap it with other batches' post-processing (:meth:`register_reading`).
+        ``x``: the images already preprocessed (:meth:`preprocess`), which took
+        ``preprocess_ms`` per image."""
         t0 = time.perf_counter()
-        x = self.preprocess(images)
+        if x is None:
+            x = self.preprocess(images)
+            preprocess_ms = 1e3 * (time.perf_counter() - t0) / len(images)
         t1 = time.perf_counter()
         logits = np.asarray(self.network(x))
         t2 = time.perf_counter()
@@ -178,8 +192,16 @@ class Registrar:
         t_mirror = time.perf_counter()
         mirror = self._mirrored_probs(images) if self.config.mirror_average else None
         mirror_ms = 1e3 * (time.perf_counter() - t_mirror) / len(images)
+        return NetworkReading(logits, preprocess_ms, 1e3 * (t2 - t1) / len(images), mirror,
+                              mirror_ms)
+
+    def register_reading(self, images, reading: "NetworkReading") -> list[Registration]:
+        """Register ``images`` from the network's reading of them (:meth:`read_batch`): the
+        post-processing, the second opinions (one network call for the batch's unsure
+        images) and the rescue."""
         out, first = [], []  # the first readings stay for a second opinion
-        for k, (image, lg) in enumerate(zip(images, logits)):
+        mirror = reading.mirror
+        for k, (image, lg) in enumerate(zip(images, reading.logits)):
             t3 = time.perf_counter()
             probs = softmax(lg, axis=0)
             t4 = time.perf_counter()
@@ -187,11 +209,11 @@ class Registrar:
             if mirror is not None:
                 probs = 0.5 * (probs + mirror[k])
             reg = self._register(probs, image)
-            reg.timings_ms = {"preprocess": 1e3 * (t1 - t0) / len(images),
-                              "network": 1e3 * (t2 - t1) / len(images),
+            reg.timings_ms = {"preprocess": reading.preprocess_ms,
+                              "network": reading.network_ms,
                               "softmax": 1e3 * (t4 - t3), **reg.timings_ms}
             if mirror is not None:
-                reg.timings_ms["mirror"] = mirror_ms
+                reg.timings_ms["mirror"] = reading.mirror_ms
             out.append(reg)
         return self._rescued(self._second_opinions(out, images, first, mirror), images)
 
@@ -296,6 +318,19 @@ class Registrar:
                 f"{chosen} is kept")
         timings = {**first.timings_ms, "second_opinion": ms}
         return replace(kept, second_opinion=note, timings_ms=timings)
+
+
+@dataclass
+class NetworkReading:
+    """The network's reading of a batch (:meth:`Registrar.read_batch`): ``logits``
+    (B, C, h, w); with mirror averaging, ``mirror``: each image's mirrored reading, (C, h, w)
+    softmax heatmaps; the stages' times per image in ms."""
+
+    logits: np.ndarray
+    preprocess_ms: float = 0.0
+    network_ms: float = 0.0
+    mirror: list | None = None
+    mirror_ms: float = 0.0
 
 
 def _better_evidence(other: Registration, mine: Registration) -> bool:

@@ -158,13 +158,16 @@ class VideoRegistrar:
 
     @classmethod
     def from_checkpoint(cls, path=None, config: VideoConfig = VideoConfig(), device: str = "cpu",
-                        backend: str | None = "auto") -> "VideoRegistrar":
+                        backend: str | None = None, precision: str | None = None
+                        ) -> "VideoRegistrar":
         """With a checkpoint or ``.onnx`` file (default: the bundled model), by default run
-        with onnxruntime on a cached export (:mod:`kalicalib.registration.backends`).
+        with onnxruntime on a cached export, int8 when its check passed
+        (:mod:`kalicalib.registration.backends`).
         Keyframes are registered with the principal point at the image centre (a broadcast
         frame's) and without the lens fit: the shot camera replaces that stage."""
         registrar = Registrar.from_checkpoint(path, device, backend, RegistrationConfig(
-            camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
+            camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)),
+            precision=precision)
         return cls(registrar, config)
 
     def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0
