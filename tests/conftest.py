@@ -55,3 +55,11 @@ def pytest_configure(config):
     except ImportError:
         return
     torch.set_num_threads(1)
+
+
+@pytest.fixture(autouse=True)
+def _fresh_notices():
+    """Each test sees the ONNX cache's once-per-process notices afresh."""
+    from kalicalib.registration import onnx_cache
+
+    onnx_cache._SAID.clear()

@@ -176,6 +176,39 @@ def test_overlay_marks_a_fallback_with_its_reason():
     assert (np.abs(plain - REJECTED_BGR).sum(axis=2) < 60).sum() == 0  # nothing orange
 
 
+def _outputs(folder: Path) -> dict[str, object]:
+    """Every file of a predict folder: JSON parsed (timings dropped), other files' bytes."""
+    out = {}
+    for path in sorted(folder.iterdir()):
+        if path.suffix == ".json":
+            data = json.loads(path.read_text())
+            if isinstance(data, dict):
+                data.pop("timings_ms", None)
+            out[path.name] = data
+        elif not path.name.startswith(".kalicalib"):  # the folder lock
+            out[path.name] = path.read_bytes()
+    return out
+
+
+def test_pipelined_predict_writes_the_files_and_order_of_the_sequential_one(
+        tiny_checkpoint, frames, tmp_path, capsys):
+    """Decoding, the network and the post-processing overlap by default; the outputs are
+    exactly those of one stage at a time (12 images, 2 corrupt, batches of 5)."""
+    runs = {}
+    for name, extra in (("sequential", ["--no-pipeline"]), ("pipelined", [])):
+        out = tmp_path / name
+        rc, stdout, _ = _run(capsys, "predict", frames, "--weights", tiny_checkpoint, "--out",
+                             out, "--overlay", "--batch-size", 5, "--quiet", *extra)
+        assert rc == 0 and "12 images" in stdout and "2 errors" in stdout
+        runs[name] = _outputs(out)
+    assert list(runs["pipelined"]) == list(runs["sequential"])
+    assert runs["pipelined"] == runs["sequential"]
+    entries = runs["pipelined"]["predictions.json"]
+    assert [e["status"] == "error" for e in entries] == [i in CORRUPT for i in range(12)]
+    inputs = [runs["pipelined"][f"{i}.json"]["input"] for i in range(12)]
+    assert inputs == [str(frames / f"{i}.png") for i in range(12)]
+
+
 def test_export_onnx_matches_eager_and_predicts_the_same(tiny_checkpoint, frames, tmp_path,
                                                          capsys):
     onnx_path = tmp_path / "tiny.onnx"
@@ -188,7 +221,7 @@ def test_export_onnx_matches_eager_and_predicts_the_same(tiny_checkpoint, frames
     ops = [node.op_type for node in onnx.load(str(onnx_path)).graph.node]
     assert ops.count("ConvTranspose") == 3  # the stride-1 decoder layer became a Conv
 
-    eager = Registrar.from_checkpoint(tiny_checkpoint)
+    eager = Registrar.from_checkpoint(tiny_checkpoint, backend="torch")
     onnx = Registrar.from_checkpoint(onnx_path)
     assert onnx.input_size == eager.input_size == tuple(INPUT_SIZE)
     images = [np.random.default_rng(i).integers(0, 256, (108, 192, 3), np.uint8)
@@ -207,26 +240,37 @@ def test_auto_backend_exports_once_into_the_cache_then_reads_it(tiny_checkpoint,
                                                                 monkeypatch, capsys):
     pytest.importorskip("onnxruntime")
     from kalicalib.network import export
+    from kalicalib.registration import quantize
     from kalicalib.registration.backends import OnnxBackend
 
     cache = tmp_path / "cache"
     monkeypatch.setenv("KALICALIB_CACHE", str(cache))
     first = Registrar.from_checkpoint(tiny_checkpoint, backend="auto")
-    assert isinstance(first.network, OnnxBackend)
-    assert "exporting tiny.pt to ONNX once" in capsys.readouterr().err
-    (cached,) = cache.glob("*.onnx")
-    stamp = cached.stat().st_mtime_ns
+    assert isinstance(first.network, OnnxBackend) and first.network.precision == "int8"
+    err = capsys.readouterr().err
+    assert "exporting tiny.pt to ONNX once" in err and "quantising tiny.pt to int8 once" in err
+    (fp32,) = cache.glob("*-opset18.onnx")
+    (int8,) = cache.glob("*-opset18-int8.onnx")
+    entry = json.loads(int8.with_suffix(".json").read_text())
+    assert entry["check"]["accepted"] and entry["onnx_bytes"] == int8.stat().st_size
+    stamps = [path.stat().st_mtime_ns for path in (fp32, int8)]
 
     def no_export(*args, **kwargs):
         raise AssertionError("exported again although the cache holds the file")
 
-    monkeypatch.setattr(export, "export_onnx", no_export)
+    monkeypatch.setattr(export, "export_onnx_bytes", no_export)
+    monkeypatch.setattr(quantize, "build_int8", no_export)
     second = Registrar.from_checkpoint(tiny_checkpoint, backend="auto")
-    assert isinstance(second.network, OnnxBackend) and cached.stat().st_mtime_ns == stamp
+    assert isinstance(second.network, OnnxBackend) and second.network.precision == "int8"
+    plain = Registrar.from_checkpoint(tiny_checkpoint, backend="auto", precision="fp32")
+    assert plain.network.precision == "fp32"
+    assert [path.stat().st_mtime_ns for path in (fp32, int8)] == stamps
     assert capsys.readouterr().err == ""
     eager = Registrar.from_checkpoint(tiny_checkpoint, backend="torch")
     x = eager.preprocess([np.random.default_rng(0).integers(0, 256, (108, 192, 3), np.uint8)])
-    np.testing.assert_allclose(second.network(x), eager.network(x), atol=1e-4)
+    np.testing.assert_allclose(plain.network(x), eager.network(x), atol=1e-4)
+    agree = (second.network(x).argmax(1) == eager.network(x).argmax(1)).mean()
+    assert agree >= entry["check"]["limits"]["argmax_agreement"] - 0.05
     assert second.grid == eager.grid and second.input_size == eager.input_size
 
 
@@ -240,7 +284,7 @@ def test_auto_backend_falls_back_to_torch_and_says_why(tiny_checkpoint, tmp_path
     def broken_export(*args, **kwargs):
         raise RuntimeError("exporter exploded")
 
-    monkeypatch.setattr(export, "export_onnx", broken_export)
+    monkeypatch.setattr(export, "export_onnx_bytes", broken_export)
     registrar = Registrar.from_checkpoint(tiny_checkpoint, backend="auto")
     assert isinstance(registrar.network, TorchBackend)
     err = capsys.readouterr().err

@@ -122,6 +122,7 @@ def cached_model(path: Path, precision: str = "fp32") -> onnx_cache.CachedModel:
     fp32 = onnx_cache.lookup(name, {**expect, "precision": "fp32"})
     if fp32 is None:
         export = optional_import("kalicalib.network.export", "kalicalib[onnx]")
+        export.load_checkpoint(path)  # a bad weights file is its own error, before any notice
         print(f"kalicalib: exporting {path.name} to ONNX once → {cache_dir() / name}.onnx",
               file=sys.stderr)
         data, diff, _ = export.export_onnx_bytes(path, opset=EXPORT_OPSET, where=path)
@@ -195,8 +196,9 @@ def _auto_backend(path: Path, device: str, precision: str):
         optional_import("onnxruntime", "kalicalib[onnx]")
         return _onnx_backend(path, device, precision, "pt")
     except Exception as exc:  # export or runtime trouble of any kind: torch still works
+        backend = TorchBackend(path, device)  # unreadable weights: that error, not a notice
         say_once(f"running {path.name} with torch, not onnxruntime ({one_line(exc)})")
-        return TorchBackend(path, device)
+        return backend
 
 
 def default_backend(path: Path, device: str = "cpu") -> str:

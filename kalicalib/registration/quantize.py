@@ -9,7 +9,8 @@ the same int8 model everywhere.
 The check (:func:`check_int8`) reads :data:`CHECK_FRAMES` other rendered frames (the held-out
 appearance families, another seed) with both models and compares (1) the heatmaps: the share
 of heatmap cells whose most likely channel (a keypoint or the background) is the same, and
-(2) the registrations: the official metric's error of each frame against its exact camera,
+(2) the logits: the RMS of their difference relative to fp32's spread, (3) the
+registrations: the official metric's error of each frame against its exact camera,
 registered from each model's heatmaps with the default post-processing (no second opinion).
 The int8 model is accepted when every figure is within :class:`Int8Tolerances` of fp32's.
 """
@@ -40,11 +41,14 @@ class Int8Tolerances:
     """How close to fp32 the int8 model must stay on the check frames.
 
     ``min_argmax_agreement``: share of heatmap cells with the same most likely channel;
-    the registration errors (official metric, cm) may exceed fp32's by a factor plus a slack:
+    ``max_logit_error``: RMS of the logits' difference over the RMS of fp32's logits about
+    their per-cell mean (argmax agreement alone misses a model whose cells mostly keep one
+    dominant channel, e.g. one calibrated on blank frames); the registration errors (official metric, cm) may exceed fp32's by a factor plus a slack:
     ``mean ≤ fp32 mean × mean_factor + mean_slack_cm``, likewise the median.
     """
 
     min_argmax_agreement: float = 0.90
+    max_logit_error: float = 0.35
     mean_factor: float = 1.10
     mean_slack_cm: float = 5.0
     median_factor: float = 1.10
@@ -146,17 +150,26 @@ def check_int8(fp32_onnx: bytes, int8_onnx: bytes, meta: dict,
                                     "int8 check")
     x = registrar.preprocess(images)
     readings = {"fp32": _logits(_session(fp32_onnx), x), "int8": _logits(_session(int8_onnx), x)}
-    agreement = float(np.mean(readings["fp32"].argmax(1) == readings["int8"].argmax(1)))
+    ref, low = readings["fp32"], readings["int8"]
+    agreement = float(np.mean(ref.argmax(1) == low.argmax(1)))
+    background = ref.shape[1] - 1  # the last channel: no keypoint
+    keypoint_cells = ref.argmax(1) != background
+    keypoint_agreement = (float(np.mean(low.argmax(1)[keypoint_cells] == ref.argmax(1)[
+        keypoint_cells])) if keypoint_cells.any() else None)
+    spread = np.sqrt(np.mean((ref - ref.mean(axis=1, keepdims=True)) ** 2))
+    logit_error = float(np.sqrt(np.mean((low - ref) ** 2)) / max(float(spread), 1e-12))
     w, h = registrar.input_size
     truth = np.stack([c.P for c in cameras])
     errors = {}
     for name, logits in readings.items():
         regs = registrar.register_reading(images, NetworkReading(logits))
         errors[name] = per_image_errors_cm(np.stack([r.camera.P for r in regs]), truth, w, h)
-    figures = {"argmax_agreement": agreement, "frames": len(images),
+    figures = {"argmax_agreement": agreement, "keypoint_cell_argmax_agreement":
+               keypoint_agreement, "logit_error": logit_error, "frames": len(images),
                **{f"{name}_{stat}_cm": float(getattr(np, stat)(e))
                   for name, e in errors.items() for stat in ("mean", "median")}}
     limits = {"argmax_agreement": tolerances.min_argmax_agreement,
+              "logit_error": tolerances.max_logit_error,
               "int8_mean_cm": figures["fp32_mean_cm"] * tolerances.mean_factor
               + tolerances.mean_slack_cm,
               "int8_median_cm": figures["fp32_median_cm"] * tolerances.median_factor
@@ -165,6 +178,8 @@ def check_int8(fp32_onnx: bytes, int8_onnx: bytes, meta: dict,
     if not agreement >= limits["argmax_agreement"]:
         failed.append(f"heatmap argmax agreement {agreement:.3f} < "
                       f"{limits['argmax_agreement']:.3f}")
+    if not logit_error <= limits["logit_error"]:
+        failed.append(f"logit error {logit_error:.3f} > {limits['logit_error']:.3f}")
     for stat in ("mean", "median"):
         value, limit = figures[f"int8_{stat}_cm"], limits[f"int8_{stat}_cm"]
         if not value <= limit:
