@@ -113,7 +113,45 @@ def bench_video(frames: int, rounds: int, work: Path) -> dict:
             runs[name].append(frames / _cli("video", video, "--out", work / f"video-{name}-{r}",
                                             *configs[name]))
     return {name: {"frames_per_s_runs": v, "frames_per_s_median": float(np.median(v))}
-            for name, v in runs.items()} | {"frames": frames}
+            for name, v in runs.items()} | {"frames": frames,
+                                             "stages": profile_video(video, work)}
+
+
+VIDEO_STAGES = {  # (file suffix, function): the stage it is
+    "decode": ("video/io.py", "_video_frames"),
+    "cut detection": ("video/cuts.py", "update"),
+    "following the lines": ("video/follow.py", "step"),
+    "keyframes: preprocess + network": ("registration/registrar.py", "read_batch"),
+    "keyframes: post-processing": ("registration/registrar.py", "register_reading"),
+    "keyframes: anchoring to the followed view": ("video/follow.py", "anchor"),
+    "shot solve (fuse + camera)": ("video/registrar.py", "_finish"),
+}
+
+
+def profile_video(video: Path, work: Path) -> dict:
+    """Where ``kalicalib video`` spends its time (defaults, no overlay): cumulative seconds of
+    each stage's function under cProfile (which slows Python code more than native code)."""
+    import cProfile
+    import pstats
+
+    from kalicalib.jobs.video import video as run_video
+
+    profiler = cProfile.Profile()
+    t0 = time.perf_counter()
+    profiler.enable()
+    summary = run_video(video, work / "video-profiled", progress=False)
+    profiler.disable()
+    wall = time.perf_counter() - t0
+    stats = pstats.Stats(profiler).stats
+    stages = {}
+    for stage, (suffix, name) in VIDEO_STAGES.items():
+        stages[stage] = sum(v[3] for (file, _, func), v in stats.items()
+                            if file.endswith(suffix) and func == name)
+    frames = summary["frames"]
+    return {"frames": frames, "wall_s_profiled": wall,
+            "keyframes": summary.get("sources", {}).get("keyframe"),
+            "ms_per_frame": {k: 1e3 * v / frames for k, v in stages.items()},
+            "ms_per_frame_total": 1e3 * wall / frames}
 
 
 def main() -> None:

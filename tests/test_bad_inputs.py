@@ -288,18 +288,19 @@ SLOW_PREDICT = textwrap.dedent("""
     from kalicalib.jobs.predict import predict
     from kalicalib.registration import Registrar
 
-    class Slow(Registrar):
-        def register_batch(self, images):
+    class Slow(Registrar):  # slow post-processing, one image per batch
+        def register_reading(self, images, reading):
             time.sleep(0.25)
-            return super().register_batch(images)
+            return super().register_reading(images, reading)
 
     import kalicalib.jobs.predict as job
     job.Registrar = Slow
     if sys.argv[4] == "cli":  # as `kalicalib predict`, signal handling included
         from kalicalib.cli import main
         sys.exit(main(["predict", sys.argv[2], "--weights", sys.argv[1], "--out", sys.argv[3],
-                       "--quiet"]))
-    predict([sys.argv[2]], sys.argv[3], weights=sys.argv[1], progress=False, flush_every_s=0.0)
+                       "--quiet", "--batch-size", "1"]))
+    predict([sys.argv[2]], sys.argv[3], weights=sys.argv[1], progress=False, flush_every_s=0.0,
+            batch_size=1)
 """)
 
 

@@ -112,7 +112,7 @@ def test_predict_folder_with_corrupt_frames_then_evaluate_then_rerun(
     save_release(model, meta, same)
     rc, stdout, _ = _run(capsys, "predict", frames, "--weights", same, "--out", out, "--quiet")
     assert rc == 0 and "0 already done" in stdout
-    assert json.loads((out / "0.json").read_text())["weights"] == weights_identity(same, "argmax, voting, refine, principal point auto")
+    assert json.loads((out / "0.json").read_text())["weights"] == weights_identity(same, "argmax, voting, refine, principal point auto, int8")
     assert weights_identity(same, "argmax, voting, refine, principal point auto") != weights_identity(tiny_checkpoint, "argmax, voting, refine, principal point auto")
 
     image = read_image(frames / "4.png")  # an edited input is registered again

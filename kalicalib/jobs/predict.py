@@ -29,6 +29,7 @@ from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, read
                      remove_stale_temporaries, write_image, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
+from ..registration.backends import resolved_precision
 from ..registration.calibrate import CameraConfig, parse_principal_point
 from ..viz.overlay import overlay_image
 from .pipeline import pipelined
@@ -213,6 +214,9 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
         + [f"principal point {pp if isinstance(pp, str) else ','.join(map(str, pp))}"]
         + ([f"court {court.name}"] if court.name != "fiba" else [])
         + ([] if rescue else ["no rescue"]))
+    if registrar is None and resolved_precision(weights_path(weights), backend, device,
+                                                precision) == "int8":
+        post += ", int8"  # the int8 model where its check passed (else fp32, said so)
     weights_id = None if registrar is not None else weights_identity(weights, post)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):

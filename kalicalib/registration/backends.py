@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -96,18 +94,6 @@ class OnnxBackend:
 
     def __call__(self, batch: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: batch})[0]
-
-
-def cached_onnx(path: Path) -> Path:
-    """The fp32 ONNX export of checkpoint ``path`` as a file (made on first use); see
-    :func:`cached_model`. A cache that cannot be written gives a temporary file."""
-    model = cached_model(path)
-    if model.path is not None:
-        return model.path
-    fd, name = tempfile.mkstemp(prefix="kalicalib-", suffix=".onnx")
-    with os.fdopen(fd, "wb") as handle:
-        handle.write(model.data)
-    return Path(name)
 
 
 def cached_model(path: Path, precision: str = "fp32") -> onnx_cache.CachedModel:
@@ -208,6 +194,24 @@ def default_backend(path: Path, device: str = "cpu") -> str:
     return "auto" if device == "cpu" else "torch"
 
 
+def resolved_precision(path: Path, backend: str | None, device: str = "cpu",
+                       precision: str | None = None) -> str:
+    """The precision :func:`load_backend` asks for: ``precision``, by default ``"int8"``
+    where ``auto`` runs a checkpoint on CPU, else ``"fp32"`` (InputError when impossible)."""
+    backend = backend or default_backend(path, device)
+    if backend not in BACKENDS:
+        raise InputError(f"backend: must be one of {BACKENDS}, got {backend!r}")
+    if precision is None:
+        precision = ("int8" if backend == "auto" and path.suffix.lower() != ".onnx"
+                     and device == "cpu" else "fp32")
+    if precision not in PRECISIONS:
+        raise InputError(f"precision: must be one of {PRECISIONS}, got {precision!r}")
+    if precision == "int8" and (backend == "torch" or device != "cpu"):
+        raise InputError(f"precision: int8 runs with onnxruntime on CPU (--backend auto or "
+                         f"onnx, --device cpu), not with {backend} on {device}")
+    return precision
+
+
 def load_backend(path: Path, backend: str | None = None, device: str = "cpu",
                  precision: str | None = None):
     """The runtime for a weights file.
@@ -218,15 +222,7 @@ def load_backend(path: Path, backend: str | None = None, device: str = "cpu",
     """
     is_onnx = path.suffix.lower() == ".onnx"
     backend = backend or default_backend(path, device)
-    if backend not in BACKENDS:
-        raise InputError(f"backend: must be one of {BACKENDS}, got {backend!r}")
-    if precision is None:
-        precision = "int8" if backend == "auto" and not is_onnx and device == "cpu" else "fp32"
-    if precision not in PRECISIONS:
-        raise InputError(f"precision: must be one of {PRECISIONS}, got {precision!r}")
-    if precision == "int8" and (backend == "torch" or device != "cpu"):
-        raise InputError(f"precision: int8 runs with onnxruntime on CPU (--backend auto or "
-                         f"onnx, --device cpu), not with {backend} on {device}")
+    precision = resolved_precision(path, backend, device, precision)
     if backend == "auto":
         return (_onnx_backend(path, device, precision, "onnx") if is_onnx
                 else _auto_backend(path, device, precision))
