@@ -84,7 +84,7 @@ def bench_network(images: Path, rounds: int) -> dict:
 
     path = bundled_weights_path()
     nets = {p: OnnxBackend(path, data=cached_model(path, p).data) for p in ("fp32", "int8")}
-    frames = [read_image(p) for p in sorted(images.glob("*.png"))[:16]]
+    frames = [read_image(p) for p in sorted(images.glob("*.png"))[:8]]
     x = Registrar.from_meta(None, nets["fp32"].meta).preprocess(frames)
     batches = [x[i:i + 4] for i in range(0, len(x), 4)]
     times: dict[str, list[float]] = {p: [] for p in nets}
