@@ -24,15 +24,15 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..court import court_named
-from ..errors import InputError, KalicalibError
-from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, read_image,
-                     remove_stale_temporaries, write_image, write_json)
+from ..errors import InputError
+from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key,
+                     remove_stale_temporaries, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
 from ..registration.backends import resolved_precision
 from ..registration.calibrate import CameraConfig, parse_principal_point
-from ..viz.overlay import overlay_image
 from .pipeline import pipelined
+from .predict_stages import finish_batch, input_stamp, load_batch, read_batch, run_batch
 
 FLUSH_EVERY_S = 2.0  # how often a running batch rewrites predictions.json
 
@@ -127,17 +127,9 @@ def _finished(record_path: Path, source: Path, overlay_path: Path | None,
     except (OSError, ValueError):
         return None
     done = (record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
-            and record.get("input_stamp") == _stamp(source) and record.get("weights") == weights_id)
+            and record.get("input_stamp") == input_stamp(source)
+            and record.get("weights") == weights_id)
     return record if done and isinstance(record.get("camera"), dict) else None
-
-
-def _stamp(path: Path) -> list[int] | None:
-    """(size, mtime_ns) of an input: an edited file is registered again."""
-    try:
-        stat = path.stat()
-    except OSError:
-        return None
-    return [stat.st_size, stat.st_mtime_ns]
 
 
 def weights_identity(weights, post: str) -> str:
@@ -245,14 +237,14 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     try:
         if pipeline:
             pipelined(chunks,
-                      lambda chunk: (chunk, _load_batch(registrar, [paths[i] for i in chunk],
+                      lambda chunk: (chunk, load_batch(registrar, [paths[i] for i in chunk],
                                                         [out_dir / stems[i] for i in chunk])),
-                      lambda item: (item[0], _read_batch(registrar, item[1])),
-                      lambda item: done(item[0], _finish_batch(registrar, item[1], overlay,
+                      lambda item: (item[0], read_batch(registrar, item[1])),
+                      lambda item: done(item[0], finish_batch(registrar, item[1], overlay,
                                                                weights_id)))
         else:
             for chunk in chunks:
-                done(chunk, _run_batch(registrar, [paths[i] for i in chunk],
+                done(chunk, run_batch(registrar, [paths[i] for i in chunk],
                                        [out_dir / stems[i] for i in chunk], overlay, weights_id))
     finally:  # also when interrupted: the per-item files let a rerun go on from here
         bar.close()
@@ -274,103 +266,6 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
 def _write_predictions(out_dir: Path, records: list[dict | None]) -> None:
     entries = [_entry(r) if r is not None else {"status": "pending"} for r in records]
     write_json(out_dir / "predictions.json", entries)
-
-
-def _beside(base: Path, suffix: str) -> Path:
-    """``base`` + suffix (stems may contain dots, so not ``with_suffix``)."""
-    return base.parent / (base.name + suffix)
-
-
-def _error_record(path: Path, message: str) -> dict:
-    return {"input": str(path), "status": "error", "error": message}
-
-
-@dataclass
-class _Batch:
-    """One batch on its way through the stages: its inputs, the decoded images, the records
-    of the items done so far (errors), the network input and then the network's reading."""
-
-    paths: list[Path]
-    stems: list[Path]
-    images: dict = field(default_factory=dict)
-    records: dict = field(default_factory=dict)
-    x: object = None
-    preprocess_ms: float = 0.0
-    reading: object = None
-
-
-def _load_batch(registrar, paths: list[Path], stems: list[Path]) -> _Batch:
-    """Decode and preprocess; unreadable images become error records."""
-    batch = _Batch(paths, stems)
-    for j, path in enumerate(paths):
-        try:
-            batch.images[j] = read_image(path)
-        except KalicalibError as exc:
-            batch.records[j] = _error_record(path, str(exc))
-    if batch.images:
-        t0 = time.perf_counter()
-        try:
-            batch.x = registrar.preprocess([batch.images[j] for j in sorted(batch.images)])
-        except KalicalibError:  # registered one by one in _finish_batch
-            batch.x = None
-        batch.preprocess_ms = 1e3 * (time.perf_counter() - t0) / len(batch.images)
-    return batch
-
-
-def _read_batch(registrar, batch: _Batch) -> _Batch:
-    """The network's reading of the batch in one call (None when it fails: then
-    :func:`_finish_batch` registers the images one by one)."""
-    if batch.x is not None:
-        try:
-            batch.reading = registrar.read_batch([batch.images[j] for j in sorted(batch.images)],
-                                                 batch.x, batch.preprocess_ms)
-        except KalicalibError:
-            batch.reading = None
-        batch.x = None  # the network input is no longer needed
-    return batch
-
-
-def _finish_batch(registrar, batch: _Batch, overlay: bool, weights_id: str | None
-                  ) -> list[dict]:
-    """Post-process and write the batch's outputs; failing items become error records."""
-    images, records, paths, stems = batch.images, batch.records, batch.paths, batch.stems
-    readable = sorted(images)
-    results = None
-    if batch.reading is not None:
-        try:
-            results = dict(zip(readable, registrar.register_reading(
-                [images[j] for j in readable], batch.reading)))
-        except KalicalibError:
-            results = None
-    if results is None:  # isolate the item that failed
-        results = {}
-        for j in readable:
-            try:
-                results[j] = registrar.register(images[j])
-            except KalicalibError as exc:
-                records[j] = _error_record(paths[j], str(exc))
-    for j, reg in results.items():
-        record = {"input": str(paths[j]), "input_stamp": _stamp(paths[j]), "weights": weights_id,
-                  **reg.to_dict()}
-        try:
-            if overlay:
-                write_image(_beside(stems[j], ".png"), overlay_image(images[j], reg))
-            write_json(_beside(stems[j], ".json"), record)
-        except (KalicalibError, OSError) as exc:
-            record = _error_record(paths[j], f"cannot write outputs ({exc})")
-        records[j] = record
-    for j in records:
-        if records[j].get("status") == "error":
-            write_json(_beside(stems[j], ".json"), records[j])
-    return [records[j] for j in range(len(paths))]
-
-
-def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
-               weights_id: str | None) -> list[dict]:
-    """Register one batch, the stages one after another; unreadable images and failing
-    items become error records."""
-    batch = _read_batch(registrar, _load_batch(registrar, paths, stems))
-    return _finish_batch(registrar, batch, overlay, weights_id)
 
 
 def run(args) -> int:

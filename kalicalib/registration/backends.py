@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import InputError, one_line, optional_import
 from ..files import file_sha256
 from ..network.meta import ONNX_META_KEY, ModelMeta
-from . import onnx_cache
+from . import onnx_cache, quantize
 from .onnx_cache import cache_dir, say_once
 
 BACKENDS = ("torch", "onnx", "auto")
@@ -121,8 +121,6 @@ def cached_model(path: Path, precision: str = "fp32") -> onnx_cache.CachedModel:
 
 def _cached_int8(path: Path, name: str, expect: dict,
                  fp32: onnx_cache.CachedModel) -> onnx_cache.CachedModel:
-    from . import quantize
-
     expect = {**expect, "precision": "int8", "fp32_sha256": fp32.entry["onnx_sha256"],
               "recipe": quantize.RECIPE}
     found = onnx_cache.lookup(f"{name}-int8", expect)
@@ -158,8 +156,6 @@ def _onnx_backend(path: Path, device: str, precision: str, source: str):
 
 def _int8_of_onnx(path: Path, device: str) -> onnx_cache.CachedModel:
     """The int8 model of the ONNX file ``path`` (checked, cached by its SHA-256)."""
-    from . import quantize
-
     OnnxBackend(path, device)  # a readable model with kalicalib meta, else a one-line error
     data = path.read_bytes()
     digest = hashlib.sha256(data).hexdigest()

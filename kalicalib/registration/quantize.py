@@ -8,11 +8,11 @@ the same int8 model everywhere.
 
 The check (:func:`check_int8`) reads :data:`CHECK_FRAMES` other rendered frames (the held-out
 appearance families, another seed) with both models and compares (1) the heatmaps: the share
-of heatmap cells whose most likely channel (a keypoint or the background) is the same, and
-(2) the logits: the RMS of their difference relative to fp32's spread, (3) the
+of heatmap cells whose most likely channel (a keypoint or the background) is the same;
+(2) the logits: the RMS of their difference relative to fp32's spread; (3) the
 registrations: the official metric's error of each frame against its exact camera,
-registered from each model's heatmaps with the default post-processing (no second opinion).
-The int8 model is accepted when every figure is within :class:`Int8Tolerances` of fp32's.
+registered from each model's heatmaps by the default post-processing (one reading: no
+second opinion). The int8 model is accepted when every figure is within :class:`Int8Tolerances` of fp32's.
 """
 
 from __future__ import annotations
@@ -21,9 +21,18 @@ import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..errors import InputError, one_line, optional_import
+from ..metric import per_image_errors_cm
+from ..network.inputs import normalize_rgb
+from ..network.meta import ModelMeta
+from ..synthetic import AppearanceConfig, SyntheticRenderer
+from ..views import resize_image
+from .fit import RegistrationConfig
+from .keypoints import softmax
+from .postprocess import register_heatmaps
 
 CALIBRATION_FRAMES = 32
 CALIBRATION_SEED = 42_001
@@ -43,7 +52,8 @@ class Int8Tolerances:
     ``min_argmax_agreement``: share of heatmap cells with the same most likely channel;
     ``max_logit_error``: RMS of the logits' difference over the RMS of fp32's logits about
     their per-cell mean (argmax agreement alone misses a model whose cells mostly keep one
-    dominant channel, e.g. one calibrated on blank frames); the registration errors (official metric, cm) may exceed fp32's by a factor plus a slack:
+    dominant channel, e.g. one calibrated on blank frames); the registration errors
+    (official metric, cm) may exceed fp32's by a factor plus a slack:
     ``mean ≤ fp32 mean × mean_factor + mean_slack_cm``, likewise the median.
     """
 
@@ -58,30 +68,31 @@ class Int8Tolerances:
 TOLERANCES = Int8Tolerances()
 
 
-def _preprocessor(meta: dict):
-    from .registrar import Registrar
+def _inputs(images, meta: ModelMeta) -> np.ndarray:
+    """BGR images → (B, 3, H, W) float32 network inputs, as the registrar prepares them."""
+    return np.stack([normalize_rgb(cv2.cvtColor(resize_image(image, meta.input_size),
+                                                cv2.COLOR_BGR2RGB),
+                                   meta.normalize == "imagenet") for image in images])
 
-    return Registrar.from_meta(None, meta, where="int8 calibration")
+
+def _meta(meta: dict) -> ModelMeta:
+    return ModelMeta.from_dict({"net": {}, **meta}, "int8 quantisation")
 
 
 def calibration_batches(meta: dict, frames: int = CALIBRATION_FRAMES,
                         seed: int = CALIBRATION_SEED) -> list[np.ndarray]:
     """Rendered frames (training looks) as network inputs: batches (b, 3, H, W) float32."""
-    from ..synthetic import SyntheticRenderer
-
-    registrar = _preprocessor(meta)
-    renderer = SyntheticRenderer(seed, registrar.input_size, frames_per_arena=8)
+    parsed = _meta(meta)
+    renderer = SyntheticRenderer(seed, parsed.input_size, frames_per_arena=8)
     images = [renderer.frame(i).image for i in range(frames)]
-    return [registrar.preprocess(images[i:i + CALIBRATION_BATCH])
+    return [_inputs(images[i:i + CALIBRATION_BATCH], parsed)
             for i in range(0, len(images), CALIBRATION_BATCH)]
 
 
 def check_set(meta: dict, frames: int = CHECK_FRAMES, seed: int = CHECK_SEED):
     """``(images, cameras)``: rendered frames of the held-out looks and their exact cameras."""
-    from ..synthetic import AppearanceConfig, SyntheticRenderer
-
-    size = _preprocessor(meta).input_size
-    renderer = SyntheticRenderer(seed, size, appearance=AppearanceConfig(families="holdout"),
+    renderer = SyntheticRenderer(seed, _meta(meta).input_size,
+                                 appearance=AppearanceConfig(families="holdout"),
                                  frames_per_arena=4)
     results = [renderer.frame(i) for i in range(frames)]
     return [r.image for r in results], [r.camera for r in results]
@@ -91,15 +102,14 @@ def quantize_int8(fp32_onnx: bytes, batches: list[np.ndarray]) -> bytes:
     """The static int8 QDQ model of the serialised fp32 model ``fp32_onnx``, calibrated on
     ``batches`` of network inputs; the model's metadata (the weights' meta) is kept."""
     onnx = optional_import("onnx", "kalicalib[onnx]")
-    optional_import("onnxruntime", "kalicalib[onnx]")
-    from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat,
-                                          QuantType, quantize_static)
-    from onnxruntime.quantization.shape_inference import quant_pre_process
+    quantization = optional_import("onnxruntime.quantization", "kalicalib[onnx]")
+    shape_inference = optional_import("onnxruntime.quantization.shape_inference",
+                                      "kalicalib[onnx]")
 
     source = onnx.load_from_string(fp32_onnx)
     input_name = source.graph.input[0].name
 
-    class Reader(CalibrationDataReader):
+    class Reader(quantization.CalibrationDataReader):
         def __init__(self):
             self._batches = iter(batches)
 
@@ -111,10 +121,13 @@ def quantize_int8(fp32_onnx: bytes, batches: list[np.ndarray]) -> bytes:
         fp32_path, pre_path, int8_path = (Path(tmp) / n for n in ("fp32.onnx", "pre.onnx",
                                                                   "int8.onnx"))
         fp32_path.write_bytes(fp32_onnx)
-        quant_pre_process(str(fp32_path), str(pre_path))
-        quantize_static(str(pre_path), str(int8_path), Reader(), quant_format=QuantFormat.QDQ,
-                        per_channel=True, activation_type=QuantType.QUInt8,
-                        weight_type=QuantType.QInt8, calibrate_method=CalibrationMethod.MinMax)
+        shape_inference.quant_pre_process(str(fp32_path), str(pre_path))
+        quantization.quantize_static(
+            str(pre_path), str(int8_path), Reader(),
+            quant_format=quantization.QuantFormat.QDQ, per_channel=True,
+            activation_type=quantization.QuantType.QUInt8,
+            weight_type=quantization.QuantType.QInt8,
+            calibrate_method=quantization.CalibrationMethod.MinMax)
         model = onnx.load(str(int8_path))
     kept = {p.key for p in model.metadata_props}
     for prop in source.metadata_props:
@@ -140,15 +153,10 @@ def check_int8(fp32_onnx: bytes, int8_onnx: bytes, meta: dict,
                tolerances: Int8Tolerances | None = None) -> dict:
     """Compare the two serialised models on :func:`check_set`; returns the check as stored in
     the cache entry: the figures, the tolerances, ``accepted`` and, when refused, ``reason``."""
-    from ..metric import per_image_errors_cm
-    from .fit import RegistrationConfig
-    from .registrar import NetworkReading, Registrar
-
     tolerances = tolerances or TOLERANCES
     images, cameras = check_set(meta)
-    registrar = Registrar.from_meta(None, meta, RegistrationConfig(second_opinion_below=0.0),
-                                    "int8 check")
-    x = registrar.preprocess(images)
+    parsed = _meta(meta)
+    x = _inputs(images, parsed)
     readings = {"fp32": _logits(_session(fp32_onnx), x), "int8": _logits(_session(int8_onnx), x)}
     ref, low = readings["fp32"], readings["int8"]
     agreement = float(np.mean(ref.argmax(1) == low.argmax(1)))
@@ -158,12 +166,15 @@ def check_int8(fp32_onnx: bytes, int8_onnx: bytes, meta: dict,
         keypoint_cells])) if keypoint_cells.any() else None)
     spread = np.sqrt(np.mean((ref - ref.mean(axis=1, keepdims=True)) ** 2))
     logit_error = float(np.sqrt(np.mean((low - ref) ** 2)) / max(float(spread), 1e-12))
-    w, h = registrar.input_size
+    w, h = parsed.input_size
     truth = np.stack([c.P for c in cameras])
+    config = RegistrationConfig()
     errors = {}
     for name, logits in readings.items():
-        regs = registrar.register_reading(images, NetworkReading(logits))
-        errors[name] = per_image_errors_cm(np.stack([r.camera.P for r in regs]), truth, w, h)
+        P = [register_heatmaps(softmax(lg, axis=0), parsed.grid, (w, h), config,
+                               parsed.mean_camera, image_bgr=image).camera.P
+             for image, lg in zip(images, logits)]
+        errors[name] = per_image_errors_cm(np.stack(P), truth, w, h)
     figures = {"argmax_agreement": agreement, "keypoint_cell_argmax_agreement":
                keypoint_agreement, "logit_error": logit_error, "frames": len(images),
                **{f"{name}_{stat}_cm": float(getattr(np, stat)(e))

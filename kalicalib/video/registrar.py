@@ -158,11 +158,9 @@ class VideoRegistrar:
 
     @classmethod
     def from_checkpoint(cls, path=None, config: VideoConfig = VideoConfig(), device: str = "cpu",
-                        backend: str | None = None, precision: str | None = None
-                        ) -> "VideoRegistrar":
+                        backend: str | None = None, precision: str | None = None):
         """With a checkpoint or ``.onnx`` file (default: the bundled model), by default run
-        with onnxruntime on a cached export, int8 when its check passed
-        (:mod:`kalicalib.registration.backends`).
+        with onnxruntime on a cached export, int8 when its check passed (``backends``).
         Keyframes are registered with the principal point at the image centre (a broadcast
         frame's) and without the lens fit: the shot camera replaces that stage."""
         registrar = Registrar.from_checkpoint(path, device, backend, RegistrationConfig(
