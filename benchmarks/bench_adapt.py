@@ -11,9 +11,10 @@
 
 Usage: python benchmarks/bench_adapt.py [--frames 400] [--budget-minutes 15] [--rounds 2]
        [--work DIR] [--skip-adapt] [--tag T]
-Writes benchmarks/results/adapt.json (and the two eval_ood files it reads); with ``--tag T``
-adapt_T.json, adapt_eval_bundled_T.json and adapt_eval_adapted_T.json, so that a run under
-other settings or another post-processing measures the bundled model afresh.
+Writes benchmarks/results/adapt.json; the two eval_ood files it reads are cached in WORK
+(``eval_bundled.json``, ``eval_adapted.json``). With ``--tag T`` the results go to
+adapt_T.json and the caches to eval_*_T.json, so that a run under other settings or another
+post-processing measures the bundled model afresh.
 """
 
 from __future__ import annotations
@@ -68,8 +69,8 @@ def main() -> None:
         wall = None
     report = json.loads((run / "report.json").read_text())
     tag = f"_{args.tag}" if args.tag else ""
-    base = evaluate(None, RESULTS / f"adapt_eval_bundled{tag}.json")
-    adapted = evaluate(str(run / "model.pt"), RESULTS / f"adapt_eval_adapted{tag}.json")
+    base = evaluate(None, work / f"eval_bundled{tag}.json")
+    adapted = evaluate(str(run / "model.pt"), work / f"eval_adapted{tag}.json")
     change = {name: adapted[name]["mse_cm"] / base[name]["mse_cm"] - 1 for name in SETS}
     rounds = report["rounds"]
     result = {"target": {"frames": args.frames, "seed": TARGET_SEED, "appearance": "holdout"},

@@ -7,7 +7,12 @@ the official metric (:mod:`.metric`) — needs neither torch nor onnxruntime; th
 the runtime of the weights it loads.
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version as _dist_version
+
+try:  # the one source of the version: pyproject.toml, through the installed package's metadata
+    __version__ = _dist_version("kalicalib")
+except PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 from .camera import Camera  # noqa: E402
 from .court import FIBA, NBA, NCAA, PAPER_GRID, UNIFORM_GRID, CourtSpec, KeypointGrid  # noqa: E402
