@@ -146,7 +146,7 @@ def main() -> None:
                "tight_adapted": evaluate_game(game_c, str(run / "model.pt"), args.every),
                "in_distribution": in_distribution(str(run / "model.pt"),
                                                   out / "in_distribution_adapted.json"),
-               "blend": report.get("blend", 1.0),  # (before 2026-12-17: none)
+               "blend": report.get("blend", 1.0),  # a report without the key: no blend
                "kept": [r["kept"] for r in report["rounds"]],
                "training_images": [r["training_images"] for r in report["rounds"]]}
         row["game_b_change"] = row["adapted"]["mean_cm"] / row["bundled"]["mean_cm"] - 1

@@ -42,7 +42,7 @@ CONFIGS = {
     "vote+refine": RegistrationConfig(voting=True, refine_lines=True),
     "vote+refine, no second opinion": RegistrationConfig(second_opinion_below=0.0),
     "vote+refine, mirror average (--tta)": RegistrationConfig(mirror_average=True),
-    # the camera before the full-camera stage: floor-exact, nearest the centre, no lens
+    # the floor-exact camera without the full-camera stage: nearest the centre, no lens
     "vote+refine, floor-exact camera": RegistrationConfig(
         voting=True, refine_lines=True, lens=LensConfig(enabled=False),
         camera=CameraConfig(principal_point="free", backboards=False)),

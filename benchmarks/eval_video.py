@@ -3,9 +3,8 @@
 Sequences come from ``kalicalib render --sequence`` (a fixed head panning, tilting and
 zooming after the play, players moving, cuts between cameras, appearance hold-out families:
 the bundled model never saw their look). The evaluation seeds (1100 + k) were never used for
-tuning, nor looked at (the tuning seeds are 2000 + k, ``--tuning``; a first evaluation on
-1000 + k, ``--seed-base 1000``, is reported in docs/VIDEO.md as it was, before the last
-changes).
+tuning, nor looked at (the tuning seeds are 2000 + k, ``--tuning``; ``--seed-base 1000``
+draws another evaluation set, 1000 + k).
 
 Per sequence the decoded MP4 frames are registered (1) one by one as ``kalicalib predict``
 does, (2) the same, then smoothed as homographies directly (court positions of the lower
@@ -17,7 +16,8 @@ consecutive frames of one shot and the four corners of the lower half of the ima
 false cuts per 1000 frames, network calls, frames/s.
 
 Usage: python benchmarks/eval_video.py [--sequences 5] [--frames 200] [--work DIR] [--tuning]
-Writes benchmarks/results/video.json (or video_tuning.json) and prints a Markdown table.
+Writes benchmarks/results/video.json and prints a Markdown table (``--tuning``:
+video_tuning.json, a tuning output that is not kept in the repository).
 """
 
 from __future__ import annotations
