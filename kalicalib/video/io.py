@@ -37,7 +37,8 @@ class FrameSource:
 
     Args:
         path: a video (mp4, mov, mkv, avi …) or a folder of images (natural order).
-        start_s, end_s: only frames with ``start_s <= t < end_s``.
+        start_s: only frames with ``start_s <= t`` (None: from the first frame).
+        end_s: only frames with ``t < end_s`` (None: to the last frame).
         fps: frame rate of an image folder (a video's comes from its stream).
     Raises:
         InputError: missing input, not a video, no video stream, empty folder.
