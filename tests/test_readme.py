@@ -1,6 +1,14 @@
-"""The README's Python examples run as written and compute what they say."""
+"""The README's Python examples and shell commands run as written and compute what they say.
 
+The first two commands (install + ``kalicalib demo``, install + the test suite) are the
+exceptions: CI runs the second (tests/test_cli.py checks that), and ``kalicalib demo`` runs in
+tests/test_demo.py."""
+
+import json
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +16,8 @@ import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+COMMANDS = [line for block in re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)
+            for line in block.strip().splitlines() if not line.startswith("python3 -m pip")]
 
 
 def _check_geometry(ns):
@@ -78,20 +88,52 @@ def test_every_check_has_its_example():
         f.__name__ for f in CHECKS.values())
 
 
-@pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
-def test_readme_example_runs(code, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    if "frame.png" in code:  # the examples read a user's frame: give them a synthetic one
+def _user_inputs(tmp_path: Path, code: str) -> None:
+    """The files the examples read from a user: a synthetic frame, a short broadcast clip."""
+    if "frame.png" in code:
         from kalicalib.files import write_image
         from kalicalib.synthetic import SyntheticFrames
 
         write_image(tmp_path / "frame.png", SyntheticFrames(1, seed=5)[0].image)
-    if "game.mp4" in code:  # a short rendered broadcast clip
+    if "game.mp4" in code:
         from kalicalib.synthetic.sequence import SequenceConfig, write_sequence
         write_sequence(tmp_path / "seq", 7, SequenceConfig(n_frames=40, n_shots=2,
                                                            min_shot_frames=15, players=4),
                        progress=False)
         (tmp_path / "seq" / "sequence.mp4").rename(tmp_path / "game.mp4")
+
+
+def test_readme_shell_commands_run(tmp_path):
+    """Every README command after the first two, in order, in one folder: exit 0, and each
+    output folder holds what the README says it writes."""
+    assert COMMANDS and all(c.startswith("kalicalib ") for c in COMMANDS), COMMANDS
+    _user_inputs(tmp_path, "\n".join(COMMANDS))
+    outs = []
+    for line in COMMANDS:
+        args = shlex.split(line, comments=True)
+        proc = subprocess.run([sys.executable, "-m", "kalicalib.cli", *args[1:], *(
+            ["--quiet"] if args[1] in ("render", "predict", "video") else [])],
+            cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, f"{line}\n{proc.stderr[-2000:]}"
+        if "--out" in args:
+            outs.append((args[1], tmp_path / args[args.index("--out") + 1]))
+    for command, out in outs:
+        wrote = {p.name for p in out.iterdir()}
+        expected = {"render": {"images", "ground_truth.json"},
+                    "predict": {"predictions.json"},
+                    "video": {"cameras.jsonl", "predictions.json", "summary.json"}}[command]
+        assert expected <= wrote, (command, sorted(wrote))
+        if command == "video" and "--overlay" in COMMANDS[-1]:
+            assert "overlay.mp4" in wrote
+        if command == "predict":
+            entries = json.loads((out / "predictions.json").read_text())
+            assert len(entries) >= 1
+
+
+@pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
+def test_readme_example_runs(code, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _user_inputs(tmp_path, code)
     namespace = {}
     exec(compile(code, str(README), "exec"), namespace)
     _check_for(code)(namespace)
