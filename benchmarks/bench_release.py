@@ -1,6 +1,6 @@
 """The release file's size, its load time, and `kalicalib demo` from a fresh cache.
 
-Targets (issue 12): fp16 release ≤ 30 MB, loads in < 2 s, `kalicalib demo` < 60 s on a fresh
+Targets: fp16 release ≤ 30 MB, loads in < 2 s, `kalicalib demo` < 60 s on a fresh
 install (a new process, an empty onnx cache: what a user's first run does).
 
 Usage: python benchmarks/bench_release.py [--weights W] → prints the figures, writes

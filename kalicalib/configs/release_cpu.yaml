@@ -1,4 +1,4 @@
-# The bundled release model (issue 7), trained on 2 CPU cores in about an hour: the paper's
+# The first-generation model, stage 1, trained on 2 CPU cores in about 80 minutes: the paper's
 # architecture (ResNet-18, dilation 2, non-local blocks, 94 channels) at 480×272 input,
 # from scratch (ImageNet weights cannot be downloaded here), on synthetic frames: the pose
 # sampler plus real poses of ../shared/data/poses/dsr_val_2022-04.json (flipped, re-zoomed).

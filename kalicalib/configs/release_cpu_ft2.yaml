@@ -1,5 +1,5 @@
-# Stage 3 of the bundled release model: stage 2 (release_cpu_ft.yaml) fine-tuned again
-# on new frames (another seed) at a lower learning rate. Run from the repo root:
+# Stage 3 of the first-generation model (its released weights): stage 2 (release_cpu_ft.yaml)
+# fine-tuned again on new frames (another seed) at a lower learning rate. Run from the repo root:
 #   kalicalib train --config release_cpu_ft2 --init STAGE2/model.pt --out RUN --synthetic
 base: release_cpu_ft.yaml
 name: release_cpu_ft2

@@ -1,8 +1,8 @@
-# The second-generation bundled model (issue 12): the first one (`--init bundled`) fine-tuned
-# on the improved engine with FIBA, NBA and NCAA courts mixed, the appearance hold-out
+# A second-generation candidate, stage a (not shipped; docs/MODEL.md): the first-generation
+# model fine-tuned on the engine with FIBA, NBA and NCAA courts mixed, the appearance hold-out
 # families never drawn (appearance: train), style randomisation on, lens distortion on the
 # pose-pool views too. dsr_val.json stays held out. Run from the repo root:
-#   kalicalib train --config release_v2 --init bundled --out RUN --synthetic
+#   kalicalib train --config release_v2 --init FIRST_GENERATION.pt --out RUN --synthetic
 base: release_cpu.yaml
 name: release_v2
 seed: 23

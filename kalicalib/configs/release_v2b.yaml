@@ -1,6 +1,6 @@
-# Stage b of the second-generation model: stage a (release_v2.yaml, stopped after its first
-# epoch: this machine ran at 2.4 s/step, twice the first model's) continued on new frames
-# (another seed) with fewer frames per epoch and the learning-rate drop after 4 of 7 epochs.
+# A second-generation candidate, stage b (not shipped): stage a (release_v2.yaml) continued on
+# new frames (another seed) with fewer frames per epoch and the learning-rate drop after 4 of
+# 7 epochs.
 #   kalicalib train --config release_v2b --init STAGE_A/last.pt --out RUN --synthetic
 base: release_v2.yaml
 name: release_v2b

@@ -1,5 +1,5 @@
-# Stage c of the second-generation model: stage b (release_v2b.yaml) continued with tighter
-# views — half the frames cut from the real pose pool, re-zoomed 0.7–2.2× (was 0.7–1.4×) — as
+# A second-generation candidate, stage c (not shipped): stage b (release_v2b.yaml) continued
+# with tighter views — half the frames cut from the real pose pool, re-zoomed 0.7–2.2× — as
 # the hold-out fallbacks are tight crops whose keypoints the network misses.
 #   kalicalib train --config release_v2c --init STAGE_B/last.pt --out RUN --synthetic
 base: release_v2b.yaml

@@ -1,10 +1,9 @@
-# A third candidate for the second-generation model (issue 12). Stage c's weights were lost
-# with its run folder, so this starts again from the bundled model (`--init bundled`) with
-# stage b's engine (FIBA, NBA and NCAA mixed, appearance hold-out families never drawn, style
-# randomisation, lens distortion on the pose-pool views) and stage c's tighter pool views
-# (half the frames, re-zoomed 0.7–2.2×). FIBA's share is raised to 0.6: stage c lost on the
-# FIBA tuning sets. dsr_val.json stays held out. Run from the repo root:
-#   kalicalib train --config release_v3 --init bundled --out RUN --synthetic   (--resume)
+# The bundled second-generation model: every weight from the first-generation model, the
+# engine with FIBA, NBA and NCAA courts mixed 0.6 / 0.2 / 0.2, the appearance hold-out
+# families never drawn, style randomisation, lens distortion on the pose-pool views, and half
+# the frames cut from the real pose pool re-zoomed 0.7–2.2×. dsr_val.json stays held out.
+# Run from the repo root (the first-generation weights: git show 6cd50ea:kalicalib/assets/model.pt):
+#   kalicalib train --config release_v3 --init FIRST_GENERATION.pt --out RUN --synthetic   (--resume)
 base: release_v2b.yaml
 name: release_v3
 seed: 37

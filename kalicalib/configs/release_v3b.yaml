@@ -1,5 +1,5 @@
-# Stage b of the second-generation model: release_v3's shipped epoch continued on new frames
-# (another seed) at half the learning rate, for a later decision by the same tuning-set rule.
+# release_v3's shipped epoch continued on new frames (another seed) at half the learning
+# rate (not shipped: judged by the tuning-set rule of docs/MODEL.md).
 #   kalicalib train --config release_v3b --init V3_RUN/model.pt --out RUN --synthetic   (--resume)
 base: release_v3.yaml
 name: release_v3b

@@ -1,6 +1,5 @@
-# Stage c of the second-generation model: release_v3b's best epoch continued three epochs on
-# new frames (another seed) at half its learning rate, for a decision by the same tuning-set
-# rule (v3b's pooled tuning mean was 15 % below v3's, but no set's interval cleared 0).
+# release_v3b's best epoch continued three epochs on new frames (another seed) at half its
+# learning rate (not shipped: judged by the tuning-set rule of docs/MODEL.md).
 #   kalicalib train --config release_v3c --init V3B_RUN/model.pt --out RUN --synthetic   (--resume)
 base: release_v3b.yaml
 name: release_v3c
