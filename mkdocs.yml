@@ -5,6 +5,11 @@ site_description: Basketball court registration from broadcast frames
 docs_dir: docs
 site_dir: site
 strict: true
+validation:  # with strict, a broken link or anchor fails the build
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
 theme:
   name: mkdocs
 exclude_docs: |
