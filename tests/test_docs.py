@@ -212,3 +212,9 @@ def test_no_code_reads_the_archive():
             if path == Path(__file__).resolve():
                 continue
             assert "archive" not in path.read_text(), f"{path} mentions the results archive"
+
+
+def test_the_results_files_the_docs_name_exist():
+    named = {m for p in _user_docs() for m in re.findall(r"benchmarks/results/[\w/]+\.json",
+                                                          p.read_text())}
+    assert named and sorted(n for n in named if not (REPO / n).is_file()) == []
