@@ -167,7 +167,8 @@ def test_the_session_check_catches_prose_and_spares_code():
     assert prose_mentions_of_sessions("Measured in the ninth session.\n") != []
     assert prose_mentions_of_sessions("Two Sessions later\n") != []
     assert prose_mentions_of_sessions("runs in an `InferenceSession` (onnxruntime)\n") == []
-    assert prose_mentions_of_sessions("```python\nsess = ort.InferenceSession(p)  # session\n```\n") == []
+    code = "```python\nsess = ort.InferenceSession(p)  # one session\n```\n"
+    assert prose_mentions_of_sessions(code) == []
     assert prose_mentions_of_sessions("obsessions, sessional\n") == []
 
 

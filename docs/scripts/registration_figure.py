@@ -22,7 +22,8 @@ from kalicalib.challenge import read_ground_truth  # noqa: E402
 from kalicalib.metric import per_image_errors_cm  # noqa: E402
 from kalicalib.registration import Registrar, softmax  # noqa: E402
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer  # noqa: E402
-from kalicalib.viz.overlay import INLIER_BGR, OUTLIER_BGR, UNUSED_BGR, draw_points, overlay_image  # noqa: E402
+from kalicalib.viz.overlay import (INLIER_BGR, OUTLIER_BGR, UNUSED_BGR, draw_points,  # noqa: E402
+                                   overlay_image)
 
 POSES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "poses" / "dsr_val.json"
 
