@@ -112,6 +112,22 @@ def test_join_refuses_a_damaged_or_missing_part(gpu_run, tmp_path):
     assert not (dest / "best.pt").exists()
 
 
+def test_bench_gpu_runs_on_the_joined_release(gpu_run, tmp_path):
+    """The speed benchmark's path on CPU: the tiny release, eager only, one hold-out frame."""
+    out, _ = gpu_run
+    assert _run(GPU / "join.py", out, "--dest", tmp_path).returncode == 0
+    done = _run(GPU / "bench_gpu.py", "--models", "new", "--new", tmp_path / "best.pt",
+                "--out", tmp_path, "--device", "cpu", "--throughput-batch", "2", "--seconds",
+                "0", "--holdout-frames", "1", "--holdout-workers", "1", timeout=240)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads((tmp_path / "gpu_bench.json").read_text())
+    cases = result["models"]["new"]["cases"]
+    assert cases[0]["case"] == "eager fp32" and cases[0]["throughput_img_per_s"] > 0
+    assert "skipped" in cases[-1]  # no CUDA provider on a CPU machine
+    assert result["holdout"]["frames"] == 1 and len(result["holdout"]["per_image_cm"]) == 1
+    assert np.isfinite(result["holdout"]["mse_cm"])
+
+
 def test_compact_items_give_the_training_items_tensors():
     """What the workers send (uint8 image, class indices) becomes, on the device, exactly
     the normalised input and one-hot target of kalicalib's TrainingDataset."""
