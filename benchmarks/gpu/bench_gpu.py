@@ -9,9 +9,11 @@ size its meta names, the network alone (input already on the device, output left
   ``torch.compile`` of the bf16 model, and onnxruntime's CUDA provider where the installed
   onnxruntime has one (fp32, numpy in and out: the copies are timed too);
 - each stage runs only if the time left (``--budget-s`` from the start of this process)
-  covers its estimate; a skipped stage says why.
+  covers its estimate; a skipped stage says why. Order: eager and bf16 for both models,
+  the hold-out preview, then ``torch.compile`` and onnxruntime (their compile and export
+  times are the least certain).
 
-Then, if the time left allows, the new model registers the appearance hold-out set of
+The hold-out preview: the new model registers the appearance hold-out set of
 ``benchmarks/eval_ood.py`` (the 164 ``dsr_val.json`` poses, the hold-out families, seed
 990001, FIBA) with the default post-processing (``RegistrationConfig()``), the network on the
 GPU, frames shared among ``--holdout-workers`` processes. The acceptance figure stays the
@@ -49,7 +51,7 @@ REPO = Path(__file__).resolve().parents[2]
 HELD_OUT_SEED = 990001  # benchmarks/eval_ood.py's
 HOLDOUT_PLACES = (REPO / "benchmarks" / "gpu" / "carry" / "poses" / "dsr_val.json",
                   REPO.parent / "shared" / "data" / "poses" / "dsr_val.json")
-ESTIMATE_S = {"eager": 10, "bf16": 10, "compile": 60, "onnx": 45, "holdout": 70}
+ESTIMATE_S = {"eager": 10, "bf16": 10, "compile": 75, "onnx": 45, "holdout": 70}
 
 
 def left() -> float:
@@ -91,53 +93,52 @@ def figures(call_for_batch, dev, batches, seconds) -> dict:
             "calls_timed": [len(one), len(many)]}
 
 
-def torch_cases(model, size, dev, args) -> list[dict]:
-    """Eager fp32, eager bf16 + channels-last, torch.compile of the bf16 model."""
+STAGES = {  # key: (name, bf16 autocast + channels-last, compiled)
+    "eager": ("eager fp32", False, False),
+    "bf16": ("eager bf16 autocast, channels-last", True, False),
+    "compile": ("torch.compile, bf16 autocast, channels-last", True, True),
+}
+
+
+def torch_case(key: str, model, size, dev, args) -> dict:
+    """One stage of :data:`STAGES` for ``model`` (fp32 weights, on ``dev``)."""
+    name, fast, compiled = STAGES[key]
+    if fast and not (dev.type == "cuda" and torch.cuda.is_bf16_supported()):
+        return {"case": name, "skipped": "bf16 needs a CUDA device that supports it"}
+    if compiled and args.no_compile:
+        return {"case": name, "skipped": "--no-compile"}
+    if left() < ESTIMATE_S[key]:
+        return {"case": name, "skipped": f"time: {left():.0f} s left"}
     w, h = size
-    out = []
-    inputs = {b: torch.randn(b, 3, h, w, device=dev) for b in (1, args.throughput_batch)}
-    bf16 = dev.type == "cuda" and torch.cuda.is_bf16_supported()
+    fmt = torch.channels_last if fast else torch.contiguous_format
+    inputs = {b: torch.randn(b, 3, h, w, device=dev).contiguous(memory_format=fmt)
+              for b in (1, args.throughput_batch)}
+    net = model.to(memory_format=fmt)
+    if compiled:
+        net = torch.compile(net)
 
-    def runner(net, autocast, channels_last):
-        def for_batch(b):
-            x = inputs[b].contiguous(memory_format=torch.channels_last) if channels_last \
-                else inputs[b]
+    def for_batch(b):
+        def call():
+            with torch.inference_mode(), torch.autocast(dev.type, dtype=torch.bfloat16,
+                                                        enabled=fast):
+                net(inputs[b])
+        return call
 
-            def call():
-                with torch.inference_mode(), torch.autocast(dev.type, dtype=torch.bfloat16,
-                                                            enabled=autocast):
-                    net(x)
-            return call
-        return for_batch
+    t0 = time.monotonic()
+    try:
+        r = {"case": name, **figures(for_batch, dev, (1, args.throughput_batch), args.seconds)}
+    except Exception as exc:  # a failed stage is recorded, the others go on
+        r = {"case": name, "failed": f"{type(exc).__name__}: {str(exc)[:300]}"}
+    r["stage_s"] = time.monotonic() - t0
+    model.to(memory_format=torch.contiguous_format)
+    return r
 
-    stages = [("eager", "eager fp32", model, False, False)]
-    if bf16:
-        cl = model.to(memory_format=torch.channels_last)
-        stages.append(("bf16", "eager bf16 autocast, channels-last", cl, True, True))
-        stages.append(("compile", "torch.compile, bf16 autocast, channels-last", None, True, True))
-    for key, name, net, autocast, channels_last in stages:
-        if key == "compile" and args.no_compile:
-            out.append({"case": name, "skipped": "--no-compile"})
-            continue
-        if left() < ESTIMATE_S[key]:
-            out.append({"case": name, "skipped": f"time: {left():.0f} s left"})
-            log(f"  {name}: skipped ({left():.0f} s left)")
-            continue
-        t0 = time.monotonic()
-        try:
-            if key == "compile":
-                net = torch.compile(model.to(memory_format=torch.channels_last))
-            r = {"case": name, **figures(runner(net, autocast, channels_last), dev,
-                                         (1, args.throughput_batch), args.seconds)}
-        except Exception as exc:  # a failed stage is recorded, the others go on
-            r = {"case": name, "failed": f"{type(exc).__name__}: {str(exc)[:300]}"}
-        r["stage_s"] = time.monotonic() - t0
-        out.append(r)
-        log(f"  {name}: " + (r.get("failed") or f"batch 1 {r['batch1_ms_median']:.2f} ms "
-                                                 f"(p90 {r['batch1_ms_p90']:.2f}), batch "
-                                                 f"{r['throughput_batch']} "
-                                                 f"{r['throughput_img_per_s']:.0f} img/s"))
-    return out
+
+def describe(r: dict) -> str:
+    if "skipped" in r or "failed" in r:
+        return f"{r['case']}: {r.get('skipped') or r.get('failed')}"
+    return (f"{r['case']}: batch 1 {r['batch1_ms_median']:.2f} ms (p90 {r['batch1_ms_p90']:.2f}),"
+            f" batch {r['throughput_batch']} {r['throughput_img_per_s']:.0f} img/s")
 
 
 def onnx_case(weights: Path, size, dev, args) -> dict:
@@ -258,18 +259,25 @@ def main(argv=None) -> dict:
     result = {"benchmark": "GPU network latency / throughput and the hold-out preview",
               "device": card, "torch": torch.__version__,
               "cuda": torch.version.cuda if cuda else None, "models": {}}
+    loaded = {}
     for name, path in models.items():
         model, meta = load_checkpoint(path)
         size = tuple(int(s) for s in meta["input_size"])
-        model = model.to(dev).eval()
-        log(f"{name}: {path} ({size[0]}x{size[1]})")
-        cases = torch_cases(model, size, dev, args)
-        cases.append(onnx_case(path, size, dev, args))
-        if "skipped" in cases[-1]:
-            log(f"  onnxruntime: skipped ({cases[-1]['skipped']})")
+        loaded[name] = (model.to(dev).eval(), size)
         result["models"][name] = {"weights": str(path), "sha256": file_sha256(path),
-                                  "input_size": list(size), "cases": cases}
-        del model
+                                  "input_size": list(size), "cases": []}
+        log(f"{name}: {path} ({size[0]}x{size[1]})")
+
+    def stage(key: str) -> None:
+        for name, (model, size) in loaded.items():
+            r = (onnx_case(models[name], size, dev, args) if key == "onnx"
+                 else torch_case(key, model, size, dev, args))
+            result["models"][name]["cases"].append(r)
+            log(f"  {name}, {describe(r)}")
+
+    # the cheap figures first, then the hold-out preview, then what takes compiling
+    stage("eager")
+    stage("bf16")
     if "new" not in models:
         result["holdout"] = {"skipped": f"{args.new} not found"}
     elif args.no_holdout:
@@ -280,6 +288,8 @@ def main(argv=None) -> dict:
         log("hold-out: " + (h.get("skipped") or f"mean {h['mse_cm']:.1f} cm, median "
                                                  f"{h['median_cm']:.1f}, {h['fallbacks']} "
                                                  f"fallbacks over {h['frames']} frames"))
+    stage("compile")
+    stage("onnx")
     result["elapsed_s"] = time.monotonic() - START
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "gpu_bench.json", result, indent=1)

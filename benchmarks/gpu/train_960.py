@@ -182,6 +182,7 @@ def probe_batch(model, criterion, config, dev, dtype, channels_last, candidates)
             if fits:
                 return batch, records
         except torch.cuda.OutOfMemoryError:
+            x = y = labels = logits = None  # noqa: F841 (freed before the next size)
             model.zero_grad(set_to_none=True)
             records.append({"batch": batch, "fits": False, "oom": True})
             log(f"probe batch {batch}: out of memory")
@@ -275,7 +276,7 @@ def run(args) -> dict:
     log(f"validation: {sum(len(v) for v in val_items.values())} frames in {len(val_items)} sets")
 
     stream = training_stream(config)
-    loader = DataLoader(stream, batch_size=None, num_workers=workers, pin_memory=cuda,
+    loader = DataLoader(stream, batch_size=None, num_workers=workers,
                         worker_init_fn=worker_init, timeout=300 if workers else 0,
                         prefetch_factor=args.prefetch if workers else None)
     items = iter(loader)  # the workers start rendering while the probe runs
