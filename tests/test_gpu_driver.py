@@ -42,6 +42,18 @@ def gpu_run(tmp_path_factory):
     return out, done.stdout
 
 
+@pytest.fixture(scope="module")
+def joined(gpu_run, tmp_path_factory):
+    """join.py's output folder for the run's parts."""
+    out, _ = gpu_run
+    dest = tmp_path_factory.mktemp("joined")
+    done = _run(GPU / "join.py", out, "--dest", dest)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("SHA-256 matches the manifest") == len(
+        json.loads((out / "manifest.json").read_text())["files"])
+    return dest
+
+
 def test_driver_writes_parts_and_a_manifest(gpu_run):
     out, stdout = gpu_run
     manifest = json.loads((out / "manifest.json").read_text())
@@ -59,10 +71,9 @@ def test_driver_writes_parts_and_a_manifest(gpu_run):
     assert "validation at step 0" in stdout and "validation at step 2" in stdout
 
 
-def test_join_reassembles_a_loadable_release(gpu_run, tmp_path):
+def test_join_reassembles_a_loadable_release(gpu_run, joined):
     out, _ = gpu_run
-    done = _run(GPU / "join.py", out, "--dest", tmp_path)
-    assert done.returncode == 0, done.stderr
+    tmp_path = joined
     manifest = json.loads((out / "manifest.json").read_text())
     from kalicalib.challenge import camera_from_entry
     from kalicalib.network.weights import load_checkpoint, read_state_dict
@@ -112,11 +123,9 @@ def test_join_refuses_a_damaged_or_missing_part(gpu_run, tmp_path):
     assert not (dest / "best.pt").exists()
 
 
-def test_bench_gpu_runs_on_the_joined_release(gpu_run, tmp_path):
+def test_bench_gpu_runs_on_the_joined_release(joined, tmp_path):
     """The speed benchmark's path on CPU: the tiny release, eager only, one hold-out frame."""
-    out, _ = gpu_run
-    assert _run(GPU / "join.py", out, "--dest", tmp_path).returncode == 0
-    done = _run(GPU / "bench_gpu.py", "--models", "new", "--new", tmp_path / "best.pt",
+    done = _run(GPU / "bench_gpu.py", "--models", "new", "--new", joined / "best.pt",
                 "--out", tmp_path, "--device", "cpu", "--throughput-batch", "2", "--seconds",
                 "0", "--holdout-frames", "1", "--holdout-workers", "1", timeout=240)
     assert done.returncode == 0, done.stderr[-2000:]

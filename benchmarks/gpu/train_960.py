@@ -58,6 +58,18 @@ from kalicalib.views import recentred  # noqa: E402
 SELECTION_RULE = "lowest mean validation error (cm) over all validation frames"
 
 
+def size_arg(text: str) -> tuple[int, int]:
+    """``WxH`` → (W, H), both positive multiples of 4."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH (e.g. 960x540), got {text!r}") from None
+    if min(w, h) <= 0 or w % 4 or h % 4:
+        raise argparse.ArgumentTypeError(f"width and height must be positive multiples of 4, "
+                                         f"got {text!r}")
+    return w, h
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="where the parts and manifest go")
@@ -67,7 +79,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="wall seconds for the whole run, from the start of this process")
     p.add_argument("--reserve-s", type=float, default=40.0,
                    help="kept back from the budget for the final validation and the files")
-    p.add_argument("--size", default=None, help="input WxH (default the config's)")
+    p.add_argument("--size", type=size_arg, default=None,
+                   help="input WxH (default the config's)")
     p.add_argument("--batch", type=int, default=None, help="skip the probe: this batch")
     p.add_argument("--batch-candidates", type=int, nargs="+", default=[32, 24, 16, 8],
                    help="tried largest first on CUDA; the largest that fits is used")
@@ -86,6 +99,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--work", type=Path, default=None,
                    help="scratch folder for the whole release files (default a temporary one)")
     args = p.parse_args(argv)
+    for name in ("batch", "workers", "val_per_set", "max_steps", "prefetch"):
+        value = getattr(args, name)
+        if value is not None and value < (0 if name == "workers" else 1):
+            p.error(f"--{name.replace('_', '-')}: must be ≥ {0 if name == 'workers' else 1}, "
+                    f"got {value}")
     if args.budget_s <= args.reserve_s:
         p.error(f"--budget-s ({args.budget_s}) must exceed --reserve-s ({args.reserve_s})")
     return args
@@ -103,8 +121,7 @@ def log(message: str) -> None:
 def build_config(args):
     overrides = {"data": {"synthetic": {"poses": str(find_pool(args.poses))}}}
     if args.size:
-        w, h = (int(v) for v in args.size.lower().split("x"))
-        overrides["input_size"] = [w, h]
+        overrides["input_size"] = list(args.size)
     if args.lr is not None:
         overrides["optim"] = {"lr": args.lr}
     return load_config(args.config, overrides=overrides)
