@@ -23,6 +23,7 @@ nav:
       - Video: VIDEO.md
       - Venue adaptation: ADAPT.md
       - Synthetic data: SYNTHETIC.md
+      - Speed on CPU: SPEED.md
   - API reference:
       - Registrar and Registration: api/registration.md
       - Camera: api/camera.md
