@@ -59,18 +59,28 @@ def _can_write(folder: Path) -> str | None:
     return None
 
 
-def _private_temp_dir() -> Path | None:
-    """``$TMPDIR/kalicalib-cache-<uid>``, owner-only; None when it cannot be used safely."""
-    folder = Path(tempfile.gettempdir()) / f"kalicalib-cache-{os.getuid()}"
+def _temp_folder() -> Path:
+    return Path(tempfile.gettempdir()) / f"kalicalib-cache-{os.getuid()}"
+
+
+def _owned(folder: Path) -> bool:
+    """Whether ``folder`` is a real folder of this user that nobody else can write."""
     try:
-        folder.mkdir(mode=0o700, exist_ok=True)
         info = folder.lstat()
     except OSError:
+        return False
+    return (stat.S_ISDIR(info.st_mode) and info.st_uid == os.getuid()
+            and not info.st_mode & 0o022)
+
+
+def _private_temp_dir() -> Path | None:
+    """``$TMPDIR/kalicalib-cache-<uid>``, owner-only; None when it cannot be used safely."""
+    folder = _temp_folder()
+    try:
+        folder.mkdir(mode=0o700, exist_ok=True)
+    except OSError:
         return None
-    if (not stat.S_ISDIR(info.st_mode) or info.st_uid != os.getuid()
-            or info.st_mode & 0o077 or _can_write(folder)):
-        return None
-    return folder
+    return folder if _owned(folder) and _can_write(folder) is None else None
 
 
 def writable_cache() -> Path | None:
@@ -102,8 +112,8 @@ class CachedModel:
 def _folders() -> list[Path]:
     """Where an entry may be found: the cache, then the private temporary folder."""
     folders = [cache_dir()]
-    fallback = Path(tempfile.gettempdir()) / f"kalicalib-cache-{os.getuid()}"
-    if fallback not in folders:
+    fallback = _temp_folder()
+    if fallback not in folders and _owned(fallback):  # never another user's planted folder
         folders.append(fallback)
     return folders
 
