@@ -7,7 +7,9 @@ the court lines of the camera, inlier keypoints green, outliers red, unused ones
 fallback is captioned with its reason and its rejected fit's inliers are orange). A
 failure on one item is recorded and the batch goes on; a rerun into the same folder skips
 the items already finished (and retries the errors) — "finished" means the same weights by
-content (SHA-256) and decoder, and the same input file (path, size, modification time).
+content (SHA-256), precision and decoder, and the same input file (path, size, modification
+time). Decoding, the network and the post-processing of successive batches overlap
+(:mod:`.pipeline`, :mod:`.predict_stages`).
 """
 
 from __future__ import annotations
