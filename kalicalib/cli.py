@@ -14,7 +14,7 @@ import sys
 
 from . import __version__
 from .court import COURTS
-from .errors import KalicalibError
+from .errors import KalicalibError, printable
 
 
 def _job(name: str) -> str:
@@ -293,7 +293,7 @@ def main(argv=None) -> int:
     except KalicalibError as exc:
         if args.debug:
             raise
-        print(f"kalicalib: error: {exc}", file=sys.stderr)
+        print(f"kalicalib: error: {printable(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("kalicalib: interrupted", file=sys.stderr)

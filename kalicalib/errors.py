@@ -37,6 +37,13 @@ def one_line(detail, limit: int = 200) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+def printable(text) -> str:
+    """``text`` with every control character (ESC, a newline, …) written as its escape, so
+    that a message naming a hostile file name stays one line and cannot drive the terminal."""
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii")
+                   for ch in str(text))
+
+
 def check_config(checks: Sequence[tuple[bool, str]], where: str) -> None:
     """Raise ``InputError("<where>: <message>")`` for the first ``(ok, message)`` not ok."""
     for ok, message in checks:

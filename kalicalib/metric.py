@@ -38,8 +38,8 @@ def floor_points_cm(P: np.ndarray, points_px: np.ndarray) -> np.ndarray:
     H = P[:, :, [0, 1, 3]]
     rhs = np.broadcast_to(np.column_stack([points_px, np.ones(len(points_px))]).T,
                           (len(P), 3, len(points_px)))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        singular = np.abs(np.linalg.det(H)) < 1e-300
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        singular = ~(np.abs(np.linalg.det(H)) >= 1e-300)
         H = np.where(singular[:, None, None], np.eye(3), H)
         X = np.linalg.solve(H, rhs)
         xy = X[:, :2] / X[:, 2:3]
@@ -63,6 +63,7 @@ def per_image_errors_cm(pred_P, gt_P, width: int = 960, height: int = 540) -> np
     if len(pred) != len(gt):
         raise InputError(f"predictions: {len(pred)} entries for {len(gt)} ground-truth images")
     pred[is_missing(pred)] = MISSING_P
+    pred = _rescaled(pred)
     pts = metric_points_px(width, height)
     return _errors_cm(floor_points_cm(pred, pts) - floor_points_cm(gt, pts))
 
@@ -83,10 +84,28 @@ def pairwise_errors_cm(P: np.ndarray, width: int = 960, height: int = 540) -> np
 
 
 def is_missing(pred_P) -> np.ndarray:
-    """(N,) mask of predictions scored as missing: non-finite or singular floor homography."""
+    """(N,) mask of predictions scored as missing, one rule for every unusable ``P``: an
+    entry that is not finite, or a floor homography ``P[:, [0, 1, 3]]`` that is singular —
+    ``|det| < 1e-300`` once ``P`` is scaled to a largest entry of 1 (a camera is defined up
+    to scale, so extreme but finite entries neither overflow nor escape the rule)."""
     pred = _stack(pred_P, "predictions")
-    missing = ~np.all(np.isfinite(pred.reshape(len(pred), -1)), axis=1)
-    return missing | (np.abs(np.linalg.det(np.nan_to_num(pred[:, :, [0, 1, 3]]))) < 1e-300)
+    finite = np.all(np.isfinite(pred.reshape(len(pred), -1)), axis=1)
+    scale = np.abs(np.where(finite[:, None, None], pred, 0.0)).max(axis=(1, 2))
+    H = np.where((scale > 0)[:, None, None], pred, 0.0)[:, :, [0, 1, 3]] / \
+        np.where(scale > 0, scale, 1.0)[:, None, None]
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        det = np.abs(np.linalg.det(H))
+    return ~finite | ~(det >= 1e-300)
+
+
+def _rescaled(P: np.ndarray) -> np.ndarray:
+    """``P`` (N, 3, 4) with each matrix whose largest entry lies outside [1e-100, 1e100]
+    scaled to a largest entry of 1 (the same camera; the others untouched, bit for bit)."""
+    scale = np.abs(P).max(axis=(1, 2))
+    extreme = (scale > 0) & ((scale < 1e-100) | (scale > 1e100))
+    P = P.copy()
+    P[extreme] /= scale[extreme][:, None, None]
+    return P
 
 
 def _stack(cameras, what: str) -> np.ndarray:

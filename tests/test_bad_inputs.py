@@ -258,7 +258,7 @@ def test_links_in_an_input_folder_are_reported(tmp_path, tiny_weights, frame_png
                  str(tmp_path / "o"), "--quiet"])
     captured = capsys.readouterr()
     assert code == 0
-    assert "1.png: broken link" in captured.err and "more (link to a folder)" in captured.err
+    assert "1.png': broken link" in captured.err and "'more' (link to a folder)" in captured.err
     entries = json.loads((tmp_path / "o" / "predictions.json").read_text())
     assert len(entries) == 2 and entries[1]["status"] == "error"
 
@@ -408,7 +408,7 @@ def test_a_kill_between_last_and_best_is_repaired_on_resume(tmp_path, monkeypatc
     run = tmp_path / "run"
     with pytest.raises(KeyboardInterrupt):
         loop.train(_tiny_config(), run, *_sources(), progress=False)
-    (run / ".last.pt.orphan.tmp").write_bytes(b"half a write")
+    (run / ".kalicalib-last.pt.orphan.tmp").write_bytes(b"half a write")
     monkeypatch.setattr(loop._Run, "save", save)
     result = loop.train(_tiny_config(), run, *_sources(), resume=True, progress=False)
     assert result.best_val_mse_cm == 50.0

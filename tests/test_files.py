@@ -37,13 +37,13 @@ def test_outputs_get_the_permissions_of_a_plain_open(tmp_path):
 def test_bad_json_and_images_are_one_line_errors_naming_the_file(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(InputError, match=r"bad\.json: not valid JSON"):
+    with pytest.raises(InputError, match=r"bad\.json': not valid JSON"):
         load_json(bad)
     with pytest.raises(InputError, match="not found"):
         load_json(tmp_path / "missing.json")
     fake = tmp_path / "fake.png"
     fake.write_bytes(b"\x89PNG but not really")
-    with pytest.raises(InputError, match=r"fake\.png: not a readable image"):
+    with pytest.raises(InputError, match=r"fake\.png': not a readable image"):
         read_image(fake)
 
 

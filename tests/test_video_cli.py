@@ -99,7 +99,7 @@ def test_not_a_video_and_no_video_stream_are_one_line_errors(tmp_path, capsys):
     points.write_text(json.dumps([{"frame": 0, "points": [[1, 2, 3]]}]))
     assert main(["video", str(good), "--out", str(tmp_path / "o4"), "--points", str(points)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "points.json[0].points" in err
+    assert err.count("\n") == 0 and "points.json'[0].points" in err
 
 
 def test_truncated_tail_processes_every_decodable_frame(tmp_path, clip, tiny_weights, capsys):
@@ -155,10 +155,9 @@ def test_a_rerun_after_kill_9_loses_no_frame_and_duplicates_none(tmp_path, tiny_
     assert frames == list(range(90))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames"] == 90
-    if mode == "online":  # line by line: continues after the last whole line
-        assert summary["resumed_from_frame"] >= 20
-    else:  # shot by shot: a shot the kill cut short is redone whole
-        assert summary["resumed_from_frame"] in (None, 30)
+    # a shot the kill cut short is redone whole (offline: it is written whole; online: its
+    # frames' cameras depend on its earlier ones)
+    assert summary["resumed_from_frame"] in (None, 30)
 
 
 def _lines_tolerant(path: Path) -> list[dict]:

@@ -19,6 +19,7 @@ rerun into the same folder continues after the last finished round.
 from __future__ import annotations
 
 import glob
+import math
 import time
 from pathlib import Path
 
@@ -33,8 +34,8 @@ from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
 from ..court import court_named
 from ..datasets.zoom import ZoomConfig
 from ..errors import InputError
-from ..files import (IMAGE_SUFFIXES, folder_lock, load_json, natural_key, read_image,
-                     write_image, write_json)
+from ..files import (IMAGE_SUFFIXES, folder_lock, input_stamp, load_json, make_folder,
+                     natural_key, quoted, read_image, write_image, write_json)
 from ..metric import per_image_errors_cm
 from ..network.meta import weights_path, weights_reference
 from ..network.weights import read_state_dict, with_meta
@@ -47,7 +48,7 @@ NEIGHBOUR_FRAMES = 5  # video samples this close are compared (a camera moves li
 TRAIN_EFFICIENCY = 0.75  # share of the probe's speed a round reaches (data loading,
 # augmentation and replay rendering share the cores: measured 1.5 of 1.8 images/s on 2)
 CHECK_FRAMES = 100  # the model after the last round is judged on this many frames
-
+MAX_BUDGET_MINUTES = 7 * 24 * 60.0  # a week
 
 def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=None,
           rounds: int = 2, budget_minutes: float = 15.0, max_frames: int = 500,
@@ -56,27 +57,34 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
           finetune: FinetuneConfig = FinetuneConfig()) -> dict:
     """Adapt ``weights`` (default: the bundled model) to ``inputs``; returns the report."""
     started = time.perf_counter()
+    if not (math.isfinite(budget_minutes) and 0 < budget_minutes <= MAX_BUDGET_MINUTES):
+        raise InputError(f"--budget-minutes: expected minutes in (0, {MAX_BUDGET_MINUTES:g}], "
+                         f"got {budget_minutes!r}")
     path = weights_path(weights)
     if path.suffix.lower() == ".onnx":
-        raise InputError(f"{path}: adapt fine-tunes a .pt checkpoint, not an ONNX export")
+        raise InputError(f"{quoted(path)}: adapt fine-tunes a .pt checkpoint, not an ONNX "
+                         "export")
     court_named(court)
     meta = read_state_dict(path, "weights")["meta"]
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a folder")
+        raise InputError(f"{quoted(out_dir)}: exists and is not a folder")
+    videos, images = _split_inputs(inputs)
     identity = {"inputs": [str(Path(i).resolve()) for i in inputs],
                 "weights": weights_identity(weights, "adapt"), "court": court,
                 "labels": str(Path(labels).resolve()) if labels else None, "rounds": rounds,
                 "max_frames": max_frames}
     if finetune.zoom.share:  # absent when off, so that earlier runs still resume
         identity["zoom_share"] = finetune.zoom.share
+    # the files behind the inputs, by path, size and time: a folder given more images, a
+    # video replaced, is another adaptation
+    identity["inputs_stamp"] = input_stamp([p.resolve() for p in videos + images])
     with folder_lock(out_dir, "kalicalib adapt"):
         run_file = out_dir / "run.json"
-        if run_file.exists() and load_json(run_file, "run file") != identity:
-            raise InputError(f"{out_dir}: holds an adaptation with other inputs or settings; "
-                             "choose another --out")
+        if run_file.exists():
+            _check_same_run(load_json(run_file, "run file"), identity, out_dir)
         write_json(run_file, identity)
-        frames = _sampled_frames(inputs, out_dir, max_frames, progress)
+        frames = _sampled_frames(videos, images, out_dir, max_frames, progress)
         exact = _exact_labels(labels) if labels else []
         state_file = out_dir / "state.json"
         state = load_json(state_file, "state") if state_file.exists() else {"rounds": []}
@@ -102,8 +110,13 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             label_s = time.perf_counter() - t0
             # this and every later round label all frames, the check CHECK_FRAMES of them
             left = budget_s - spent - label_s * (rounds - k + min(1.0, CHECK_FRAMES / len(frames)))
-            speed = speed or images_per_second(meta, finetune.batch_size, device)
-            images = int(max(0.0, left / (rounds - k)) * TRAIN_EFFICIENCY * speed)
+            pending = state.get("pending") or {}
+            if pending.get("round") == k + 1:  # a round a kill cut short: its plan again,
+                images = int(pending["training_images"])  # so that it resumes, not restarts
+            else:
+                speed = speed or images_per_second(meta, finetune.batch_size, device)
+                images = int(min(max(0.0, left / (rounds - k)) * TRAIN_EFFICIENCY * speed,
+                                 1e12))
             row = {"round": k + 1, "frames": len(frames), "kept": len(kept),
                    "exact_labels": len(exact), "evidence_before": _evidence(labelling),
                    # the same on the frames the final check judges: like with like
@@ -112,6 +125,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             if images < finetune.min_images:
                 stopped = f"round {k + 1}: the budget left time for {images} training images"
                 break
+            state["pending"] = {"round": k + 1, "training_images": images}
+            write_json(state_file, state)
             current = run_round(meta, current, LabelledFrames(items, court_named(court)),
                                 out_dir / "rounds" / str(k + 1), images, seed=1000 + k,
                                 config=finetune, device=device, progress=progress)
@@ -119,6 +134,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             row["seconds"] = round(time.perf_counter() - t0, 1)
             spent += row["seconds"]
             state["rounds"].append(row)
+            state.pop("pending", None)
             write_json(state_file, state)
         if current == path:
             raise InputError(f"adapt: the budget of {budget_minutes:g} minutes left no time to "
@@ -147,15 +163,30 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
     return report
 
 
-def _sampled_frames(inputs, out_dir: Path, max_frames: int, progress: bool) -> list[dict]:
+def _check_same_run(saved, identity: dict, out_dir: Path) -> None:
+    """InputError unless ``saved`` (OUT/run.json) is the adaptation ``identity`` describes
+    (a run.json written before inputs were stamped is checked on the rest)."""
+    if isinstance(saved, dict) and "inputs_stamp" not in saved:
+        identity = {k: v for k, v in identity.items() if k != "inputs_stamp"}
+    if saved == identity:
+        return
+    if isinstance(saved, dict) and {k: v for k, v in saved.items() if k != "inputs_stamp"} == \
+            {k: v for k, v in identity.items() if k != "inputs_stamp"}:
+        raise InputError(f"{quoted(out_dir)}: holds an adaptation of other input files (an "
+                         "input was added, removed, replaced or edited since); choose another "
+                         "--out")
+    raise InputError(f"{quoted(out_dir)}: holds an adaptation with other inputs or settings; "
+                     "choose another --out")
+
+
+def _sampled_frames(videos: list[Path], images: list[Path], out_dir: Path, max_frames: int,
+                    progress: bool) -> list[dict]:
     """The sampled frames, written once to OUT/frames/ (a rerun reads them back)."""
     index = out_dir / "frames.json"
     if index.exists():
         return load_json(index, "frames index")["frames"]
-    folder = out_dir / "frames"
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = make_folder(out_dir / "frames")
     stats, frames = Sampling(), []
-    videos, images = _split_inputs(inputs)
     for i, frame in enumerate(tqdm(sample_frames(videos, images, max_frames, stats=stats),
                                    desc="sampling", unit="frame", disable=not progress)):
         name = f"frames/{i:05d}.jpg"
@@ -176,7 +207,7 @@ def _split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
     for text in inputs:
         path = Path(text)
         if not path.exists() and not glob.has_magic(text):
-            raise InputError(f"{path}: not found")
+            raise InputError(f"{quoted(path)}: not found")
         if path.is_file() and is_video(path):
             videos.append(path)
         elif path.is_dir() and any(is_video(p) for p in path.iterdir()):
@@ -225,8 +256,8 @@ def _exact_labels(labels) -> list[tuple[Path, object]]:
     images = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
                     key=natural_key)
     if len(images) != len(cameras):
-        raise InputError(f"{labels}: {len(cameras)} cameras but {len(images)} images in "
-                         f"{folder}")
+        raise InputError(f"{quoted(labels)}: {len(cameras)} cameras but {len(images)} images "
+                         f"in {quoted(folder)}")
     return list(zip(images, cameras))
 
 
@@ -253,6 +284,6 @@ def run(args) -> int:
     kept = " → ".join(str(r["kept"]) for r in report["rounds"])
     print(f"adapted on {report['frames']} frames in {len(report['rounds'])} rounds (kept "
           f"{kept} per round; after: {report['kept_after']} of "
-          f"{report['check_frames']} checked) → {Path(args.out) / 'model.pt'}"
+          f"{report['check_frames']} checked) → {quoted(Path(args.out) / 'model.pt')}"
           + (f"; stopped early: {report['stopped']}" if report["stopped"] else ""))
     return 0

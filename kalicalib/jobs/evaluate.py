@@ -9,8 +9,8 @@ import json
 import sys
 
 from ..challenge import read_ground_truth_P, read_predictions_P
-from ..errors import InputError
-from ..files import write_text
+from ..errors import InputError, printable
+from ..files import quoted, write_text
 from ..metric import compare_paired, is_missing, per_image_errors_cm, summarize
 
 
@@ -32,11 +32,13 @@ def _errors(path, gt, size) -> tuple:
     """(per-image errors, missing mask) of the predictions file ``path``."""
     pred = read_predictions_P(path)
     if len(pred) != len(gt):
-        raise InputError(f"{path}: {len(pred)} predictions for {len(gt)} ground-truth views")
+        raise InputError(f"{quoted(path)}: {len(pred)} predictions for {len(gt)} ground-truth "
+                         "views")
     missing = is_missing(pred)
     if missing.any():
-        print(f"warning: {path}: {int(missing.sum())} of {len(pred)} predictions have no P "
-              "and are scored as missing", file=sys.stderr)
+        print(printable(f"warning: {quoted(path)}: {int(missing.sum())} of {len(pred)} "
+                        "predictions have no P or an unusable one (not finite, or a singular "
+                        "floor homography) and are scored as missing"), file=sys.stderr)
     return per_image_errors_cm(pred, gt, *size), missing
 
 

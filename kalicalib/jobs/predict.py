@@ -12,6 +12,7 @@ content (SHA-256) and decoder, and the same input file (path, size, modification
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import signal
@@ -24,9 +25,9 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..court import court_named
-from ..errors import InputError, KalicalibError
-from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, read_image,
-                     remove_stale_temporaries, write_image, write_json)
+from ..errors import InputError, KalicalibError, printable
+from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, quoted,
+                     read_image, remove_stale_temporaries, write_image, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig, parse_principal_point
@@ -49,26 +50,52 @@ def collect_inputs(inputs: list[str], notes: list[str] | None = None) -> list[Pa
         if path.is_dir():
             entries = sorted(path.iterdir(), key=natural_key)
             found = [p for p in entries if p.suffix.lower() in IMAGE_SUFFIXES]
-            skipped = [f"{p.name} ({_kind(p)})" for p in entries
+            skipped = [f"{quoted(p.name)} ({_kind(p)})" for p in entries
                        if p not in found and (p.is_symlink() or p.is_dir())]
             if skipped and notes is not None:
-                notes.append(f"{path}: skipped {len(skipped)} entries that are not image "
+                notes.append(f"{quoted(path)}: skipped {len(skipped)} entries that are not image "
                              f"files: {', '.join(skipped[:5])}" + (" …" if len(skipped) > 5 else ""))
             if not found:
-                raise InputError(f"{path}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
+                raise InputError(f"{quoted(path)}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
             paths += found
         elif not path.exists() and not path.is_symlink() and glob.has_magic(text):
             found = sorted((Path(p) for p in glob.glob(text, recursive=True)
                             if Path(p).is_file() or Path(p).suffix.lower() in IMAGE_SUFFIXES),
                            key=natural_key)
             if not found:
-                raise InputError(f"{text}: the pattern matches no files")
+                raise InputError(f"{quoted(text)}: the pattern matches no files")
             paths += found
         else:
             paths.append(path)
     if not paths:
         raise InputError("predict: no inputs given")
     return paths
+
+
+def _check_outputs_spare_inputs(inputs: list[str], paths: list[Path], out_dir: Path,
+                                overlay: bool) -> None:
+    """InputError when an output would overwrite an input (an overlay ``<stem>.png`` over
+    the image it was drawn from), or when overlays would land in an input folder, where the
+    next run would read them as inputs."""
+    out = out_dir.resolve()
+    if overlay:
+        for text in inputs:
+            if Path(text).is_dir() and Path(text).resolve() == out:
+                raise InputError(f"--out {quoted(out_dir)}: is an input folder; the overlays "
+                                 "would be read as inputs by the next run (choose another "
+                                 "--out)")
+    given = {}
+    for path in paths:
+        with contextlib.suppress(OSError):
+            given[path.resolve()] = path
+    suffixes = (".json", ".png") if overlay else (".json",)
+    for stem in unique_stems(paths):
+        for suffix in suffixes:
+            target = out / f"{stem}{suffix}"
+            if target in given:
+                raise InputError(f"--out {quoted(out_dir)}: {quoted(target.name)} would "
+                                 f"overwrite the input {quoted(given[target])} (choose "
+                                 "another --out)")
 
 
 def _kind(path: Path) -> str:
@@ -78,14 +105,18 @@ def _kind(path: Path) -> str:
     return "folder"
 
 
+RESERVED_STEMS = frozenset({"predictions"})  # OUT/predictions.json is the batch's own
+
+
 def unique_stems(paths: list[Path]) -> list[str]:
     """Output names: the file stems, made unique with ``-2``, ``-3`` … in input order.
 
     A name is never one that another input has as its own stem (``a/2.png``, ``b/2.png``,
-    ``c/2-2.png`` → ``2``, ``2-3``, ``2-2``), so the same inputs always get the same names.
+    ``c/2-2.png`` → ``2``, ``2-3``, ``2-2``), so the same inputs always get the same names,
+    nor a reserved one (``predictions.png`` → ``predictions-2``).
     """
     own = {path.stem for path in paths}
-    taken: set[str] = set()
+    taken: set[str] = set(RESERVED_STEMS)
     stems = []
     for path in paths:
         name, k = path.stem, 1
@@ -112,7 +143,7 @@ class PredictSummary:
 
     def text(self) -> str:
         return (f"{self.n} images: {self.ok} ok, {self.fallback} fallback, {self.error} errors "
-                f"({self.skipped} already done) → {self.out_dir / 'predictions.json'}")
+                f"({self.skipped} already done) → {quoted(self.out_dir / 'predictions.json')}")
 
 
 def _finished(record_path: Path, source: Path, overlay_path: Path | None,
@@ -123,6 +154,8 @@ def _finished(record_path: Path, source: Path, overlay_path: Path | None,
     try:
         record = json.loads(record_path.read_text())
     except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict):
         return None
     done = (record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
             and record.get("input_stamp") == _stamp(source) and record.get("weights") == weights_id)
@@ -177,10 +210,11 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a folder")
+        raise InputError(f"{quoted(out_dir)}: exists and is not a folder")
     court_spec = court_named(court)
     notes: list[str] = []
     paths = collect_inputs(inputs, notes)
+    _check_outputs_spare_inputs(inputs, paths, out_dir, overlay)
     with folder_lock(out_dir, "kalicalib predict"):
         remove_stale_temporaries(out_dir)  # of writes a killed run left; none can be ours
         config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
@@ -241,8 +275,8 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
         else:
             summary.error += 1
             message = str(record.get("error", ""))
-            summary.errors.append(message if message.startswith(str(path))
-                                  else f"{path}: {message}")
+            summary.errors.append(message if message.startswith(quoted(path))
+                                  else f"{quoted(path)}: {message}")
     return summary
 
 
@@ -311,10 +345,10 @@ def run(args) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     for line in summary.notes:
-        print(f"note: {line}", file=sys.stderr)
+        print(f"note: {printable(line)}", file=sys.stderr)
     for line in summary.errors:
-        print(f"error: {line}", file=sys.stderr)
-    print(summary.text())
+        print(f"error: {printable(line)}", file=sys.stderr)
+    print(printable(summary.text()))
     return 0 if summary.ok + summary.fallback > 0 else 2
 
 

@@ -25,56 +25,103 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, write_predictions
 from ..court import court_named
-from ..errors import InputError, as_array
-from ..files import folder_lock, load_json, remove_stale_temporaries, write_json
+from ..errors import InputError, KalicalibError, as_array, one_line, printable
+from ..files import (folder_lock, input_stamp, load_json, quoted, remove_stale_temporaries,
+                     write_json)
 from ..video.io import FrameSource, VideoWriter
 from ..video.registrar import SOURCES, FrameRegistration, VideoConfig, VideoRegistrar
 from ..viz.minimap import MinimapAnnotator, minimap_size
 from ..viz.overlay import draw_caption, draw_court
 from .predict import weights_identity
 
+MAX_ID = 2 ** 63 - 1  # --points ids are int64
+
+
 def read_points(path) -> dict[int, tuple[np.ndarray, np.ndarray | None]]:
-    """``--points`` file → frame → ((N, 2) image px, (N,) ids or None)."""
+    """``--points`` file → frame → ((N, 2) image px, (N,) int64 ids or None).
+
+    Several entries of one frame are merged (one entry per detection is a common layout);
+    they must then all have ids or all have none."""
     data = load_json(path, "points file")
     if not isinstance(data, list):
-        raise InputError(f"{path}: expected a list of {{\"frame\", \"points\", \"ids\"}} objects")
-    out = {}
+        raise InputError(f"{quoted(path)}: expected a list of {{\"frame\", \"points\", \"ids\"}} "
+                         "objects")
+    out, where_of = {}, {}
     for i, item in enumerate(data):
-        where = f"{path}[{i}]"
-        if not isinstance(item, dict) or not isinstance(item.get("frame"), int):
-            raise InputError(f"{where}: expected an object with an integer \"frame\"")
+        where = f"{quoted(path)}[{i}]"
+        frame = item.get("frame") if isinstance(item, dict) else None
+        if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame <= MAX_ID:
+            raise InputError(f"{where}: expected an object with a \"frame\" number ≥ 0")
         pts = item.get("points") or np.zeros((0, 2))
         pts = as_array(pts, (None, 2), f"{where}.points")
         ids = item.get("ids")
-        if ids is not None and (len(ids) != len(pts) or not all(isinstance(v, int) for v in ids)):
-            raise InputError(f"{where}.ids: expected {len(pts)} integers, got {ids!r}")
-        out[item["frame"]] = (pts, None if ids is None else np.asarray(ids, int))
+        if ids is not None and (not isinstance(ids, list) or len(ids) != len(pts) or not all(
+                isinstance(v, int) and not isinstance(v, bool) and abs(v) <= MAX_ID
+                for v in ids)):
+            raise InputError(f"{where}.ids: expected a list of {len(pts)} whole numbers "
+                             f"(at most {MAX_ID} in size), got {one_line(repr(ids), 80)}")
+        ids = None if ids is None else np.asarray(ids, np.int64)
+        if frame in out:
+            (old_pts, old_ids), first = out[frame], where_of[frame]
+            if (old_ids is None) != (ids is None):
+                raise InputError(f"{where}: frame {frame} is also given at {first}, one with "
+                                 "ids and one without; give ids to all or none")
+            pts = np.concatenate([old_pts, pts])
+            ids = None if ids is None else np.concatenate([old_ids, ids])
+        else:
+            where_of[frame] = where
+        out[frame] = (pts, ids)
     return out
 
 
-def _resume_point(path: Path, offline: bool) -> tuple[int, int, int]:
-    """(lines kept, next shot id, next frame) of an existing cameras.jsonl; truncates what a
-    kill left half-written (a torn line; offline: a shot with fewer lines than its length)."""
+def _valid_record(record) -> bool:
+    """Whether a cameras.jsonl line holds everything a rerun reads from it."""
+    try:
+        ok = (isinstance(record["frame"], int) and isinstance(record["shot"], int)
+              and isinstance(record["cut"], bool) and isinstance(record["source"], str)
+              and isinstance(record["confidence"], (int, float))
+              and isinstance(record["time_s"], (int, float)))
+        return ok and camera_from_entry(record["camera"], "record") is not None
+    except (KalicalibError, KeyError, TypeError, ValueError, AttributeError):
+        return False
+
+
+def _resume_point(path: Path, offline: bool) -> tuple[int, int, int, bool]:
+    """(lines kept, next shot id, next frame, whether that frame starts a shot at a cut) of
+    an existing cameras.jsonl. What a kill left half-written is truncated: a torn or damaged
+    line and all after it; the last shot when it may be incomplete — offline, one with fewer
+    lines than its length; online, always, since its frames' cameras depend on the shot's
+    earlier ones, so it is redone from its first frame as the uninterrupted run did it."""
     if not path.exists():
-        return 0, 0, 0
+        return 0, 0, 0, False
     good, offsets = [], [0]
     with open(path, "rb") as handle:
         for line in handle:
             try:
                 record = json.loads(line)
-                assert line.endswith(b"\n") and isinstance(record["frame"], int)
-            except (ValueError, KeyError, TypeError, AssertionError):
+            except ValueError:
+                break
+            if not line.endswith(b"\n") or not isinstance(record, dict) or \
+                    not _valid_record(record) or (good and (
+                        record["frame"] <= good[-1]["frame"] or
+                        record["shot"] < good[-1]["shot"])):
                 break
             good.append(record)
             offsets.append(offsets[-1] + len(line))
-    if offline and good:
+    cut = False
+    if good:
         shot = good[-1]["shot"]
         first = next(i for i in range(len(good)) if good[i]["shot"] == shot)
-        if len(good) - first != good[-1].get("shot_frames", len(good) - first):
+        if not offline or len(good) - first != good[-1].get("shot_frames", len(good) - first):
+            cut = bool(good[first]["cut"])
             good = good[:first]
+        else:
+            cut = True  # offline shots end at a cut: the next one starts with it
     with open(path, "r+b") as handle:
         handle.truncate(offsets[len(good)])
-    return len(good), (good[-1]["shot"] + 1 if good else 0), good[-1]["frame"] + 1 if good else 0
+    if not good:
+        return 0, 0, 0, False
+    return len(good), good[-1]["shot"] + 1, good[-1]["frame"] + 1, cut
 
 
 def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None, end_s=None,
@@ -90,13 +137,14 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
     registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
     for note in (registrations.registrar.court_note, registrations.registrar.rescue_note):
         if note:
-            print(f"note: {note}", file=sys.stderr)
+            print(f"note: {printable(note)}", file=sys.stderr)
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a folder")
+        raise InputError(f"{quoted(out_dir)}: exists and is not a folder")
     with folder_lock(out_dir, "kalicalib video"):
         remove_stale_temporaries(out_dir)
-        identity = {"input": str(Path(input_path).resolve()), "start_s": source.start_s,
+        identity = {"input": str(Path(input_path).resolve()),
+                    "input_stamp": input_stamp(source.files), "start_s": source.start_s,
                     "end_s": None if end_s is None else source.end_s, "mode": mode,
                     "keyframe_every": keyframe_every, "keyframe_voting": keyframe_voting,
                     "court": court,
@@ -107,7 +155,7 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         if run_file.exists() and load_json(run_file, "run file") != identity:
             cameras.unlink(missing_ok=True)  # other settings: start over
         write_json(run_file, identity)
-        kept, next_shot, next_frame = _resume_point(cameras, mode == "offline")
+        kept, next_shot, next_frame, first_cut = _resume_point(cameras, mode == "offline")
         t0 = time.perf_counter()
         total = source.expected_frames
         bar = tqdm(total=total, initial=kept if total else 0, unit="frame", desc="video",
@@ -116,9 +164,7 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         with open(cameras, "a") as handle:
             pending: list[str] = []
             for reg in registrations.run(source.frames(next_frame), _mask_points(points),
-                                         first_shot=next_shot):
-                if done == 0 and kept and mode == "offline":
-                    reg.cut = True  # an offline run writes whole shots: it stopped at a cut
+                                         first_shot=next_shot, first_cut=first_cut):
                 pending.append(reg)
                 done += 1
                 bar.update(1)
@@ -129,7 +175,8 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         elapsed = time.perf_counter() - t0
         records = [json.loads(line) for line in open(cameras)]
         if not records:
-            raise InputError(f"{input_path}: no frame could be decoded"
+            after = f" at or after --start {source.start_s:g} s" if source.start_s else ""
+            raise InputError(f"{quoted(input_path)}: no frame could be decoded{after}"
                              + (f" ({source.stopped})" if source.stopped else ""))
         by_frame = {r["frame"]: camera_from_entry(r["camera"], f"frame {r['frame']}")
                     for r in records}
@@ -186,10 +233,12 @@ def _write_lines(handle, regs, mode: str) -> None:
 def _write_videos(source: FrameSource, records, out_dir: Path, overlay: bool, minimap: bool,
                   points, court, progress: bool) -> None:
     by_frame = {r["frame"]: r for r in records}
+    t0 = min(r["time_s"] for r in records)  # the overlay starts with its first frame
     annotator = MinimapAnnotator(court=court)
     writer = VideoWriter(out_dir / ("overlay.mp4" if overlay else "minimap.mp4"), source.fps,
                          source.size if overlay else minimap_size(court, annotator.style),
-                         preset="ultrafast")  # a preview: speed over file size
+                         preset="ultrafast", timed=True)  # a preview: speed over file size;
+    # timed as the source: a variable-frame-rate video's overlay lasts as long as it
     with writer:
         for frame in tqdm(source.frames(), total=len(records), unit="frame", desc="overlay",
                           disable=not progress):
@@ -208,7 +257,7 @@ def _write_videos(source: FrameSource, records, out_dir: Path, overlay: bool, mi
                     image = annotator.annotate(image, view, pts, ids)
             else:
                 image = annotator.render(view, pts, ids)
-            writer.write(image)
+            writer.write(image, frame.time_s - t0)
 
 
 def run(args) -> int:
@@ -220,11 +269,12 @@ def run(args) -> int:
                     keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet,
                     backend=args.backend, keyframe_voting=args.keyframe_voting)
     for item in summary["unreadable_frames"]:
-        print(f"error: frame {item['frame']}: {item['error']}", file=sys.stderr)
+        print(f"error: frame {item['frame']}: {printable(item['error'])}", file=sys.stderr)
     if summary["stopped"]:
-        print(f"note: {args.input}: {summary['stopped']}; every decodable frame was processed",
+        print(f"note: {quoted(args.input)}: {summary['stopped']}; every decodable frame was "
+              "processed",
               file=sys.stderr)
     counts = ", ".join(f"{n} {s}" for s, n in summary["sources"].items())
     print(f"{summary['frames']} frames, {summary['shots']} shots, {summary['cuts']} cuts "
-          f"({counts}) at {summary['fps_this_run']} frames/s → {args.out}/")
+          f"({counts}) at {summary['fps_this_run']} frames/s → {quoted(args.out)}")
     return 0

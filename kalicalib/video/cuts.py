@@ -59,6 +59,12 @@ class CutDetector:
         self._since_cut = 0
         self.last_score = 0.0
 
+    def mark_cut(self) -> None:
+        """Count the frame just fed as a cut: the state an uninterrupted stream has after
+        detecting one there (a resumed run starting at a shot's first frame)."""
+        self._recent.clear()
+        self._since_cut = 0
+
     def difference(self, current) -> float:
         """Grey levels of change from the previous thumbnail (0 for the first frame)."""
         if self._previous is None:

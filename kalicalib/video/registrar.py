@@ -167,14 +167,16 @@ class VideoRegistrar:
             camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
         return cls(registrar, config)
 
-    def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0
-            ) -> Iterator[FrameRegistration]:
+    def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0,
+            first_cut: bool = False) -> Iterator[FrameRegistration]:
         """Registrations of ``frames`` in order. ``points``: frame → (N, 2) foot pixels of
-        players, masked out of tracking. ``first_shot``: the id of the first shot."""
+        players, masked out of tracking. ``first_shot``: the id of the first shot;
+        ``first_cut``: the first frame is a cut (a run resumed at a shot's start continues
+        as the uninterrupted one would)."""
         c = self.config
         follower, cuts = CourtFollower(c.court, c.lines, c.tracking), CutDetector(c.cuts)
         shot, buffer, since_key, emitted = first_shot, [], 0, 0
-        online, size = None, None
+        online, size, frame_count = None, None, 0
         for frame in frames:
             if size is None:
                 size = tuple(frame.image.shape[1::-1])
@@ -191,6 +193,10 @@ class VideoRegistrar:
                     self.stats["cuts"] += 1
             else:
                 cuts.update(frame.image)
+                if first_cut and frame_count == 0:
+                    cuts.mark_cut()
+                    cut = True
+            frame_count += 1
             if step is None:
                 follower.start(frame.image)
             elif step.motion is None:
