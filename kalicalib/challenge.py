@@ -13,7 +13,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import InputError, KalicalibError
-from .files import load_json, write_json
+from .files import load_json, quoted, write_json
 
 CHALLENGE_SIZE = (960, 540)  # (width, height) px of the challenge's images
 MAX_IMAGE_SIDE = 100_000  # px; a larger header size is an error, not a camera
@@ -72,11 +72,11 @@ def camera_from_entry(entry, where: str, default_size=CHALLENGE_SIZE) -> Camera:
 def _split_header(data, path) -> tuple[tuple[int, int], list, int]:
     """(size, views, index in the file of the first view)."""
     if not isinstance(data, list):
-        raise InputError(f"{path}: expected a JSON list, got {type(data).__name__}")
+        raise InputError(f"{quoted(path)}: expected a JSON list, got {type(data).__name__}")
     if data and isinstance(data[0], dict) and "P" not in data[0] and "width" in data[0]:
-        return image_size_from_entry(data[0], CHALLENGE_SIZE, f"{path}[0]"), data[1:], 1
+        return image_size_from_entry(data[0], CHALLENGE_SIZE, f"{quoted(path)}[0]"), data[1:], 1
     if not data:
-        raise InputError(f"{path}: holds no views")
+        raise InputError(f"{quoted(path)}: holds no views")
     return CHALLENGE_SIZE, data, 0
 
 
@@ -86,36 +86,37 @@ def read_ground_truth(path) -> tuple[tuple[int, int], list[Camera]]:
     Errors name the element by its index in the file (the size header is element 0)."""
     size, views, first = _split_header(load_json(path, "ground truth"), path)
     if not views:
-        raise InputError(f"{path}: holds no views")
-    return size, [camera_from_entry(v, f"{path}[{first + i}]", size) for i, v in enumerate(views)]
+        raise InputError(f"{quoted(path)}: holds no views")
+    return size, [camera_from_entry(v, f"{quoted(path)}[{first + i}]", size)
+                  for i, v in enumerate(views)]
 
 
 def read_ground_truth_P(path) -> tuple[tuple[int, int], np.ndarray]:
     """Read a ground-truth file's ``P`` matrices only → ((width, height), (N, 3, 4))."""
     size, views, first = _split_header(load_json(path, "ground truth"), path)
     if not views:
-        raise InputError(f"{path}: holds no views")
-    return size, np.stack([flat_numbers(v, "P", 12, f"{path}[{first + i}]").reshape(3, 4)
+        raise InputError(f"{quoted(path)}: holds no views")
+    return size, np.stack([flat_numbers(v, "P", 12, f"{quoted(path)}[{first + i}]").reshape(3, 4)
                            if isinstance(v, dict) else _not_object(path, first + i, v)
                            for i, v in enumerate(views)])
 
 
 def _not_object(path, i, value):
-    raise InputError(f"{path}[{i}]: expected an object, got {type(value).__name__}")
+    raise InputError(f"{quoted(path)}[{i}]: expected an object, got {type(value).__name__}")
 
 
 def read_predictions_P(path) -> np.ndarray:
     """Read an EvalAI predictions file → (N, 3, 4) with NaN rows for missing predictions."""
     data = load_json(path, "predictions")
     if not isinstance(data, list):
-        raise InputError(f"{path}: expected a JSON list, got {type(data).__name__}")
+        raise InputError(f"{quoted(path)}: expected a JSON list, got {type(data).__name__}")
     out = np.full((len(data), 3, 4), np.nan)
     for i, entry in enumerate(data):
         if not isinstance(entry, dict):
             _not_object(path, i, entry)
         if entry.get("P") in (None, []):
             continue
-        out[i] = flat_numbers(entry, "P", 12, f"{path}[{i}]").reshape(3, 4)
+        out[i] = flat_numbers(entry, "P", 12, f"{quoted(path)}[{i}]").reshape(3, 4)
     return out
 
 

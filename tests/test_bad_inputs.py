@@ -86,7 +86,7 @@ def _gt_with_header(path: Path, header: dict, views: list[dict]) -> Path:
 def test_evaluate_rejects_bad_header_sizes(tmp_path, pred, capsys, header, message):
     gt = _gt_with_header(tmp_path / "gt.json", header, [camera_to_entry(CAMERA)] * 2)
     code = main(["evaluate", str(pred), str(gt)])
-    one_line_error(capsys, code, "gt.json[0]", message)
+    one_line_error(capsys, code, "gt.json'[0]", message)
 
 
 def test_evaluate_per_image_into_a_folder_is_an_error(pred, gt, tmp_path, capsys):  # 4
@@ -102,7 +102,7 @@ def test_evaluate_indices_count_the_header_and_name_the_bad_numbers(tmp_path, pr
     bad = {**entry, "P": entry["P"][:5] + [float("nan")] + entry["P"][6:]}
     gt = _gt_with_header(tmp_path / "gt.json", {"width": 960, "height": 540}, [entry, bad])
     code = main(["evaluate", str(pred), str(gt)])  # 19: the bad view is element 2 of the file
-    one_line_error(capsys, code, "gt.json[2]", "non-finite values at positions [5]")
+    one_line_error(capsys, code, "gt.json'[2]", "non-finite values at positions [5]")
 
 
 def test_evaluate_warns_once_about_predictions_without_p(gt, tmp_path, capsys):  # 19
@@ -176,7 +176,7 @@ def test_render_poses_with_an_all_zero_p(tmp_path, capsys):  # 5
     poses = tmp_path / "poses.json"
     poses.write_text(json.dumps([{"width": 960, "height": 540}, ZERO_P]))
     code = main(["render", "--poses", str(poses), "--out", str(tmp_path / "o"), "--quiet"])
-    one_line_error(capsys, code, "poses.json[1]", "singular")
+    one_line_error(capsys, code, "poses.json'[1]", "singular")
     assert not (tmp_path / "o").exists()
 
 

@@ -91,7 +91,7 @@ def test_missing_and_corrupt_files_name_the_file(dsr, tmp_path_factory):
     with pytest.raises(InputError, match=f"{calib.name}.*KK"):
         read_calibration(calib)
     calib.write_text("{not json")
-    with pytest.raises(InputError, match=f"{calib.name}: not valid JSON"):
+    with pytest.raises(InputError, match=f"{calib.name}': not valid JSON"):
         data[2]
     (root / "basketball-instants-dataset.json").write_text('{"a": 1}')
     with pytest.raises(InputError, match="expected a JSON list"):
@@ -132,7 +132,7 @@ def test_dataset_info_cli(dsr, capsys):
     assert info["views_per_split"]["all"] == 6 and info["image_sizes"] == {"490x410": 6}
     assert main(["dataset", "info", str(root / "nowhere")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "nowhere: dataset folder not found" in err
+    assert err.count("\n") == 0 and "nowhere': dataset folder not found" in err
 
 
 def test_image_size_mismatch_is_reported(dsr):

@@ -24,7 +24,7 @@ from ..datasets.base import Frame
 from ..datasets.training import MixedFrames
 from ..datasets.zoom import ZoomConfig, ZoomedViews
 from ..errors import InputError, check_config
-from ..files import read_image
+from ..files import quoted, read_image
 from ..network.meta import ModelMeta, weights_reference
 from ..network.model import KaliCalibNet
 from ..network.weights import load_checkpoint, save_release
@@ -145,7 +145,7 @@ def blend_weights(start: Path, tuned: Path, out: Path, share: float) -> Path:
     base, _ = load_checkpoint(start)
     a, b = model.state_dict(), base.state_dict()
     if a.keys() != b.keys() or any(a[k].shape != b[k].shape for k in a):
-        raise InputError(f"{start}: not the network {tuned} was fine-tuned from")
+        raise InputError(f"{quoted(start)}: not the network {quoted(tuned)} was fine-tuned from")
     model.load_state_dict({k: share * v + (1 - share) * b[k] if v.is_floating_point() else v
                            for k, v in a.items()})
     save_release(model, {**meta, "blend": {"share": share, "start": weights_reference(start)}},

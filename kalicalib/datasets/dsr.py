@@ -26,7 +26,7 @@ from tqdm import tqdm
 from ..camera import Camera
 from ..challenge import flat_numbers
 from ..errors import InputError, KalicalibError
-from ..files import load_json, read_image
+from ..files import load_json, quoted, read_image
 from .base import Frame
 
 INSTANTS_FILE = "basketball-instants-dataset.json"
@@ -79,11 +79,12 @@ def read_instants(root: str | os.PathLike) -> list:
     """The raw list of instants of ``<root>/basketball-instants-dataset.json``."""
     root = Path(root)
     if not root.is_dir():
-        raise InputError(f"{root}: dataset folder not found")
+        raise InputError(f"{quoted(root)}: dataset folder not found")
     path = root / INSTANTS_FILE
     data = load_json(path)
     if not isinstance(data, list):
-        raise InputError(f"{path}: expected a JSON list of instants, got {type(data).__name__}")
+        raise InputError(f"{quoted(path)}: expected a JSON list of instants, got "
+                         f"{type(data).__name__}")
     return data
 
 
@@ -144,8 +145,8 @@ def read_calibration(path: str | os.PathLike) -> Camera:
     data = load_json(path)
     calib = data.get("calibration") if isinstance(data, dict) else None
     if not isinstance(calib, dict):
-        raise InputError(f"{path}: expected an object with a 'calibration' object")
-    where = f"{path}: calibration"
+        raise InputError(f"{quoted(path)}: expected an object with a 'calibration' object")
+    where = f"{quoted(path)}: calibration"
     K = flat_numbers(calib, "KK", 9, where).reshape(3, 3)
     R = flat_numbers(calib, "R", 9, where).reshape(3, 3)
     T = flat_numbers(calib, "T", 3, where)
@@ -192,7 +193,7 @@ class DeepSportDataset:
         if camera.image_size is None:
             camera = Camera(camera.K, camera.R, camera.T, camera.kc, image_size=size)
         elif camera.image_size != size:
-            raise InputError(f"{view.image_path}: image is {size[0]}x{size[1]} but its "
+            raise InputError(f"{quoted(view.image_path)}: image is {size[0]}x{size[1]} but its "
                              f"calibration says {camera.image_size[0]}x{camera.image_size[1]}")
         return Frame(image=image, camera=camera, key=view.key)
 
@@ -230,12 +231,12 @@ class DatasetReport:
 def _image_size_from_header(path: Path) -> tuple[int, int]:
     """(width, height) from the file header (no full decode); InputError when unreadable."""
     if not path.is_file():
-        raise InputError(f"{path}: image not found")
+        raise InputError(f"{quoted(path)}: image not found")
     try:
         with Image.open(path) as image:
             return image.size
     except (UnidentifiedImageError, OSError) as exc:
-        raise InputError(f"{path}: not a readable image ({exc})") from None
+        raise InputError(f"{quoted(path)}: not a readable image ({exc})") from None
 
 
 def scan(root: str | os.PathLike, decode: bool = False, progress: bool = True) -> DatasetReport:

@@ -25,7 +25,7 @@ from ..camera import Camera
 from ..challenge import camera_to_entry, write_ground_truth
 from ..court import FIBA, CourtSpec
 from ..errors import DegenerateGeometryError, InputError, check_config
-from ..files import write_json
+from ..files import quoted, write_json
 from ..video.io import VideoWriter
 from ..views import px_per_m_at, visible_sideline_x_range
 from .appearance import FAMILIES, AppearanceConfig
@@ -354,7 +354,7 @@ def write_sequence(out_dir: str | Path, seed: int, config: SequenceConfig = Sequ
     (:func:`sequence_record`); every file is written atomically. Returns a summary."""
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a folder")
+        raise InputError(f"{quoted(out_dir)}: exists and is not a folder")
     cameras, shots, frames = [], [], render_sequence(seed, config)
     with VideoWriter(out_dir / "sequence.mp4", config.fps, config.size) as video:
         for _, image, camera, shot in tqdm(frames, total=config.n_frames, unit="frame",

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from ..errors import InputError, KalicalibError
-from ..files import write_text
+from ..files import quoted, write_text
 from ..registration import mean_camera
 from .config import CONFIG_DIR, TrainConfig, load_config, read_yaml
 from .data import constant_camera_error_cm
@@ -59,8 +59,8 @@ def default_configs() -> list[Path]:
     ``configs/ablation/*.yaml`` (the paper's five first, any others after)."""
     paper = CONFIG_DIR / "paper.yaml"
     if not paper.is_file():
-        raise InputError(f"{CONFIG_DIR}: the bundled configs are missing from this install; "
-                         "pass --configs FILE ...")
+        raise InputError(f"{quoted(CONFIG_DIR)}: the bundled configs are missing from this "
+                         "install; pass --configs FILE ...")
     order = {name: i for i, name in enumerate(PAPER_ORDER)}
     rows = sorted((CONFIG_DIR / "ablation").glob("*.yaml"),
                   key=lambda p: (order.get(p.stem, len(order)), p.stem))
@@ -80,7 +80,7 @@ def load_rows(config_paths: Sequence[Path], base: Path | None = None,
             cfg = load_config(base, None, {**(overrides or {}), "name": cfg.name})
         name = cfg.name or path.stem
         if name in names:
-            raise InputError(f"{path}: two ablation rows are named {name!r}")
+            raise InputError(f"{quoted(path)}: two ablation rows are named {name!r}")
         names.add(name)
         rows.append(AblationRow(name, cfg))
     seeds = {row.config.seed for row in rows}

@@ -43,6 +43,7 @@ from ..court import KeypointGrid, court_named
 from ..datasets.augment import AugmentConfig
 from ..datasets.targets import TargetConfig
 from ..errors import InputError, check_config, from_mapping, one_line
+from ..files import quoted
 from ..network.config import NetConfig
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -253,7 +254,7 @@ def resolve_config_path(path: str | Path) -> Path:
         return bundled
     known = sorted(p.relative_to(CONFIG_DIR).with_suffix("").as_posix()
                    for p in CONFIG_DIR.rglob("*.yaml"))
-    raise InputError(f"{path}: config not found (bundled configs: {', '.join(known)})")
+    raise InputError(f"{quoted(path)}: config not found (bundled configs: {', '.join(known)})")
 
 
 def read_yaml(path: str | Path) -> dict:
@@ -261,14 +262,15 @@ def read_yaml(path: str | Path) -> dict:
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML ({one_line(exc, 120)})") from None
+        raise InputError(f"{quoted(path)}: not valid YAML ({one_line(exc, 120)})") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot be read as text ({one_line(exc, 120)})") from None
+        raise InputError(f"{quoted(path)}: cannot be read as text ({one_line(exc, 120)})") from None
     if not isinstance(data, dict):
-        raise InputError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+        raise InputError(f"{quoted(path)}: expected a mapping at the top level, got "
+                         f"{type(data).__name__}")
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
-        raise InputError(f"{path}: unknown sections {unknown} (known: {list(SECTIONS)})")
+        raise InputError(f"{quoted(path)}: unknown sections {unknown} (known: {list(SECTIONS)})")
     return data
 
 
@@ -279,7 +281,7 @@ def load_raw(path: str | Path, base_override: str | Path | None = None, _seen=()
     """
     path = resolve_config_path(path).resolve()
     if path in _seen:
-        raise InputError(f"{path}: circular base: chain")
+        raise InputError(f"{quoted(path)}: circular base: chain")
     data = read_yaml(path)
     base = base_override if base_override is not None else data.get("base")
     data.pop("base", None)

@@ -34,7 +34,7 @@ from torch.utils.data import DistributedSampler, Subset
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..errors import InputError
-from ..files import remove_stale_temporaries, write_json
+from ..files import quoted, remove_stale_temporaries, write_json
 from ..network.loss import KaliCalibLoss
 from ..network.model import KaliCalibNet
 from ..network.weights import (build_model, load_init, read_state_dict, save_checkpoint,
@@ -104,7 +104,7 @@ class _Run:
         saved = state.get("config") or {}
         for key in ("net", "grid", "input_size", "seed"):
             if saved.get(key) != self.config.raw.get(key):
-                raise InputError(f"{path}: the run was started with another {key!r} "
+                raise InputError(f"{quoted(path)}: the run was started with another {key!r} "
                                  f"({saved.get(key)} vs {self.config.raw.get(key)}); resume "
                                  "with its config")
         self.net.load_state_dict(state["model"])
@@ -198,8 +198,8 @@ def _train(config, out_dir, train_source, val_source, resume, progress, dev, env
     if config.run.threads:
         torch.set_num_threads(config.run.threads)
     if (out_dir / "last.pt").exists() and not resume:
-        raise InputError(f"{out_dir}: already holds a run (last.pt); pass --resume to continue "
-                         "it or choose another --out")
+        raise InputError(f"{quoted(out_dir)}: already holds a run (last.pt); pass --resume to "
+                         "continue it or choose another --out")
     resuming = resume and (out_dir / "last.pt").exists()
     if resume and not resuming:
         print(f"kalicalib train: --resume: {out_dir} holds no last.pt; starting a new run",
