@@ -233,11 +233,14 @@ class FrameSource:
                 except (av.error.FFmpegError, ValueError) as exc:
                     self.stopped = f"decoding stopped after frame {last}: {one_line(exc)}"
                     return
+                t = float(frame.time) - t0 if frame.time is not None else None
                 if stamps and frame.pts is not None:
                     index = max(last + 1, bisect.bisect_left(stamps, int(frame.pts)))
+                elif seek and t is not None:  # no packet timestamps: the nominal rate's
+                    index = max(last + 1, int(round(t * self.fps)))
                 else:
                     index = last + 1
-                t = float(frame.time) - t0 if frame.time is not None else index / self.fps
+                t = index / self.fps if t is None else t
                 last = index
                 if index < first or t < self.start_s - 1e-9:
                     continue
