@@ -22,7 +22,7 @@ import pytest
 from helpers import court_camera, write_tiny_release
 
 from kalicalib.camera import Camera
-from kalicalib.challenge import camera_to_entry, write_ground_truth
+from kalicalib.challenge import write_ground_truth
 from kalicalib.cli import main
 from kalicalib.files import remove_stale_temporaries, write_image
 from kalicalib.synthetic.blank import render_blank_court

@@ -185,7 +185,7 @@ def _sampled_frames(videos: list[Path], images: list[Path], out_dir: Path, max_f
     index = out_dir / "frames.json"
     if index.exists():
         return load_json(index, "frames index")["frames"]
-    folder = make_folder(out_dir / "frames")
+    make_folder(out_dir / "frames")
     stats, frames = Sampling(), []
     for i, frame in enumerate(tqdm(sample_frames(videos, images, max_frames, stats=stats),
                                    desc="sampling", unit="frame", disable=not progress)):
