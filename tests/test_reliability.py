@@ -394,6 +394,9 @@ def test_a_damaged_record_is_redone(tmp_path, tiny_weights):
         (out / "cameras.jsonl").write_text("\n".join(lines) + "\n")
         assert _video(folder, out, tiny_weights) == 0
         assert _lines(out) == reference
+    (out / "run.json").write_text('{"input": ')  # a torn run.json: start over
+    assert _video(folder, out, tiny_weights) == 0
+    assert _lines(out) == reference
 
 
 # ------------------------------------------------------------------------------- evaluate

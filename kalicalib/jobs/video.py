@@ -152,8 +152,8 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
                     "weights": weights_identity(weights, "video")}
         cameras = out_dir / "cameras.jsonl"
         run_file = out_dir / "run.json"
-        if run_file.exists() and load_json(run_file, "run file") != identity:
-            cameras.unlink(missing_ok=True)  # other settings: start over
+        if run_file.exists() and _saved_identity(run_file) != identity:
+            cameras.unlink(missing_ok=True)  # other settings or input (or damaged): start over
         write_json(run_file, identity)
         kept, next_shot, next_frame, first_cut = _resume_point(cameras, mode == "offline")
         t0 = time.perf_counter()
@@ -198,6 +198,14 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         }
         write_json(out_dir / "summary.json", summary)
     return summary
+
+
+def _saved_identity(run_file: Path):
+    """The settings a run.json holds; None when it is damaged (the run then starts over)."""
+    try:
+        return load_json(run_file, "run file")
+    except InputError:
+        return None
 
 
 def _mask_points(points) -> dict | None:
