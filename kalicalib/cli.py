@@ -214,6 +214,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("video:run"))
 
+    p = sub.add_parser("review", help="look at a registered video or images in the browser "
+                       "and correct the frames that are wrong")
+    p.add_argument("dir", metavar="DIR", help="an output folder of `kalicalib video` or `predict`")
+    p.add_argument("--port", type=_whole(1), default=8765, help="default 8765")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    p.set_defaults(job=_job("review:run"))
+
     p = sub.add_parser("adapt", help="self-train the model on your own unlabelled footage")
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="videos (frames sampled evenly), images, folders or globs")
