@@ -209,6 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", metavar="DETECTIONS.json",
                    help='per-frame image points for the minimap, [{"frame": i, "points": '
                         '[[u, v], …], "ids": […]}] (e.g. players\' feet); masked from tracking')
+    p.add_argument("--corrections", metavar="FILE",
+                   help="corrections.json of `kalicalib review`: those frames keep their "
+                        "corrected cameras and anchor their shots")
     p.add_argument("--fps", type=float, default=25.0,
                    help="frame rate of a folder of frames (default 25)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

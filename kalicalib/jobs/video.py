@@ -26,7 +26,7 @@ from tqdm import tqdm
 from ..challenge import camera_from_entry, write_predictions
 from ..court import court_named
 from ..errors import InputError, as_array
-from ..files import folder_lock, load_json, remove_stale_temporaries, write_json
+from ..files import file_sha256, folder_lock, load_json, remove_stale_temporaries, write_json
 from ..video.io import FrameSource, VideoWriter
 from ..video.registrar import SOURCES, FrameRegistration, VideoConfig, VideoRegistrar
 from ..viz.minimap import MinimapAnnotator, minimap_size
@@ -80,11 +80,17 @@ def _resume_point(path: Path, offline: bool) -> tuple[int, int, int]:
 def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None, end_s=None,
           overlay: bool = False, minimap: bool = False, points_path=None, court: str = "fiba",
           keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
-          backend: str = "auto", keyframe_voting: str = "unfollowed") -> dict:
-    """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary."""
+          backend: str = "auto", keyframe_voting: str = "unfollowed",
+          corrections_path=None) -> dict:
+    """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary.
+
+    ``corrections_path``: a ``corrections.json`` of ``kalicalib review``; its frames keep
+    their corrected cameras and anchor their shots (:meth:`VideoRegistrar.run`)."""
     court_spec = court_named(court)
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
+    corrections = _read_corrections(corrections_path, court, source.size) \
+        if corrections_path else None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=court_spec,
                          keyframe_voting=keyframe_voting)
     registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
@@ -102,6 +108,8 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
                     "court": court,
                     "points": str(points_path) if points_path else None,
                     "weights": weights_identity(weights, "video")}
+        if corrections_path:  # absent without: earlier runs still resume
+            identity["corrections"] = file_sha256(corrections_path, "corrections file")[:16]
         cameras = out_dir / "cameras.jsonl"
         run_file = out_dir / "run.json"
         if run_file.exists() and load_json(run_file, "run file") != identity:
@@ -116,7 +124,7 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         with open(cameras, "a") as handle:
             pending: list[str] = []
             for reg in registrations.run(source.frames(next_frame), _mask_points(points),
-                                         first_shot=next_shot):
+                                         first_shot=next_shot, corrections=corrections):
                 if done == 0 and kept and mode == "offline":
                     reg.cut = True  # an offline run writes whole shots: it stopped at a cut
                 pending.append(reg)
@@ -151,6 +159,24 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         }
         write_json(out_dir / "summary.json", summary)
     return summary
+
+
+def _read_corrections(path, court: str, size) -> dict:
+    """Frame → corrected camera of a ``corrections.json`` (:mod:`kalicalib.review`)."""
+    from ..review.corrections import read_corrections
+
+    corrections = read_corrections(path)
+    if corrections.source.get("kind", "video") != "video":
+        raise InputError(f"{path}: corrections of a {corrections.source.get('kind')} "
+                         "folder, not of a video")
+    if corrections.court != court:
+        raise InputError(f"{path}: corrections of a {corrections.court} court, the video is "
+                         f"registered on {court} (--court)")
+    for frame, c in corrections.entries.items():
+        if c.camera.image_size is not None and tuple(c.camera.image_size) != tuple(size):
+            raise InputError(f"{path}: frame {frame} was corrected at {c.camera.image_size}, "
+                             f"the video is {tuple(size)}")
+    return {frame: c.camera for frame, c in corrections.entries.items()}
 
 
 def _mask_points(points) -> dict | None:
@@ -218,13 +244,15 @@ def run(args) -> int:
                     start_s=args.start, end_s=args.end, overlay=args.overlay,
                     minimap=args.minimap, points_path=args.points, court=args.court,
                     keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet,
-                    backend=args.backend, keyframe_voting=args.keyframe_voting)
+                    backend=args.backend, keyframe_voting=args.keyframe_voting,
+                    corrections_path=args.corrections)
     for item in summary["unreadable_frames"]:
         print(f"error: frame {item['frame']}: {item['error']}", file=sys.stderr)
     if summary["stopped"]:
         print(f"note: {args.input}: {summary['stopped']}; every decodable frame was processed",
               file=sys.stderr)
-    counts = ", ".join(f"{n} {s}" for s, n in summary["sources"].items())
+    counts = ", ".join(f"{n} {s}" for s, n in summary["sources"].items()
+                       if n or s != "corrected")
     print(f"{summary['frames']} frames, {summary['shots']} shots, {summary['cuts']} cuts "
           f"({counts}) at {summary['fps_this_run']} frames/s → {args.out}/")
     return 0

@@ -14,9 +14,8 @@ One entry per frame, in frame order. Every save takes a lock (``fcntl.flock`` on
 ``.corrections.lock`` beside it, and a thread lock), reads the file again, replaces or adds
 its frame's entry and writes the whole file atomically: two browser tabs (or two servers)
 saving at once lose nothing. :func:`read_corrections` checks a file with one-line errors
-naming it; ``kalicalib video --corrections`` takes its cameras as anchors
-(:func:`anchor_homographies`), ``kalicalib adapt --labels`` its frames as exact labels
-(:func:`labelled_frames`).
+naming it; ``kalicalib video --corrections`` takes its cameras as anchors of their shots,
+``kalicalib adapt --labels`` its frames as exact labels (:func:`labelled_frames`).
 """
 
 from __future__ import annotations
@@ -155,19 +154,6 @@ def read_corrections(path) -> Corrections:
         entries[item["frame"]] = Correction(item["frame"], camera, court, image,
                                             item.get("image"), item.get("time_s"))
     return Corrections(path, str(data.get("court", "fiba")), source, entries)
-
-
-def anchor_homographies(path, court: str | None = None) -> dict[int, np.ndarray]:
-    """Frame → corrected court→image homography, for ``kalicalib video --corrections``.
-    ``court``: the video's; a file of another court is an InputError."""
-    corrections = read_corrections(path)
-    if corrections.source.get("kind", "video") != "video":
-        raise InputError(f"{path}: corrections of a {corrections.source.get('kind')} folder, "
-                         "not of a video")
-    if court is not None and corrections.court != court:
-        raise InputError(f"{path}: corrections of a {corrections.court} court, the video is "
-                         f"registered on {court}")
-    return {f: c.homography_court_to_image for f, c in corrections.entries.items()}
 
 
 def labelled_frames(path, frames_dir) -> list[tuple[Path, Camera]]:

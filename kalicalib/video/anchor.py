@@ -80,6 +80,7 @@ class Keyframe:
     H: np.ndarray  # court → image px of the keyframe
     confidence: float
     network: bool = True  # False: the followed view stood in for a worse registration
+    corrected: bool = False  # a person's correction, or the view tracked back from one
 
 
 def fuse(t: int, chains: list[tuple[int, np.ndarray]], keyframes: list[Keyframe],

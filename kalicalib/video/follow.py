@@ -49,9 +49,11 @@ class CourtFollower:
         self.features.reset(image_bgr)
         self._features_on = True
 
-    def anchor(self, image_bgr: np.ndarray, H: np.ndarray) -> tuple[float, float]:
+    def anchor(self, image_bgr: np.ndarray, H: np.ndarray, force: bool = False
+               ) -> tuple[float, float]:
         """Offer a keyframe's court homography; it is followed from now on when it aligns
-        with the painted lines at least as well as the followed one (or there is none).
+        with the painted lines at least as well as the followed one (or there is none), or
+        when ``force`` (a person's correction).
 
         Returns the line alignment of the keyframe's H and of the followed one (NaN when
         nothing was followed): the evidence that judges a keyframe.
@@ -61,7 +63,7 @@ class CourtFollower:
         score_H = search.score(H, every=2)[0]
         score_T = float("nan") if self.T is None else search.score(self.T, every=2)[0]
         self.followed = self.T  # what the keyframe is judged against
-        if self.T is None or score_H >= score_T:
+        if self.T is None or score_H >= score_T or force:
             self.T = H
             self._T_prev = None  # no velocity across a jump
             self._locked = score_H >= self.lines.config.min_alignment

@@ -12,9 +12,11 @@ not grow with the video.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field, replace
 from typing import Iterable, Iterator
 
+import cv2
 import numpy as np
 
 from ..camera import Camera
@@ -39,7 +41,7 @@ from .lines import LineTrackConfig
 from .tracking import TrackingConfig
 
 MODES = ("offline", "online")
-SOURCES = ("keyframe", "tracked", "fallback")
+SOURCES = ("keyframe", "tracked", "fallback", "corrected")
 KEYFRAME_VOTING = ("unfollowed", "always", "never")
 
 
@@ -63,6 +65,10 @@ class VideoConfig:
     anchor: AnchorConfig = AnchorConfig()
     shot: ShotConfig = ShotConfig()
     shot_camera: bool = True  # False: smooth the fused homographies directly (the baseline)
+    anchor_weight: float = 100.0  # a corrected frame's weight among its shot's keyframes
+    # (the network's confidences are ≤ 1): it sets the median the others are judged by
+    backtrack_frames: int = 250  # a correction is also followed back this far in its shot
+    # (offline: those frames are held, JPEG-encoded, until it arrives)
 
     def __post_init__(self):
         check_config([(self.mode in MODES, f"mode must be one of {MODES}, got {self.mode!r}"),
@@ -77,7 +83,8 @@ class FrameRegistration:
     """The camera of one video frame.
 
     ``source``: ``"keyframe"`` (registered by the network and kept), ``"tracked"`` (carried
-    from keyframes by tracking) or ``"fallback"`` (no estimate: the mean camera).
+    from keyframes by tracking), ``"fallback"`` (no estimate: the mean camera) or
+    ``"corrected"`` (a person's correction, kept as given).
     ``homography_court_to_image``: court (x, y, 1) cm → image px of ``camera``.
     """
 
@@ -128,6 +135,9 @@ class _Raw:
     position: int = 0  # index within the shot
     line_scores: tuple[float, float] = (float("nan"), float("nan"))  # keyframe's, followed
     followed: np.ndarray | None = None  # the followed court homography at a keyframe
+    corrected: Camera | None = None  # a person's camera of this frame: an anchor
+    backtracked: tuple[np.ndarray, int] | None = None  # (court homography, frames to the
+    # correction it was followed back from)
 
     def kept_self(self, kept: list[int]) -> bool:
         return self.position in kept
@@ -167,10 +177,18 @@ class VideoRegistrar:
             camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
         return cls(registrar, config)
 
-    def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0
-            ) -> Iterator[FrameRegistration]:
+    def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0,
+            corrections: dict | None = None) -> Iterator[FrameRegistration]:
         """Registrations of ``frames`` in order. ``points``: frame → (N, 2) foot pixels of
-        players, masked out of tracking. ``first_shot``: the id of the first shot."""
+        players, masked out of tracking. ``first_shot``: the id of the first shot.
+        ``corrections``: frame → :class:`~kalicalib.Camera` a person gave (``kalicalib
+        review``): that frame keeps it, and it anchors its shot — it stands in for the
+        network there, the tracking restarts from it, and it outweighs the shot's other
+        keyframes (``anchor_weight``), which it judges."""
+        corrections = corrections or {}
+        anchors = sorted(corrections)
+        held: list[tuple[int, bytes, np.ndarray | None]] = []  # frames a correction ahead
+        # in this shot will be followed back through
         c = self.config
         follower, cuts = CourtFollower(c.court, c.lines, c.tracking), CutDetector(c.cuts)
         shot, buffer, since_key, emitted = first_shot, [], 0, 0
@@ -186,6 +204,7 @@ class VideoRegistrar:
                 step = follower.step(frame.image, self._mask(frame, points))
                 cut = cuts.update(frame.image, tracking_lost=step.motion is None)
                 if cut:
+                    held = []
                     yield from self._finish(buffer, shot, online, emitted)
                     shot, buffer, emitted, online, step = shot + 1, [], 0, None, None
                     self.stats["cuts"] += 1
@@ -201,14 +220,29 @@ class VideoRegistrar:
                 c.lines.min_alignment  # NaN (no court homography yet) compares False
             self.stats["alignment_drops"] += int(drop)
             since_key += 1
-            if not buffer or raw.step is None or since_key >= c.keyframe_every or drop:
-                raw.registration = self._keyframe_registrar(follower).register(frame.image)
-                self.stats["keyframes"] += 1
+            if frame.index in corrections:
+                raw.corrected = corrections[frame.index]
+                H = raw.corrected.floor_homography
+                follower.anchor(frame.image, H / H[2, 2], force=True)
                 since_key = 0
-                if raw.registration.ok:
-                    raw.line_scores = follower.anchor(
-                        frame.image, raw.registration.homography_court_to_image)
-                    raw.followed = follower.followed
+                self._backtrack(buffer, raw, held, frame.image, H / H[2, 2], points)
+                held = []
+            else:
+                ahead = bisect.bisect_right(anchors, frame.index)
+                if c.mode == "offline" and ahead < len(anchors) and \
+                        anchors[ahead] - frame.index <= c.backtrack_frames:
+                    ok, jpeg = cv2.imencode(".jpg", frame.image,
+                                            [cv2.IMWRITE_JPEG_QUALITY, 95])
+                    if ok:
+                        held.append((len(buffer), jpeg.tobytes(), self._mask(frame, points)))
+                if not buffer or raw.step is None or since_key >= c.keyframe_every or drop:
+                    raw.registration = self._keyframe_registrar(follower).register(frame.image)
+                    self.stats["keyframes"] += 1
+                    since_key = 0
+                    if raw.registration.ok:
+                        raw.line_scores = follower.anchor(
+                            frame.image, raw.registration.homography_court_to_image)
+                        raw.followed = follower.followed
             buffer.append(raw)
             if c.mode == "online":
                 if online is None:
@@ -217,6 +251,32 @@ class VideoRegistrar:
                     yield self._solve_online(buffer, emitted, shot, online)
                     emitted += 1
         yield from self._finish(buffer, shot, online, emitted)
+
+    def _backtrack(self, buffer, raw, held, image, H, points) -> None:
+        """Follow a correction's view (frame ``raw``, not yet in ``buffer``) back through
+        the ``held`` frames of its shot, latest first, until the view is lost. Each frame
+        reached keeps that court homography as evidence (:meth:`_keyframes`), and its
+        link to the next frame becomes the backward motion: the forward one may have
+        followed a wrong view, and would carry the correction wrongly."""
+        if not held:
+            return
+        c = self.config
+        back = CourtFollower(c.court, c.lines, c.tracking)
+        back.start(image)
+        back.anchor(image, H, force=True)
+        later = raw
+        for position, jpeg, mask in reversed(held):
+            past = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+            step = back.step(past, mask)  # motion: the later frame's px → this frame's
+            if step.motion is None:
+                later.step = None
+            else:
+                G = np.linalg.inv(step.motion)
+                later.step = G / G[2, 2]
+            if back.T is None:
+                return
+            buffer[position].backtracked = (back.T.copy(), raw.position - position)
+            later = buffer[position]
 
     def _keyframe_registrar(self, follower: CourtFollower) -> Registrar:
         vote = self.config.keyframe_voting
@@ -251,8 +311,18 @@ class VideoRegistrar:
         aligns with the painted lines clearly worse, the view followed into that frame.
         Weighted by confidence and by line alignment against the shot's best (a keyframe
         that sits worse on the lines than the others is outweighed)."""
-        keys, scores = [], []
+        keys, scores, anchors = [], [], []
         for t, r in enumerate(buffer):
+            if r.corrected is not None:
+                H = r.corrected.floor_homography
+                anchors.append(Keyframe(t, H / H[2, 2], self.config.anchor_weight,
+                                        corrected=True))
+                continue
+            if r.backtracked is not None:  # drifts away from the correction: weighs less
+                H, distance = r.backtracked
+                anchors.append(Keyframe(t, H, self.config.anchor_weight * float(np.exp(
+                    -distance / self.config.anchor.time_constant_frames)), network=False,
+                    corrected=True))
             if r.registration is None or not r.registration.ok:
                 continue
             own, followed = r.line_scores
@@ -267,7 +337,7 @@ class VideoRegistrar:
             best = max(scores)
             for k, s in zip(keys, scores):
                 k.confidence *= float(np.exp((s - best) / self.config.alignment_scale))
-        return keys
+        return sorted(keys + anchors, key=lambda k: k.frame)
 
     def _solve_offline(self, buffer, shot) -> Iterator[FrameRegistration]:
         size = buffer[0].size
@@ -293,6 +363,9 @@ class VideoRegistrar:
 
     def _record(self, raw: _Raw, shot, camera, kept, keys, size) -> FrameRegistration:
         t = raw.index
+        if raw.corrected is not None:
+            return FrameRegistration(t, raw.time_s, shot, raw.cut, "corrected", 1.0,
+                                     raw.corrected, [int(k) for k in kept], None)
         if camera is None:
             fallback = self.registrar.fallback_camera
             camera = camera_at_size(fallback, size) if fallback is not None else mean_camera(size)
@@ -300,9 +373,11 @@ class VideoRegistrar:
         else:
             own = any(k.frame == raw.position and k.network for k in keys)
             source = "keyframe" if own and raw.kept_self(kept) else "tracked"
-            conf = {k.frame: k.confidence for k in keys}
-            # the kept keyframes' confidence, times the share of keyframes that agreed
-            confidence = float(np.mean([conf[k] for k in kept])) * len(kept) / len(keys)
+            conf = {k.frame: k.confidence for k in keys if not k.corrected}
+            if any(k.corrected and k.frame in kept for k in keys):
+                confidence = 1.0  # carried from a person's correction
+            else:  # the kept keyframes' confidence, times the share of keyframes that agreed
+                confidence = float(np.mean([conf[k] for k in kept])) * len(kept) / len(conf)
         return FrameRegistration(t, raw.time_s, shot, raw.cut, source, confidence,
                                  camera, [int(k) for k in kept], raw.registration)
 
@@ -328,7 +403,10 @@ def _smoothed_homography_cameras(Hs: list, size, chain_ids) -> list[Camera | Non
 
 def _shot_cameras(Hs: list, keys: list[Keyframe], size, config: ShotConfig, chain_ids
                   ) -> list[Camera | None]:
-    """Cameras of a shot's fused homographies: one centre, smoothed rotation and focal."""
+    """Cameras of a shot's fused homographies: one centre, smoothed rotation and focal.
+    A shot with a person's correction takes its centre from the corrections alone."""
+    given = [k for k in keys if k.corrected and k.network]
+    keys = given or keys
     try:
         C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
     except KalicalibError:
