@@ -233,7 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
     _court_option(p, "the venue's court")
     p.add_argument("--labels", metavar="GT.json",
                    help="a few exactly labelled frames (challenge ground truth, images beside "
-                        "it as `kalicalib render` writes them): trained on and measured")
+                        "it as `kalicalib render` writes them, or the corrections.json of "
+                        "`kalicalib review`): trained on and measured")
     p.add_argument("--rounds", type=_count, default=2, help="label → fine-tune rounds (default 2)")
     p.add_argument("--budget-minutes", type=float, default=15.0, metavar="M",
                    help="time for the whole adaptation (default 15)")

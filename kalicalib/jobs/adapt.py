@@ -39,6 +39,7 @@ from ..metric import per_image_errors_cm
 from ..network.meta import weights_path, weights_reference
 from ..network.weights import read_state_dict, with_meta
 from ..registration import Registrar
+from ..review.corrections import is_corrections_file, labelled_frames
 from ..viz.plots import plot_adaptation
 from .predict import collect_inputs, weights_identity
 
@@ -77,7 +78,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                              "choose another --out")
         write_json(run_file, identity)
         frames = _sampled_frames(inputs, out_dir, max_frames, progress)
-        exact = _exact_labels(labels) if labels else []
+        exact = _exact_labels(labels, out_dir / "labels", court) if labels else []
         state_file = out_dir / "state.json"
         state = load_json(state_file, "state") if state_file.exists() else {"rounds": []}
         state.setdefault("sampling_s", time.perf_counter() - started)
@@ -216,10 +217,14 @@ def _evidence(labelling: list[dict]) -> dict:
             "kept": int(sum(v["kept"] for v in labelling)), "judged": len(labelling)}
 
 
-def _exact_labels(labels) -> list[tuple[Path, object]]:
+def _exact_labels(labels, frames_dir, court: str = "fiba") -> list[tuple[Path, object]]:
     """(image, camera) pairs of a ground-truth file and the images beside it (``images/``
-    or the file's folder, natural order), as ``kalicalib render`` writes them."""
+    or the file's folder, natural order), as ``kalicalib render`` writes them; or of a
+    ``corrections.json`` of ``kalicalib review`` (a video's corrected frames are decoded
+    into ``frames_dir``)."""
     labels = Path(labels)
+    if labels.suffix == ".json" and is_corrections_file(load_json(labels, "labels file")):
+        return labelled_frames(labels, frames_dir, court)
     _, cameras = read_ground_truth(labels)
     folder = labels.parent / "images" if (labels.parent / "images").is_dir() else labels.parent
     images = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),

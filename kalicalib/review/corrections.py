@@ -156,17 +156,20 @@ def read_corrections(path) -> Corrections:
     return Corrections(path, str(data.get("court", "fiba")), source, entries)
 
 
-def labelled_frames(path, frames_dir) -> list[tuple[Path, Camera]]:
+def labelled_frames(path, frames_dir, court: str | None = None) -> list[tuple[Path, Camera]]:
     """(image file, camera) of every corrected frame, for ``kalicalib adapt --labels``.
 
     Frames of a video are decoded from the video the review recorded and written as PNGs
     into ``frames_dir``; corrected images of a ``predict`` folder are used where they are.
+    ``court``: the court adapted to; corrections of another are an InputError.
     """
     from ..video.io import FrameSource  # PyAV: only when a video's frames are needed
 
     corrections = read_corrections(path)
     if not corrections.entries:
         raise InputError(f"{path}: holds no corrections")
+    if court is not None and corrections.court != court:
+        raise InputError(f"{path}: corrections of a {corrections.court} court, not {court}")
     out: list[tuple[Path, Camera]] = []
     wanted = {f: c for f, c in corrections.entries.items() if c.image is None}
     for c in corrections.entries.values():

@@ -56,7 +56,31 @@ def check_points(court_points_cm, image_points_px) -> tuple[np.ndarray, np.ndarr
         raise InputError(f"a correction needs at least {MIN_POINTS} points, got {len(court)}")
     if not (np.isfinite(court).all() and np.isfinite(image).all()):
         raise InputError("court_points_cm and image_points_px must be finite numbers")
+    on_line = most_on_one_line(court)
+    if on_line >= len(court) - 1:
+        raise InputError(f"{on_line} of the {len(court)} court points lie on one line: a "
+                         "homography needs 4 points with no 3 on a line; add a point off it")
     return court, image
+
+
+def most_on_one_line(points: np.ndarray, tolerance: float = 1e-3) -> int:
+    """The largest number of (N, 2) ``points`` on one straight line (2 for N = 2): a
+    triangle whose area is below ``tolerance`` × its longest side² counts as flat."""
+    n = len(points)
+    if n < 3:
+        return n
+    best = 2
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = points[j] - points[i]
+            length = float(d @ d)
+            if length == 0:
+                continue
+            rest = points - points[i]
+            cross = np.abs(d[0] * rest[:, 1] - d[1] * rest[:, 0])  # twice the areas
+            spread = np.maximum(length, (rest ** 2).sum(axis=1))
+            best = max(best, int((cross <= 2 * tolerance * spread).sum()))
+    return best
 
 
 def fit_correction(court_points_cm, image_points_px, image_size: tuple[int, int],
