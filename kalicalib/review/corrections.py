@@ -146,14 +146,19 @@ def read_corrections(path) -> Corrections:
         camera = camera_from_entry(item.get("camera"), where,
                                    tuple(size) if isinstance(size, list) and len(size) == 2
                                    else (960, 540))
-        court = as_array(item.get("court_points_cm", []), (None, 2), f"{where}.court_points_cm")
-        image = as_array(item.get("image_points_px", []), (len(court), 2),
-                         f"{where}.image_points_px")
+        court = _points(item.get("court_points_cm"), None, f"{where}.court_points_cm")
+        image = _points(item.get("image_points_px"), len(court), f"{where}.image_points_px")
         if item["frame"] in entries:
             raise InputError(f"{where}: frame {item['frame']} is corrected twice")
         entries[item["frame"]] = Correction(item["frame"], camera, court, image,
                                             item.get("image"), item.get("time_s"))
     return Corrections(path, str(data.get("court", "fiba")), source, entries)
+
+
+def _points(value, n, where: str) -> np.ndarray:
+    if value is None or (isinstance(value, list) and not value and not n):
+        return np.zeros((0, 2))
+    return as_array(value, (n, 2), where)
 
 
 def labelled_frames(path, frames_dir, court: str | None = None) -> list[tuple[Path, Camera]]:
