@@ -54,13 +54,23 @@ async function loadTimeline() {
   if (!t.alignment_done) setTimeout(loadTimeline, 3000);
 }
 
-async function goTo(index) {
+async function goTo(index, reload) {
   if (!state.timeline.length) return;
   index = Math.max(0, Math.min(state.timeline.length - 1, index));
-  state.index = index;
   const f = frameAt(index);
+  if (!reload && state.view && state.view.frame === f.frame && index === state.index) {
+    drawTimeline();  // already shown: keep the points placed so far
+    return;
+  }
+  state.index = index;
   const seq = ++state.fitSeq;
-  const view = await api(`/api/frames/${f.frame}`);
+  document.body.dataset.loading = "1";
+  let view;
+  try {
+    view = await api(`/api/frames/${f.frame}`);
+  } finally {
+    if (seq === state.fitSeq) document.body.dataset.loading = "";
+  }
   if (seq !== state.fitSeq) return;  // a later navigation won
   state.view = view;
   state.size = view.image_size;
@@ -370,7 +380,7 @@ async function deleteSaved() {
   try {
     await api(`/api/corrections/${frame}`, { method: "DELETE" });
     state.timeline[state.index].corrected = false;
-    await goTo(state.index);
+    await goTo(state.index, true);
     setStatus(`frame ${frame}: saved correction removed`);
   } catch (error) {
     setStatus(error.message, true);
