@@ -17,6 +17,9 @@ from .court import COURTS
 from .errors import KalicalibError
 
 
+_EXTRAS = {"fastapi": "review", "uvicorn": "review", "starlette": "review"}  # module → extra
+
+
 def _job(name: str) -> str:
     return f"kalicalib.jobs.{name}"
 
@@ -297,8 +300,9 @@ def main(argv=None) -> int:
     except ModuleNotFoundError as exc:  # an optional dependency of this command
         if args.debug or (exc.name or "kalicalib").startswith("kalicalib"):
             raise
+        extra = _EXTRAS.get(exc.name.split(".")[0], "onnx")
         print(f"kalicalib: error: {args.command} needs {exc.name}, which is not installed "
-              "(pip install 'kalicalib[onnx]' torch==2.13.0)", file=sys.stderr)
+              f"(pip install 'kalicalib[{extra}]' torch==2.13.0)", file=sys.stderr)
         return 2
     try:
         return job(args)

@@ -3,21 +3,16 @@ corrections saved to ``DIR/corrections.json`` (:mod:`kalicalib.review`)."""
 
 from __future__ import annotations
 
+import socket
 import sys
 
 from ..errors import InputError
+from ..review.app import serve
 from ..review.data import ReviewFolder
 
 
 def run(args) -> int:
     """Serve until Ctrl-C; exit 2 on a folder that holds no results or a busy port."""
-    try:
-        from ..review.app import serve
-    except ModuleNotFoundError as exc:
-        raise InputError(f"review needs {exc.name}, which is not installed "
-                         "(pip install 'kalicalib[review]' torch==2.13.0)") from None
-    import socket
-
     if args.port > 65535:
         raise InputError(f"--port {args.port}: must be at most 65535")
     folder = ReviewFolder.open(args.dir)

@@ -27,6 +27,7 @@ from ..challenge import camera_from_entry, write_predictions
 from ..court import court_named
 from ..errors import InputError, as_array
 from ..files import file_sha256, folder_lock, load_json, remove_stale_temporaries, write_json
+from ..review.corrections import read_corrections
 from ..video.io import FrameSource, VideoWriter
 from ..video.registrar import SOURCES, FrameRegistration, VideoConfig, VideoRegistrar
 from ..viz.minimap import MinimapAnnotator, minimap_size
@@ -163,8 +164,6 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
 
 def _read_corrections(path, court: str, size) -> dict:
     """Frame → corrected camera of a ``corrections.json`` (:mod:`kalicalib.review`)."""
-    from ..review.corrections import read_corrections
-
     corrections = read_corrections(path)
     if corrections.source.get("kind", "video") != "video":
         raise InputError(f"{path}: corrections of a {corrections.source.get('kind')} "

@@ -25,6 +25,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import uvicorn
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
@@ -34,7 +35,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from ..challenge import camera_to_entry
 from ..court import all_polylines_cm, court_markings_cm
-from ..errors import InputError, KalicalibError, one_line
+from ..errors import KalicalibError, one_line
 from ..registration.refine import LineSearch
 from ..viz.minimap import clip_polygon, field_of_view_cm
 from ..viz.overlay import project_polyline
@@ -238,8 +239,6 @@ def create_app(folder, compute_alignment: bool = True, host: str = "127.0.0.1") 
 def serve(folder, host: str = "127.0.0.1", port: int = 8765, log_level: str = "warning",
           ready=None) -> None:
     """Run the review server until interrupted (uvicorn)."""
-    import uvicorn
-
     app = create_app(folder, host=host)
     config = uvicorn.Config(app, host=host, port=port, log_level=log_level)
     server = uvicorn.Server(config)

@@ -35,6 +35,7 @@ from ..camera import Camera
 from ..challenge import camera_from_entry
 from ..errors import InputError, as_array
 from ..files import load_json, write_image, write_json
+from ..video.io import FrameSource
 
 FORMAT = "kalicalib-corrections"
 VERSION = 1
@@ -168,8 +169,6 @@ def labelled_frames(path, frames_dir, court: str | None = None) -> list[tuple[Pa
     into ``frames_dir``; corrected images of a ``predict`` folder are used where they are.
     ``court``: the court adapted to; corrections of another are an InputError.
     """
-    from ..video.io import FrameSource  # PyAV: only when a video's frames are needed
-
     corrections = read_corrections(path)
     if not corrections.entries:
         raise InputError(f"{path}: holds no corrections")

@@ -23,7 +23,9 @@ from ..challenge import camera_from_entry
 from ..court import CourtSpec, court_named
 from ..errors import InputError, KalicalibError
 from ..files import load_json, natural_key, read_image
+from ..jobs.video import read_points
 from ..registration.refine import LineSearch
+from ..video.io import FrameSource
 
 OWN_FILES = {"predictions.json", "summary.json", "run.json", "corrections.json"}
 UNSURE_BELOW = 0.5  # confidence under which a frame counts as unsure (timeline, "next unsure")
@@ -112,8 +114,6 @@ class ReviewFolder:
         return image
 
     def _decode(self, frame: int) -> np.ndarray:
-        from ..video.io import FrameSource  # PyAV
-
         if self.video is None:
             raise InputError(f"frame {frame}: {self.video_note}")
         for decoded in FrameSource(self.video, fps=self.fps).frames(frame):
@@ -143,8 +143,6 @@ class ReviewFolder:
         """Fill each video frame's line alignment (one pass over the video, in order)."""
         if self.kind != "video" or self.video is None:
             return
-        from ..video.io import FrameSource
-
         by_frame = self.by_frame
         try:
             for decoded in FrameSource(self.video, fps=self.fps).frames():
@@ -197,11 +195,9 @@ def _open_video(root: Path) -> ReviewFolder:
         note = f"the input {str(source)!r} is gone and there is no overlay.mp4"
     fps = 25.0
     if video is not None and video.is_file():
-        from ..video.io import FrameSource
         fps = FrameSource(video).fps
     points = {}
     if isinstance(run.get("points"), str) and Path(run["points"]).is_file():
-        from ..jobs.video import read_points
         points = read_points(run["points"])
     return ReviewFolder(root, "video", court, frames, tuple(size), video, note, fps, points)
 

@@ -22,20 +22,17 @@ import numpy as np
 from ..camera import Camera
 from ..court import FIBA, CourtSpec
 from ..challenge import camera_to_entry
-from ..errors import InputError, KalicalibError, as_array, check_config
-from ..homography import homography_to_camera
+from ..errors import InputError, as_array, check_config
 from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig
 from ..registration.fallback import camera_at_size, mean_camera
 from ..registration.lens import LensConfig
 from ..registration.result import unit_scale
-from .anchor import (AnchorConfig, Keyframe, _to_court_many, chain_transforms, extend_chain,
-                     frame_grid_px, fuse)
+from .anchor import AnchorConfig, Keyframe, chain_transforms, fuse
 from .cuts import CutConfig, CutDetector
 from .io import Frame
-from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
-                   rotation_and_focal, rotations_and_focals, shot_camera, smooth,
-                   smooth_homographies, to_parameters)
+from .shot import ShotConfig
+from .solve import OnlineShot, shot_cameras, smoothed_homography_cameras
 from .follow import CourtFollower
 from .lines import LineTrackConfig
 from .tracking import TrackingConfig
@@ -246,7 +243,7 @@ class VideoRegistrar:
             buffer.append(raw)
             if c.mode == "online":
                 if online is None:
-                    online = _Online(c.shot)
+                    online = OnlineShot(c.shot)
                 while emitted < len(buffer) - c.shot.lag_frames:
                     yield self._solve_online(buffer, emitted, shot, online)
                     emitted += 1
@@ -346,13 +343,13 @@ class VideoRegistrar:
         fused = [fuse(t, chains, keys, size, self.config.anchor) for t in range(len(buffer))]
         Hs, chain_ids = [f[0] for f in fused], [c[0] for c in chains]
         if self.config.shot_camera:
-            cameras = _shot_cameras(Hs, keys, size, self.config.shot, chain_ids)
+            cameras = shot_cameras(Hs, keys, size, self.config.shot, chain_ids)
         else:
-            cameras = _smoothed_homography_cameras(Hs, size, chain_ids)
+            cameras = smoothed_homography_cameras(Hs, size, chain_ids)
         for t, (r, (_, kept), cam) in enumerate(zip(buffer, fused, cameras)):
             yield self._record(r, shot, cam, kept, keys, size)
 
-    def _solve_online(self, buffer, t, shot, online: "_Online") -> FrameRegistration:
+    def _solve_online(self, buffer, t, shot, online: "OnlineShot") -> FrameRegistration:
         size = buffer[0].size
         chains = online.chains(buffer)
         keys = self._keyframes(buffer)
@@ -380,97 +377,3 @@ class VideoRegistrar:
                 confidence = float(np.mean([conf[k] for k in kept])) * len(kept) / len(conf)
         return FrameRegistration(t, raw.time_s, shot, raw.cut, source, confidence,
                                  camera, [int(k) for k in kept], raw.registration)
-
-
-def _frame_camera(H: np.ndarray | None, size) -> Camera | None:
-    if H is None:
-        return None
-    try:
-        return homography_to_camera(H, size)
-    except KalicalibError:
-        return None
-
-
-def _smoothed_homography_cameras(Hs: list, size, chain_ids) -> list[Camera | None]:
-    out: list[Camera | None] = [None] * len(Hs)
-    for chain in sorted(set(chain_ids)):
-        idx = [t for t in range(len(Hs)) if chain_ids[t] == chain and Hs[t] is not None]
-        if idx:
-            for t, H in zip(idx, smooth_homographies([Hs[t] for t in idx], size)):
-                out[t] = _frame_camera(H, size)
-    return out
-
-
-def _shot_cameras(Hs: list, keys: list[Keyframe], size, config: ShotConfig, chain_ids
-                  ) -> list[Camera | None]:
-    """Cameras of a shot's fused homographies: one centre, smoothed rotation and focal.
-    A shot with a person's correction takes its centre from the corrections alone."""
-    given = [k for k in keys if k.corrected and k.network]
-    keys = given or keys
-    try:
-        C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
-    except KalicalibError:
-        return [_frame_camera(H, size) for H in Hs]
-    out: list[Camera | None] = [None] * len(Hs)
-    for chain in sorted(set(chain_ids)):
-        idx = [t for t in range(len(Hs)) if chain_ids[t] == chain and Hs[t] is not None]
-        if not idx:
-            continue
-        H_chain = np.stack([Hs[t] for t in idx])
-        Rs, fs = rotations_and_focals(H_chain, C, size)
-        params = to_parameters(list(Rs), fs, Rs[0])
-        Rs_s, fs_s = from_parameters(smooth(params, config), Rs[0])
-        cameras = [shot_camera(R, f, C, size) for R, f in zip(Rs_s, fs_s)]
-        for t, camera in zip(idx, _within(cameras, H_chain, size, config)):
-            out[t] = camera
-    return out
-
-
-def _within(cameras: list[Camera], Hs: np.ndarray, size, config: ShotConfig
-            ) -> list[Camera | None]:
-    """Each camera when it reproduces its frame's fused homography H on the floor within
-    ``config.tolerance_cm``; else the frame's own floor-exact camera (the shot's centre does
-    not explain this frame, e.g. a lone wrong keyframe of its own chain)."""
-    px = frame_grid_px(size, (4, 3))
-    a = _to_court_many(np.stack([c.floor_homography for c in cameras]), px)
-    b = _to_court_many(Hs, px)
-    with np.errstate(invalid="ignore"):
-        gap = np.nanmean(np.linalg.norm(a - b, axis=2), axis=1)
-    return [c if g <= config.tolerance_cm else _frame_camera(H, size)
-            for c, g, H in zip(cameras, gap, Hs)]
-
-
-class _Online:
-    """The causal state of the current shot: chain, centre (refitted as keyframes arrive)
-    and one forward filter per chain."""
-
-    def __init__(self, config: ShotConfig):
-        self.config = config
-        self._chains: list = []
-        self._n_keys, self.C = 0, None
-        self._filter, self._chain_id, self._R_ref = None, None, None
-
-    def chains(self, buffer):
-        """The chain transforms of ``buffer``, extended by the frames added since last call."""
-        for r in buffer[len(self._chains):]:
-            extend_chain(self._chains, r.step)
-        return self._chains
-
-    def camera(self, H, keys, size, chain_id) -> Camera | None:
-        if H is None:
-            return None
-        if len(keys) != self._n_keys and self._n_keys < self.config.freeze_after_keyframes:
-            try:
-                self.C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
-            except KalicalibError:
-                self.C = None
-            self._n_keys = len(keys)
-        if self.C is None:
-            return _frame_camera(H, size)
-        R, f = rotation_and_focal(H, self.C, size)
-        if self._filter is None or chain_id != self._chain_id:
-            self._filter = ConstantVelocityFilter(*_noise(self.config))
-            self._chain_id, self._R_ref = chain_id, R
-        params = self._filter.update(to_parameters([R], [f], self._R_ref)[0])
-        Rs, fs = from_parameters(params[None], self._R_ref)
-        return _within([shot_camera(Rs[0], fs[0], self.C, size)], H[None], size, self.config)[0]
