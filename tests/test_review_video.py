@@ -105,6 +105,13 @@ def test_one_corrected_frame_brings_back_a_wrong_shot(wrong_second_shot, tmp_pat
     summary = json.loads((fixed / "summary.json").read_text())
     assert summary["sources"]["corrected"] == 1
 
+    online = tmp_path / "online"  # causal: the correction counts from its frame on
+    video_job.video(seq / "sequence.mp4", online, mode="online", progress=False,
+                    corrections_path=wrong / "corrections.json")
+    _, _, errors = _shot_errors(online, truth, shots)
+    after = np.arange(len(shots)) > frame
+    assert errors[frame] < 0.05 and errors[after & (shots == 1)].mean() <= 2 * good_after
+
 
 def _corrections(tmp_path, court="fiba", kind="video", size=(480, 270)):
     from kalicalib.camera import Camera

@@ -44,7 +44,7 @@ def main() -> None:
         least = min(lines, key=lambda r: r["confidence"])["frame"]
         size = tuple(json.loads((seq / "sequence.json").read_text())["size"])
         names, _, px = true_landmarks(read_ground_truth(seq / "ground_truth.json")[1][least],
-                                      size, 5, margin_px=20)
+                                      size, 4, margin_px=12)
         with browser.review_server(root / "out") as url, browser.chromium(1500, 900) as driver:
             driver.get(url)
             browser.wait_for(driver, "return document.body.dataset.ready === '1' && "
@@ -57,9 +57,6 @@ def main() -> None:
             browser.place_landmarks(driver, names, px, drag_last=False)
             browser.wait_for(driver, "return document.getElementById('fit-info').dataset"
                                      ".alignment")
-            driver.execute_script(
-                "document.querySelector('#landmarks li[data-name=\"' + arguments[0] + '\"]')"
-                ".scrollIntoView()", names[0])
             driver.save_screenshot(args.out)
     print(f"frame {least} → {args.out}")
 

@@ -89,6 +89,8 @@ async function goTo(index, reload) {
   const img = $("frame-image");
   img.setAttribute("width", state.size[0]);
   img.setAttribute("height", state.size[1]);
+  $("frame-clip-rect").setAttribute("width", state.size[0]);
+  $("frame-clip-rect").setAttribute("height", state.size[1]);
   img.setAttribute("href", `/api/frames/${f.frame}/image`);
   state.zoom = null;
   applyZoom();
@@ -165,8 +167,8 @@ function drawTimeline() {
   g.setLineDash([]);
   curve("confidence", "#fff");
   curve("alignment", "#3cf");
-  g.fillStyle = "rgba(255, 255, 0, 0.9)";
-  g.fillRect(state.index * step, 0, Math.max(step, 2), h);
+  g.fillStyle = "rgba(255, 80, 255, 0.95)";
+  g.fillRect(state.index * step - 1, 0, Math.max(step, 2) + 2, h);
   updateHeader();
 }
 
