@@ -22,6 +22,7 @@ nav:
       - The bundled model: MODEL.md
       - Video: VIDEO.md
       - Venue adaptation: ADAPT.md
+      - Review and corrections: REVIEW.md
       - Synthetic data: SYNTHETIC.md
   - API reference:
       - Registrar and Registration: api/registration.md
