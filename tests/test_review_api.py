@@ -346,3 +346,13 @@ def test_review_command_bad_inputs(tmp_path, out, capsys):
         port = busy.getsockname()[1]
         assert main(["review", str(out), "--port", str(port)]) == 2
         assert "cannot listen there" in capsys.readouterr().err
+
+
+def test_adapt_takes_corrections_as_its_labels(client, out, folder, tmp_path):
+    from kalicalib.jobs.adapt import _exact_labels
+
+    client.post("/api/corrections", json={"frame": 7, **_correction(folder, 7)})
+    pairs = _exact_labels(out / "corrections.json", tmp_path / "labels", "fiba")
+    assert [p.name for p, _ in pairs] == ["frame_000007.png"] and pairs[0][0].is_file()
+    assert per_image_errors_cm(pairs[0][1].P[None], folder["truth"][7].P[None], 320, 180)[0] \
+        < 0.05
