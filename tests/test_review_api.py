@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -46,7 +44,9 @@ def out(folder, tmp_path):
 
 @pytest.fixture()
 def client(out):
-    with TestClient(create_app(out)) as c:
+    """The app on a fresh folder, without the line alignment pass (it decodes the whole
+    video: only the timeline test needs it)."""
+    with TestClient(create_app(out, compute_alignment=False)) as c:
         yield c
 
 
@@ -67,7 +67,12 @@ def test_page_static_and_info(client, folder):
     assert len(info["landmarks"]) >= 30 and len(info["court_lines_cm"]) > 10
 
 
-def test_timeline_fills_in_the_line_alignment(client, folder):
+def test_timeline_fills_in_the_line_alignment(out, folder):
+    with TestClient(create_app(out)) as client:
+        _check_timeline(client, folder)
+
+
+def _check_timeline(client, folder):
     deadline = time.time() + 60
     while not (t := client.get("/api/timeline").json())["alignment_done"]:
         assert time.time() < deadline
