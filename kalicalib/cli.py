@@ -17,6 +17,9 @@ from .court import COURTS
 from .errors import KalicalibError, printable
 
 
+_EXTRAS = {"fastapi": "review", "uvicorn": "review", "starlette": "review"}  # module → extra
+
+
 def _job(name: str) -> str:
     return f"kalicalib.jobs.{name}"
 
@@ -209,10 +212,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", metavar="DETECTIONS.json",
                    help='per-frame image points for the minimap, [{"frame": i, "points": '
                         '[[u, v], …], "ids": […]}] (e.g. players\' feet); masked from tracking')
+    p.add_argument("--corrections", metavar="FILE",
+                   help="corrections.json of `kalicalib review`: those frames keep their "
+                        "corrected cameras and anchor their shots")
     p.add_argument("--fps", type=float, default=25.0,
                    help="frame rate of a folder of frames (default 25)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("video:run"))
+
+    p = sub.add_parser("review", help="look at a registered video or images in the browser "
+                       "and correct the frames that are wrong")
+    p.add_argument("dir", metavar="DIR", help="an output folder of `kalicalib video` or `predict`")
+    p.add_argument("--port", type=_whole(1), default=8765, help="default 8765")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    p.set_defaults(job=_job("review:run"))
 
     p = sub.add_parser("adapt", help="self-train the model on your own unlabelled footage")
     p.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -222,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     _court_option(p, "the venue's court")
     p.add_argument("--labels", metavar="GT.json",
                    help="a few exactly labelled frames (challenge ground truth, images beside "
-                        "it as `kalicalib render` writes them): trained on and measured")
+                        "it as `kalicalib render` writes them, or the corrections.json of "
+                        "`kalicalib review`): trained on and measured")
     p.add_argument("--rounds", type=_count, default=2, help="label → fine-tune rounds (default 2)")
     p.add_argument("--budget-minutes", type=float, default=15.0, metavar="M",
                    help="time for the whole adaptation (default 15)")
@@ -285,8 +300,9 @@ def main(argv=None) -> int:
     except ModuleNotFoundError as exc:  # an optional dependency of this command
         if args.debug or (exc.name or "kalicalib").startswith("kalicalib"):
             raise
+        extra = _EXTRAS.get(exc.name.split(".")[0], "onnx")
         print(f"kalicalib: error: {args.command} needs {exc.name}, which is not installed "
-              "(pip install 'kalicalib[onnx]' torch==2.13.0)", file=sys.stderr)
+              f"(pip install 'kalicalib[{extra}]' torch==2.13.0)", file=sys.stderr)
         return 2
     try:
         return job(args)

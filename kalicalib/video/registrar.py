@@ -12,34 +12,33 @@ not grow with the video.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field, replace
 from typing import Iterable, Iterator
 
+import cv2
 import numpy as np
 
 from ..camera import Camera
 from ..court import FIBA, CourtSpec
 from ..challenge import camera_to_entry
-from ..errors import InputError, KalicalibError, as_array, check_config
-from ..homography import homography_to_camera
+from ..errors import InputError, as_array, check_config
 from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig
 from ..registration.fallback import camera_at_size, mean_camera
 from ..registration.lens import LensConfig
 from ..registration.result import unit_scale
-from .anchor import (AnchorConfig, Keyframe, _to_court_many, chain_transforms, extend_chain,
-                     frame_grid_px, fuse)
+from .anchor import AnchorConfig, Keyframe, chain_transforms, fuse
 from .cuts import CutConfig, CutDetector
 from .io import Frame
-from .shot import (ConstantVelocityFilter, ShotConfig, _noise, fit_centre, from_parameters,
-                   rotation_and_focal, rotations_and_focals, shot_camera, smooth,
-                   smooth_homographies, to_parameters)
+from .shot import ShotConfig
+from .solve import OnlineShot, shot_cameras, smoothed_homography_cameras
 from .follow import CourtFollower
 from .lines import LineTrackConfig
 from .tracking import TrackingConfig
 
 MODES = ("offline", "online")
-SOURCES = ("keyframe", "tracked", "fallback")
+SOURCES = ("keyframe", "tracked", "fallback", "corrected")
 KEYFRAME_VOTING = ("unfollowed", "always", "never")
 
 
@@ -63,6 +62,10 @@ class VideoConfig:
     anchor: AnchorConfig = AnchorConfig()
     shot: ShotConfig = ShotConfig()
     shot_camera: bool = True  # False: smooth the fused homographies directly (the baseline)
+    anchor_weight: float = 100.0  # a corrected frame's weight among its shot's keyframes
+    # (the network's confidences are ≤ 1): it sets the median the others are judged by
+    backtrack_frames: int = 250  # a correction is also followed back this far in its shot
+    # (offline: those frames are held, JPEG-encoded, until it arrives)
 
     def __post_init__(self):
         check_config([(self.mode in MODES, f"mode must be one of {MODES}, got {self.mode!r}"),
@@ -77,7 +80,8 @@ class FrameRegistration:
     """The camera of one video frame.
 
     ``source``: ``"keyframe"`` (registered by the network and kept), ``"tracked"`` (carried
-    from keyframes by tracking) or ``"fallback"`` (no estimate: the mean camera).
+    from keyframes by tracking), ``"fallback"`` (no estimate: the mean camera) or
+    ``"corrected"`` (a person's correction, kept as given).
     ``homography_court_to_image``: court (x, y, 1) cm → image px of ``camera``.
     """
 
@@ -128,6 +132,9 @@ class _Raw:
     position: int = 0  # index within the shot
     line_scores: tuple[float, float] = (float("nan"), float("nan"))  # keyframe's, followed
     followed: np.ndarray | None = None  # the followed court homography at a keyframe
+    corrected: Camera | None = None  # a person's camera of this frame: an anchor
+    backtracked: tuple[np.ndarray, int] | None = None  # (court homography, frames to the
+    # correction it was followed back from)
 
     def kept_self(self, kept: list[int]) -> bool:
         return self.position in kept
@@ -168,11 +175,19 @@ class VideoRegistrar:
         return cls(registrar, config)
 
     def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0,
-            first_cut: bool = False) -> Iterator[FrameRegistration]:
+            first_cut: bool = False, corrections: dict | None = None
+            ) -> Iterator[FrameRegistration]:
         """Registrations of ``frames`` in order. ``points``: frame → (N, 2) foot pixels of
         players, masked out of tracking. ``first_shot``: the id of the first shot;
         ``first_cut``: the first frame is a cut (a run resumed at a shot's start continues
-        as the uninterrupted one would)."""
+        as the uninterrupted one would). ``corrections``: frame → :class:`~kalicalib.Camera`
+        a person gave (``kalicalib review``): that frame keeps it, and it anchors its shot —
+        it stands in for the network there, the tracking restarts from it, and it outweighs
+        the shot's other keyframes (``anchor_weight``), which it judges."""
+        corrections = corrections or {}
+        anchors = sorted(corrections)
+        held: list[tuple[int, bytes, np.ndarray | None]] = []  # frames a correction ahead
+        # in this shot will be followed back through
         c = self.config
         follower, cuts = CourtFollower(c.court, c.lines, c.tracking), CutDetector(c.cuts)
         shot, buffer, since_key, emitted = first_shot, [], 0, 0
@@ -188,6 +203,7 @@ class VideoRegistrar:
                 step = follower.step(frame.image, self._mask(frame, points))
                 cut = cuts.update(frame.image, tracking_lost=step.motion is None)
                 if cut:
+                    held = []
                     yield from self._finish(buffer, shot, online, emitted)
                     shot, buffer, emitted, online, step = shot + 1, [], 0, None, None
                     self.stats["cuts"] += 1
@@ -207,22 +223,63 @@ class VideoRegistrar:
                 c.lines.min_alignment  # NaN (no court homography yet) compares False
             self.stats["alignment_drops"] += int(drop)
             since_key += 1
-            if not buffer or raw.step is None or since_key >= c.keyframe_every or drop:
-                raw.registration = self._keyframe_registrar(follower).register(frame.image)
-                self.stats["keyframes"] += 1
+            if frame.index in corrections:
+                raw.corrected = corrections[frame.index]
+                H = raw.corrected.floor_homography
+                follower.anchor(frame.image, H / H[2, 2], force=True)
                 since_key = 0
-                if raw.registration.ok:
-                    raw.line_scores = follower.anchor(
-                        frame.image, raw.registration.homography_court_to_image)
-                    raw.followed = follower.followed
+                self._backtrack(buffer, raw, held, frame.image, H / H[2, 2], points)
+                held = []
+            else:
+                ahead = bisect.bisect_right(anchors, frame.index)
+                if c.mode == "offline" and ahead < len(anchors) and \
+                        anchors[ahead] - frame.index <= c.backtrack_frames:
+                    ok, jpeg = cv2.imencode(".jpg", frame.image,
+                                            [cv2.IMWRITE_JPEG_QUALITY, 95])
+                    if ok:
+                        held.append((len(buffer), jpeg.tobytes(), self._mask(frame, points)))
+                if not buffer or raw.step is None or since_key >= c.keyframe_every or drop:
+                    raw.registration = self._keyframe_registrar(follower).register(frame.image)
+                    self.stats["keyframes"] += 1
+                    since_key = 0
+                    if raw.registration.ok:
+                        raw.line_scores = follower.anchor(
+                            frame.image, raw.registration.homography_court_to_image)
+                        raw.followed = follower.followed
             buffer.append(raw)
             if c.mode == "online":
                 if online is None:
-                    online = _Online(c.shot)
+                    online = OnlineShot(c.shot)
                 while emitted < len(buffer) - c.shot.lag_frames:
                     yield self._solve_online(buffer, emitted, shot, online)
                     emitted += 1
         yield from self._finish(buffer, shot, online, emitted)
+
+    def _backtrack(self, buffer, raw, held, image, H, points) -> None:
+        """Follow a correction's view (frame ``raw``, not yet in ``buffer``) back through
+        the ``held`` frames of its shot, latest first, until the view is lost. Each frame
+        reached keeps that court homography as evidence (:meth:`_keyframes`), and its
+        link to the next frame becomes the backward motion: the forward one may have
+        followed a wrong view, and would carry the correction wrongly."""
+        if not held:
+            return
+        c = self.config
+        back = CourtFollower(c.court, c.lines, c.tracking)
+        back.start(image)
+        back.anchor(image, H, force=True)
+        later = raw
+        for position, jpeg, mask in reversed(held):
+            past = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+            step = back.step(past, mask)  # motion: the later frame's px → this frame's
+            if step.motion is None:
+                later.step = None
+            else:
+                G = np.linalg.inv(step.motion)
+                later.step = G / G[2, 2]
+            if back.T is None:
+                return
+            buffer[position].backtracked = (back.T.copy(), raw.position - position)
+            later = buffer[position]
 
     def _keyframe_registrar(self, follower: CourtFollower) -> Registrar:
         vote = self.config.keyframe_voting
@@ -257,8 +314,18 @@ class VideoRegistrar:
         aligns with the painted lines clearly worse, the view followed into that frame.
         Weighted by confidence and by line alignment against the shot's best (a keyframe
         that sits worse on the lines than the others is outweighed)."""
-        keys, scores = [], []
+        keys, scores, anchors = [], [], []
         for t, r in enumerate(buffer):
+            if r.corrected is not None:
+                H = r.corrected.floor_homography
+                anchors.append(Keyframe(t, H / H[2, 2], self.config.anchor_weight,
+                                        corrected=True))
+                continue
+            if r.backtracked is not None:  # drifts away from the correction: weighs less
+                H, distance = r.backtracked
+                anchors.append(Keyframe(t, H, self.config.anchor_weight * float(np.exp(
+                    -distance / self.config.anchor.time_constant_frames)), network=False,
+                    corrected=True))
             if r.registration is None or not r.registration.ok:
                 continue
             own, followed = r.line_scores
@@ -273,7 +340,7 @@ class VideoRegistrar:
             best = max(scores)
             for k, s in zip(keys, scores):
                 k.confidence *= float(np.exp((s - best) / self.config.alignment_scale))
-        return keys
+        return sorted(keys + anchors, key=lambda k: k.frame)
 
     def _solve_offline(self, buffer, shot) -> Iterator[FrameRegistration]:
         size = buffer[0].size
@@ -282,13 +349,13 @@ class VideoRegistrar:
         fused = [fuse(t, chains, keys, size, self.config.anchor) for t in range(len(buffer))]
         Hs, chain_ids = [f[0] for f in fused], [c[0] for c in chains]
         if self.config.shot_camera:
-            cameras = _shot_cameras(Hs, keys, size, self.config.shot, chain_ids)
+            cameras = shot_cameras(Hs, keys, size, self.config.shot, chain_ids)
         else:
-            cameras = _smoothed_homography_cameras(Hs, size, chain_ids)
+            cameras = smoothed_homography_cameras(Hs, size, chain_ids)
         for t, (r, (_, kept), cam) in enumerate(zip(buffer, fused, cameras)):
             yield self._record(r, shot, cam, kept, keys, size)
 
-    def _solve_online(self, buffer, t, shot, online: "_Online") -> FrameRegistration:
+    def _solve_online(self, buffer, t, shot, online: "OnlineShot") -> FrameRegistration:
         size = buffer[0].size
         chains = online.chains(buffer)
         keys = self._keyframes(buffer)
@@ -299,6 +366,9 @@ class VideoRegistrar:
 
     def _record(self, raw: _Raw, shot, camera, kept, keys, size) -> FrameRegistration:
         t = raw.index
+        if raw.corrected is not None:
+            return FrameRegistration(t, raw.time_s, shot, raw.cut, "corrected", 1.0,
+                                     raw.corrected, [int(k) for k in kept], None)
         if camera is None:
             fallback = self.registrar.fallback_camera
             camera = camera_at_size(fallback, size) if fallback is not None else mean_camera(size)
@@ -306,99 +376,10 @@ class VideoRegistrar:
         else:
             own = any(k.frame == raw.position and k.network for k in keys)
             source = "keyframe" if own and raw.kept_self(kept) else "tracked"
-            conf = {k.frame: k.confidence for k in keys}
-            # the kept keyframes' confidence, times the share of keyframes that agreed
-            confidence = float(np.mean([conf[k] for k in kept])) * len(kept) / len(keys)
+            conf = {k.frame: k.confidence for k in keys if not k.corrected}
+            if any(k.corrected and k.frame in kept for k in keys):
+                confidence = 1.0  # carried from a person's correction
+            else:  # the kept keyframes' confidence, times the share of keyframes that agreed
+                confidence = float(np.mean([conf[k] for k in kept])) * len(kept) / len(conf)
         return FrameRegistration(t, raw.time_s, shot, raw.cut, source, confidence,
                                  camera, [int(k) for k in kept], raw.registration)
-
-
-def _frame_camera(H: np.ndarray | None, size) -> Camera | None:
-    if H is None:
-        return None
-    try:
-        return homography_to_camera(H, size)
-    except KalicalibError:
-        return None
-
-
-def _smoothed_homography_cameras(Hs: list, size, chain_ids) -> list[Camera | None]:
-    out: list[Camera | None] = [None] * len(Hs)
-    for chain in sorted(set(chain_ids)):
-        idx = [t for t in range(len(Hs)) if chain_ids[t] == chain and Hs[t] is not None]
-        if idx:
-            for t, H in zip(idx, smooth_homographies([Hs[t] for t in idx], size)):
-                out[t] = _frame_camera(H, size)
-    return out
-
-
-def _shot_cameras(Hs: list, keys: list[Keyframe], size, config: ShotConfig, chain_ids
-                  ) -> list[Camera | None]:
-    """Cameras of a shot's fused homographies: one centre, smoothed rotation and focal."""
-    try:
-        C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
-    except KalicalibError:
-        return [_frame_camera(H, size) for H in Hs]
-    out: list[Camera | None] = [None] * len(Hs)
-    for chain in sorted(set(chain_ids)):
-        idx = [t for t in range(len(Hs)) if chain_ids[t] == chain and Hs[t] is not None]
-        if not idx:
-            continue
-        H_chain = np.stack([Hs[t] for t in idx])
-        Rs, fs = rotations_and_focals(H_chain, C, size)
-        params = to_parameters(list(Rs), fs, Rs[0])
-        Rs_s, fs_s = from_parameters(smooth(params, config), Rs[0])
-        cameras = [shot_camera(R, f, C, size) for R, f in zip(Rs_s, fs_s)]
-        for t, camera in zip(idx, _within(cameras, H_chain, size, config)):
-            out[t] = camera
-    return out
-
-
-def _within(cameras: list[Camera], Hs: np.ndarray, size, config: ShotConfig
-            ) -> list[Camera | None]:
-    """Each camera when it reproduces its frame's fused homography H on the floor within
-    ``config.tolerance_cm``; else the frame's own floor-exact camera (the shot's centre does
-    not explain this frame, e.g. a lone wrong keyframe of its own chain)."""
-    px = frame_grid_px(size, (4, 3))
-    a = _to_court_many(np.stack([c.floor_homography for c in cameras]), px)
-    b = _to_court_many(Hs, px)
-    with np.errstate(invalid="ignore"):
-        gap = np.nanmean(np.linalg.norm(a - b, axis=2), axis=1)
-    return [c if g <= config.tolerance_cm else _frame_camera(H, size)
-            for c, g, H in zip(cameras, gap, Hs)]
-
-
-class _Online:
-    """The causal state of the current shot: chain, centre (refitted as keyframes arrive)
-    and one forward filter per chain."""
-
-    def __init__(self, config: ShotConfig):
-        self.config = config
-        self._chains: list = []
-        self._n_keys, self.C = 0, None
-        self._filter, self._chain_id, self._R_ref = None, None, None
-
-    def chains(self, buffer):
-        """The chain transforms of ``buffer``, extended by the frames added since last call."""
-        for r in buffer[len(self._chains):]:
-            extend_chain(self._chains, r.step)
-        return self._chains
-
-    def camera(self, H, keys, size, chain_id) -> Camera | None:
-        if H is None:
-            return None
-        if len(keys) != self._n_keys and self._n_keys < self.config.freeze_after_keyframes:
-            try:
-                self.C = fit_centre([k.H for k in keys], [k.confidence for k in keys], size)
-            except KalicalibError:
-                self.C = None
-            self._n_keys = len(keys)
-        if self.C is None:
-            return _frame_camera(H, size)
-        R, f = rotation_and_focal(H, self.C, size)
-        if self._filter is None or chain_id != self._chain_id:
-            self._filter = ConstantVelocityFilter(*_noise(self.config))
-            self._chain_id, self._R_ref = chain_id, R
-        params = self._filter.update(to_parameters([R], [f], self._R_ref)[0])
-        Rs, fs = from_parameters(params[None], self._R_ref)
-        return _within([shot_camera(Rs[0], fs[0], self.C, size)], H[None], size, self.config)[0]
