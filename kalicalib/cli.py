@@ -214,6 +214,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("video:run"))
 
+    p = sub.add_parser("batch", help="register many videos and folders, on this machine or a "
+                       "Ray cluster (docs/BATCH.md)")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="videos, folders of images, globs, or manifests (.csv, .jsonl: path, "
+                        "name, kind, court, weights, start, end, points)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: DIR/<item>/, DIR/summary.csv (a rerun skips finished "
+                        "items)")
+    p.add_argument("--engine", default="local", choices=("local", "ray"),
+                   help="local: worker processes on this machine (default); ray: Ray actors "
+                        "(pip install 'kalicalib[ray]')")
+    p.add_argument("--workers", type=_count, metavar="N",
+                   help="workers, each loading the network once (default: local one per two "
+                        "cores; ray one per CPU, or per GPU with --device cuda)")
+    p.add_argument("--address", metavar="ADDR",
+                   help="with --engine ray: join a running cluster (auto, HOST:PORT, "
+                        "ray://HOST:PORT); default: start a local one")
+    p.add_argument("--retries", type=_natural, default=2, metavar="N",
+                   help="tries more for an item whose worker died (default 2); each continues "
+                        "from what the item wrote")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
+    p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
+    _court_option(p, "the court of every item a manifest gives none")
+    p.add_argument("--folders", default="stills", choices=("stills", "video"),
+                   help="a folder is stills (`kalicalib predict`, default) or the frames of "
+                        "one video (`kalicalib video`)")
+    p.add_argument("--mode", default="offline", choices=["offline", "online"],
+                   help="videos: as `kalicalib video --mode` (default offline)")
+    p.add_argument("--keyframe-every", type=_count, default=25, metavar="N",
+                   help="videos: as `kalicalib video --keyframe-every` (default 25)")
+    p.add_argument("--fps", type=float, default=25.0,
+                   help="frame rate of folders of frames (default 25)")
+    p.add_argument("--overlay", action="store_true",
+                   help="videos: overlay.mp4; stills: <stem>.png overlays")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(job=_job("batch:run"))
+
     p = sub.add_parser("adapt", help="self-train the model on your own unlabelled footage")
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="videos (frames sampled evenly), images, folders or globs")

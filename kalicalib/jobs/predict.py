@@ -157,8 +157,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
             refine: bool = True, principal_point="auto", court: str = "fiba",
-            second_opinion: bool = True, tta: bool = False, rescue: bool = True
-            ) -> PredictSummary:
+            second_opinion: bool = True, tta: bool = False, rescue: bool = True,
+            loaded=None) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
@@ -172,6 +172,9 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     overlays are in its frame. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
+    ``loaded``: the network of ``weights`` already loaded (:func:`load_registrar`, e.g. by a
+    ``kalicalib batch`` worker), used instead of loading it; outputs and the rerun identity
+    are the same.
     """
     if batch_size < 1:
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
@@ -188,13 +191,15 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
                                     mirror_average=tta,
                                     **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
-                           registrar, progress, config, flush_every_s, court_spec, rescue)
+                           registrar, progress, config, flush_every_s, court_spec, rescue,
+                           loaded)
     summary.notes = notes + summary.notes
     return summary
 
 
 def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
-             progress, config, flush_every_s, court, rescue=True) -> PredictSummary:
+             progress, config, flush_every_s, court, rescue=True, loaded=None
+             ) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
@@ -213,8 +218,13 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
             todo.append(i)
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
-        registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
-                                              config=config, court=court, rescue=rescue)
+        if loaded is not None:  # as from_checkpoint below would load it
+            registrar = loaded.with_config(config).for_court(court)
+            if not rescue:
+                registrar.rescue, registrar.rescue_note = None, None
+        else:
+            registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
+                                                  config=config, court=court, rescue=rescue)
         summary.notes += [n for n in (registrar.court_note, registrar.rescue_note) if n]
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
     flushed = time.monotonic()
@@ -244,6 +254,12 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
             summary.errors.append(message if message.startswith(str(path))
                                   else f"{path}: {message}")
     return summary
+
+
+def load_registrar(weights=None, device: str = "cpu", backend: str | None = None) -> Registrar:
+    """The network :func:`predict` loads for ``weights`` (its own court, the rescue it
+    names): load it once and hand it to many calls as ``loaded``."""
+    return Registrar.from_checkpoint(weights, device=device, backend=backend)
 
 
 def _write_predictions(out_dir: Path, records: list[dict | None]) -> None:

@@ -80,14 +80,19 @@ def _resume_point(path: Path, offline: bool) -> tuple[int, int, int]:
 def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None, end_s=None,
           overlay: bool = False, minimap: bool = False, points_path=None, court: str = "fiba",
           keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
-          backend: str = "auto", keyframe_voting: str = "unfollowed") -> dict:
-    """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary."""
+          backend: str = "auto", keyframe_voting: str = "unfollowed", registrar=None) -> dict:
+    """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary.
+
+    ``registrar``: the keyframe registrar of ``weights`` already loaded
+    (:meth:`VideoRegistrar.load_registrar`, e.g. by a ``kalicalib batch`` worker), used
+    instead of loading it; the outputs are the same."""
     court_spec = court_named(court)
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=court_spec,
                          keyframe_voting=keyframe_voting)
-    registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
+    registrations = (VideoRegistrar.from_checkpoint(weights, config, backend=backend)
+                     if registrar is None else VideoRegistrar(registrar, config))
     for note in (registrations.registrar.court_note, registrations.registrar.rescue_note):
         if note:
             print(f"note: {note}", file=sys.stderr)

@@ -163,9 +163,15 @@ class VideoRegistrar:
         with onnxruntime on a cached export (:mod:`kalicalib.registration.backends`).
         Keyframes are registered with the principal point at the image centre (a broadcast
         frame's) and without the lens fit: the shot camera replaces that stage."""
-        registrar = Registrar.from_checkpoint(path, device, backend, RegistrationConfig(
+        return cls(cls.load_registrar(path, device, backend), config)
+
+    @staticmethod
+    def load_registrar(path=None, device: str = "cpu", backend: str | None = "auto"
+                       ) -> Registrar:
+        """The keyframe :class:`~kalicalib.Registrar` :meth:`from_checkpoint` wraps, in the
+        weights' own court: loaded once, it serves any number of videos of any court."""
+        return Registrar.from_checkpoint(path, device, backend, RegistrationConfig(
             camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
-        return cls(registrar, config)
 
     def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0
             ) -> Iterator[FrameRegistration]:
