@@ -85,8 +85,8 @@ def test_both_engines_write_what_kalicalib_video_writes(tmp_path, videos, ray_cl
         assert rows[0]["mean_confidence"] == rows[1]["mean_confidence"]
     assert {"keyframe", "tracked"} <= sources
     csv_lines = (outs["local"] / "summary.csv").read_text().splitlines()
-    assert csv_lines[0].startswith("item,input,kind,status,frames,seconds,frames_per_s,"
-                                   "mean_confidence,fallbacks,cuts,attempts,error")
+    assert csv_lines[0] == ("item,input,kind,status,frames,seconds,frames_per_s,mean_confidence,"
+                            "fallbacks,cuts,attempts,worker_peak_rss_mb,error")
     assert len(csv_lines) == 5
 
 

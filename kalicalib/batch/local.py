@@ -117,4 +117,5 @@ def died(item: BatchItem, attempts: int, why: str) -> dict:
     return {"item": item.name, "input": item.path, "kind": item.kind, "status": "error",
             "frames": None, "seconds": None, "frames_per_s": None, "mean_confidence": None,
             "fallbacks": None, "cuts": None, "frames_this_run": 0, "attempts": attempts,
+            "worker_peak_rss_mb": None,
             "error": f"its worker died on each of {attempts} tries ({why})"}

@@ -20,7 +20,7 @@ from ..errors import KalicalibError, one_line
 from .items import BatchItem
 
 ROW_FIELDS = ("item", "input", "kind", "status", "frames", "seconds", "frames_per_s",
-              "mean_confidence", "fallbacks", "cuts", "attempts", "error")
+              "mean_confidence", "fallbacks", "cuts", "attempts", "worker_peak_rss_mb", "error")
 
 
 def load_registrar(kind: str, weights: str | None, device: str):
@@ -96,7 +96,8 @@ class ItemWorker:
         return {"item": item.name, "input": item.path, "kind": item.kind, "frames": None,
                 "mean_confidence": None, "fallbacks": None, "cuts": None, "error": "",
                 "frames_this_run": 0, **row, "seconds": round(seconds, 3),
-                "frames_per_s": round(done / seconds, 2) if done and seconds > 0 else None}
+                "frames_per_s": round(done / seconds, 2) if done and seconds > 0 else None,
+                "worker_peak_rss_mb": _peak_rss_mb()}
 
     def _video(self, item: BatchItem, out: Path, registrar) -> dict:
         import cv2
@@ -136,6 +137,16 @@ class ItemWorker:
                 "frames_this_run": summary.n - summary.skipped,
                 "mean_confidence": _mean(confidences), "fallbacks": summary.fallback,
                 "cuts": None, "error": "; ".join(summary.errors)}
+
+
+def _peak_rss_mb() -> float | None:
+    """The worker process's peak resident memory so far (Linux and macOS)."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return round(peak / (2**20 if sys.platform == "darwin" else 2**10), 1)
 
 
 def _mean(values) -> float | None:
