@@ -64,27 +64,40 @@ def _same_as_single(batch_dir: Path, single_dir: Path) -> None:
         {k: v for k, v in b.items() if k not in timed}
 
 
-def test_both_engines_write_what_kalicalib_video_writes(tmp_path, videos, ray_cluster, capsys):
-    """The bundled model (keyframes, tracking and fallbacks all occur)."""
-    outs = {"local": tmp_path / "local", "ray": tmp_path / "ray"}
-    for engine, out in outs.items():
-        assert main(["batch", *videos, "--out", str(out), "--engine", engine, "--workers", "2",
-                     "--quiet"]) == 0
-        assert "4 items: 4 done" in capsys.readouterr().out
+@pytest.fixture(scope="module")
+def single(videos, tmp_path_factory) -> Path:
+    """``kalicalib video`` on each sequence, bundled model: keyframes, tracking and
+    fallbacks all occur."""
+    root = tmp_path_factory.mktemp("single")
     sources = set()
     for video in videos:
-        name = f"{Path(video).parent.name}-sequence"
-        single = tmp_path / "single" / name
-        assert main(["video", video, "--out", str(single), "--quiet"]) == 0
-        for out in outs.values():
-            _same_as_single(out / name, single)
-        sources |= {json.loads(line)["source"] for line in open(single / "cameras.jsonl")}
-        rows = [_summary(out)[name] for out in outs.values()]
-        assert all(r["status"] == "done" and r["frames"] == 12 and r["attempts"] == 1
-                   for r in rows)
-        assert rows[0]["mean_confidence"] == rows[1]["mean_confidence"]
+        out = root / f"{Path(video).parent.name}-sequence"
+        assert main(["video", video, "--out", str(out), "--quiet"]) == 0
+        sources |= {json.loads(line)["source"] for line in open(out / "cameras.jsonl")}
     assert {"keyframe", "tracked"} <= sources
-    csv_lines = (outs["local"] / "summary.csv").read_text().splitlines()
+    return root
+
+
+@pytest.mark.parametrize("engine", ["local", "ray"])
+def test_each_engine_writes_what_kalicalib_video_writes(tmp_path, videos, single, engine,
+                                                        request, capsys):
+    if engine == "ray":
+        request.getfixturevalue("ray_cluster")
+    out = tmp_path / engine
+    assert main(["batch", *videos, "--out", str(out), "--engine", engine, "--workers", "2",
+                 "--quiet"]) == 0
+    assert "4 items: 4 done" in capsys.readouterr().out
+    rows = _summary(out)
+    for video in videos:
+        name = f"{Path(video).parent.name}-sequence"
+        _same_as_single(out / name, single / name)
+        row = rows[name]
+        assert row["status"] == "done" and row["frames"] == 12 and row["attempts"] == 1
+        records = [json.loads(line) for line in open(single / name / "cameras.jsonl")]
+        assert row["mean_confidence"] == round(sum(r["confidence"] for r in records) / 12, 4)
+        assert row["fallbacks"] == sum(r["source"] == "fallback" for r in records)
+        assert row["cuts"] == 2 and row["frames_per_s"] > 0
+    csv_lines = (out / "summary.csv").read_text().splitlines()
     assert csv_lines[0] == ("item,input,kind,status,frames,seconds,frames_per_s,mean_confidence,"
                             "fallbacks,cuts,attempts,worker_peak_rss_mb,error")
     assert len(csv_lines) == 5

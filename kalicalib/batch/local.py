@@ -21,15 +21,12 @@ from .worker import ItemWorker, WorkerConfig
 def _serve(conn, config: WorkerConfig) -> None:
     """A worker process: ``(index, item)`` in, ``(index, row)`` out, until ``None``."""
     worker = ItemWorker(config)
-    while True:
-        try:
-            task = conn.recv()
-        except (EOFError, KeyboardInterrupt):
-            return
-        if task is None:
-            return
-        index, item = task
-        conn.send((index, worker.run(item)))
+    try:
+        while (task := conn.recv()) is not None:
+            index, item = task
+            conn.send((index, worker.run(item)))
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):  # the batch ended or was stopped
+        return
 
 
 class _Slot:
