@@ -21,6 +21,7 @@ nav:
       - Registration pipeline: REGISTRATION.md
       - The bundled model: MODEL.md
       - Video: VIDEO.md
+      - Batches and clusters: BATCH.md
       - Venue adaptation: ADAPT.md
       - Synthetic data: SYNTHETIC.md
   - API reference:
