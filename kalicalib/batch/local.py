@@ -55,11 +55,13 @@ class LocalEngine:
 
     name = "local"
 
-    def __init__(self, workers: int = 1, retries: int = 2):
-        self.workers, self.retries = workers, retries
+    def __init__(self, workers: int = 1, retries: int = 2, tick_s: float = 2.0):
+        self.workers, self.retries, self.tick_s = workers, retries, tick_s
 
-    def map(self, items: list[BatchItem], config: WorkerConfig) -> Iterator[tuple[int, dict]]:
-        """``(index, row)`` of each item as it finishes (``row["attempts"]`` set)."""
+    def map(self, items: list[BatchItem], config: WorkerConfig
+            ) -> Iterator[tuple[int, dict] | None]:
+        """``(index, row)`` of each item as it finishes (``row["attempts"]`` set), and
+        ``None`` every ``tick_s`` seconds without one (for progress)."""
         context = multiprocessing.get_context("spawn")
         todo = deque((i, 1) for i in range(len(items)))
         slots = [_Slot(context, config) for _ in range(min(self.workers, len(items)))]
@@ -77,7 +79,11 @@ class LocalEngine:
                 busy = [s for s in slots if s.task]
                 if not busy:
                     continue
-                ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy])
+                ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy],
+                             timeout=self.tick_s)
+                if not ready:
+                    yield None
+                    continue
                 for k, slot in enumerate(slots):
                     if slot.task is None or not (slot.conn in ready
                                                  or slot.process.sentinel in ready):

@@ -46,12 +46,14 @@ class RayEngine:
     name = "ray"
 
     def __init__(self, workers: int | None = None, retries: int = 2,
-                 address: str | None = None, device: str = "cpu"):
+                 address: str | None = None, device: str = "cpu", tick_s: float = 2.0):
         self.workers, self.retries = workers, retries
-        self.address, self.device = address, device
+        self.address, self.device, self.tick_s = address, device, tick_s
 
-    def map(self, items: list[BatchItem], config: WorkerConfig) -> Iterator[tuple[int, dict]]:
-        """``(index, row)`` of each item as it finishes (``row["attempts"]`` set)."""
+    def map(self, items: list[BatchItem], config: WorkerConfig
+            ) -> Iterator[tuple[int, dict] | None]:
+        """``(index, row)`` of each item as it finishes (``row["attempts"]`` set), and
+        ``None`` every ``tick_s`` seconds without one (for progress)."""
         ray = import_ray()
         started = not ray.is_initialized()
         if started:
@@ -89,7 +91,11 @@ class RayEngine:
                         index, attempt = todo.pop()
                         ref = actors[slot].run.remote(items[index])
                         running[ref] = (slot, index, attempt)
-                (ref,), _ = ray.wait(list(running), num_returns=1)
+                ready, _ = ray.wait(list(running), num_returns=1, timeout=self.tick_s)
+                if not ready:
+                    yield None
+                    continue
+                ref = ready[0]
                 slot, index, attempt = running.pop(ref)
                 try:
                     yield index, {**ray.get(ref), "attempts": attempt}

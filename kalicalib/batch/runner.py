@@ -46,23 +46,72 @@ def run_batch(items: list[BatchItem], config: WorkerConfig, engine, progress: bo
             rows.append(_finished(out, item, identity) or _pending(item))
         todo = [i for i, row in enumerate(rows) if row["status"] == "pending"]
         write_summary(out, rows)
-        t0, frames = time.perf_counter(), 0
+        counter = _FrameCounter(out, [items[i] for i in todo])
         bar = tqdm(total=len(items), initial=len(items) - len(todo), unit="item",
                    desc=f"batch ({engine.name})", disable=not progress, dynamic_ncols=True)
         try:
-            for k, row in engine.map([items[i] for i in todo], config):
-                index = todo[k]
-                rows[index] = {f: row.get(f) for f in ROW_FIELDS}
-                if row["status"] == "done":
-                    write_json(out / STAMPS / f"{items[index].name}.json",
-                               {"identity": identities[index], "row": rows[index]})
-                write_summary(out, rows)
-                frames += row.get("frames_this_run") or 0
-                bar.update(1)
-                bar.set_postfix_str(f"{frames / (time.perf_counter() - t0):.1f} frames/s")
+            for result in engine.map([items[i] for i in todo], config):
+                if result is not None:
+                    k, row = result
+                    index = todo[k]
+                    rows[index] = {f: row.get(f) for f in ROW_FIELDS}
+                    if row["status"] == "done":
+                        write_json(out / STAMPS / f"{items[index].name}.json",
+                                   {"identity": identities[index], "row": rows[index]})
+                    write_summary(out, rows)
+                    counter.finished(k, row)
+                    bar.update(1)
+                bar.set_postfix_str(f"{counter.rate():.1f} frames/s", refresh=True)
         finally:
             bar.close()
     return rows
+
+
+class _FrameCounter:
+    """Frames registered by this run, overall: the lines running videos have added to their
+    ``cameras.jsonl`` (read as they grow, on a file system the workers share), and the images
+    of finished stills items."""
+
+    def __init__(self, out: Path, items: list[BatchItem]):
+        self.t0 = time.perf_counter()
+        self.files = [out / item.name / "cameras.jsonl" if item.kind == "video" else None
+                      for item in items]
+        self.offsets = [_size(f) if f else 0 for f in self.files]  # what was there before
+        self.lines = [0] * len(items)
+        self.stills = 0
+
+    def finished(self, k: int, row: dict) -> None:
+        if self.files[k] is None:
+            self.stills += row.get("frames_this_run") or 0
+        else:
+            self._read(k)
+            self.files[k] = None  # done: its count stays
+            self.lines[k] = max(self.lines[k], row.get("frames_this_run") or 0)
+
+    def rate(self) -> float:
+        for k, path in enumerate(self.files):
+            if path is not None:
+                self._read(k)
+        elapsed = time.perf_counter() - self.t0
+        return (sum(self.lines) + self.stills) / elapsed if elapsed > 0 else 0.0
+
+    def _read(self, k: int) -> None:
+        path = self.files[k]
+        size = _size(path)
+        if size < self.offsets[k]:  # a resumed try truncated what a killed one left
+            self.offsets[k] = size
+        if size > self.offsets[k]:
+            with open(path, "rb") as handle:
+                handle.seek(self.offsets[k])
+                self.lines[k] += handle.read(size - self.offsets[k]).count(b"\n")
+            self.offsets[k] = size
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0
 
 
 def _weights_id(weights: str | None, digests: dict) -> str:
