@@ -129,11 +129,14 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
           overlay: bool = False, minimap: bool = False, points_path=None, court: str = "fiba",
           keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
           backend: str = "auto", keyframe_voting: str = "unfollowed",
-          corrections_path=None) -> dict:
+          corrections_path=None, registrar=None) -> dict:
     """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary.
 
     ``corrections_path``: a ``corrections.json`` of ``kalicalib review``; its frames keep
-    their corrected cameras and anchor their shots (:meth:`VideoRegistrar.run`)."""
+    their corrected cameras and anchor their shots (:meth:`VideoRegistrar.run`).
+    ``registrar``: the keyframe registrar of ``weights`` already loaded
+    (:meth:`VideoRegistrar.load_registrar`, e.g. by a ``kalicalib batch`` worker), used
+    instead of loading it; the outputs are the same."""
     court_spec = court_named(court)
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
@@ -141,7 +144,8 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         if corrections_path else None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=court_spec,
                          keyframe_voting=keyframe_voting)
-    registrations = VideoRegistrar.from_checkpoint(weights, config, backend=backend)
+    registrations = (VideoRegistrar.from_checkpoint(weights, config, backend=backend)
+                     if registrar is None else VideoRegistrar(registrar, config))
     for note in (registrations.registrar.court_note, registrations.registrar.rescue_note):
         if note:
             print(f"note: {printable(note)}", file=sys.stderr)
