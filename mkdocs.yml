@@ -21,7 +21,9 @@ nav:
       - Registration pipeline: REGISTRATION.md
       - The bundled model: MODEL.md
       - Video: VIDEO.md
+      - Batches and clusters: BATCH.md
       - Venue adaptation: ADAPT.md
+      - Review and corrections: REVIEW.md
       - Synthetic data: SYNTHETIC.md
       - Speed on CPU: SPEED.md
   - API reference:

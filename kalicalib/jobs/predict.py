@@ -14,6 +14,7 @@ time). Decoding, the network and the post-processing of successive batches overl
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import signal
@@ -26,8 +27,8 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..court import court_named
-from ..errors import InputError
-from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key,
+from ..errors import InputError, printable
+from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, quoted,
                      remove_stale_temporaries, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
@@ -53,26 +54,52 @@ def collect_inputs(inputs: list[str], notes: list[str] | None = None) -> list[Pa
         if path.is_dir():
             entries = sorted(path.iterdir(), key=natural_key)
             found = [p for p in entries if p.suffix.lower() in IMAGE_SUFFIXES]
-            skipped = [f"{p.name} ({_kind(p)})" for p in entries
+            skipped = [f"{quoted(p.name)} ({_kind(p)})" for p in entries
                        if p not in found and (p.is_symlink() or p.is_dir())]
             if skipped and notes is not None:
-                notes.append(f"{path}: skipped {len(skipped)} entries that are not image "
+                notes.append(f"{quoted(path)}: skipped {len(skipped)} entries that are not image "
                              f"files: {', '.join(skipped[:5])}" + (" …" if len(skipped) > 5 else ""))
             if not found:
-                raise InputError(f"{path}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
+                raise InputError(f"{quoted(path)}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
             paths += found
         elif not path.exists() and not path.is_symlink() and glob.has_magic(text):
             found = sorted((Path(p) for p in glob.glob(text, recursive=True)
                             if Path(p).is_file() or Path(p).suffix.lower() in IMAGE_SUFFIXES),
                            key=natural_key)
             if not found:
-                raise InputError(f"{text}: the pattern matches no files")
+                raise InputError(f"{quoted(text)}: the pattern matches no files")
             paths += found
         else:
             paths.append(path)
     if not paths:
         raise InputError("predict: no inputs given")
     return paths
+
+
+def _check_outputs_spare_inputs(inputs: list[str], paths: list[Path], out_dir: Path,
+                                overlay: bool) -> None:
+    """InputError when an output would overwrite an input (an overlay ``<stem>.png`` over
+    the image it was drawn from), or when overlays would land in an input folder, where the
+    next run would read them as inputs."""
+    out = out_dir.resolve()
+    if overlay:
+        for text in inputs:
+            if Path(text).is_dir() and Path(text).resolve() == out:
+                raise InputError(f"--out {quoted(out_dir)}: is an input folder; the overlays "
+                                 "would be read as inputs by the next run (choose another "
+                                 "--out)")
+    given = {}
+    for path in paths:
+        with contextlib.suppress(OSError):
+            given[path.resolve()] = path
+    suffixes = (".json", ".png") if overlay else (".json",)
+    for stem in unique_stems(paths):
+        for suffix in suffixes:
+            target = out / f"{stem}{suffix}"
+            if target in given:
+                raise InputError(f"--out {quoted(out_dir)}: {quoted(target.name)} would "
+                                 f"overwrite the input {quoted(given[target])} (choose "
+                                 "another --out)")
 
 
 def _kind(path: Path) -> str:
@@ -82,14 +109,18 @@ def _kind(path: Path) -> str:
     return "folder"
 
 
+RESERVED_STEMS = frozenset({"predictions"})  # OUT/predictions.json is the batch's own
+
+
 def unique_stems(paths: list[Path]) -> list[str]:
     """Output names: the file stems, made unique with ``-2``, ``-3`` … in input order.
 
     A name is never one that another input has as its own stem (``a/2.png``, ``b/2.png``,
-    ``c/2-2.png`` → ``2``, ``2-3``, ``2-2``), so the same inputs always get the same names.
+    ``c/2-2.png`` → ``2``, ``2-3``, ``2-2``), so the same inputs always get the same names,
+    nor a reserved one (``predictions.png`` → ``predictions-2``).
     """
     own = {path.stem for path in paths}
-    taken: set[str] = set()
+    taken: set[str] = set(RESERVED_STEMS)
     stems = []
     for path in paths:
         name, k = path.stem, 1
@@ -116,7 +147,7 @@ class PredictSummary:
 
     def text(self) -> str:
         return (f"{self.n} images: {self.ok} ok, {self.fallback} fallback, {self.error} errors "
-                f"({self.skipped} already done) → {self.out_dir / 'predictions.json'}")
+                f"({self.skipped} already done) → {quoted(self.out_dir / 'predictions.json')}")
 
 
 def _finished(record_path: Path, source: Path, overlay_path: Path | None,
@@ -127,6 +158,8 @@ def _finished(record_path: Path, source: Path, overlay_path: Path | None,
     try:
         record = json.loads(record_path.read_text())
     except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict):
         return None
     done = (record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
             and record.get("input_stamp") == input_stamp(source)
@@ -154,7 +187,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
             refine: bool = True, principal_point="auto", court: str = "fiba",
             second_opinion: bool = True, tta: bool = False, rescue: bool = True,
-            precision: str | None = None, pipeline: bool = True) -> PredictSummary:
+            precision: str | None = None, pipeline: bool = True, loaded=None
+            ) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
@@ -168,6 +202,9 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     overlays are in its frame. ``predictions.json`` is
     rewritten every ``flush_every_s`` seconds and at the end (also when interrupted), so a
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
+    ``loaded``: the network of ``weights`` already loaded (:func:`load_registrar`, e.g. by a
+    ``kalicalib batch`` worker), used instead of loading it; outputs and the rerun identity
+    are the same.
 
     ``backend`` and ``precision``: the network's runtime
     (:func:`~kalicalib.registration.backends.load_backend`; by default onnxruntime, int8
@@ -179,10 +216,11 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a folder")
+        raise InputError(f"{quoted(out_dir)}: exists and is not a folder")
     court_spec = court_named(court)
     notes: list[str] = []
     paths = collect_inputs(inputs, notes)
+    _check_outputs_spare_inputs(inputs, paths, out_dir, overlay)
     with folder_lock(out_dir, "kalicalib predict"):
         remove_stale_temporaries(out_dir)  # of writes a killed run left; none can be ours
         config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
@@ -191,14 +229,14 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
                                     **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
                            registrar, progress, config, flush_every_s, court_spec, rescue,
-                           precision, pipeline)
+                           precision, pipeline, loaded)
     summary.notes = notes + summary.notes
     return summary
 
 
 def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
              progress, config, flush_every_s, court, rescue=True, precision=None,
-             pipeline=True) -> PredictSummary:
+             pipeline=True, loaded=None) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
@@ -220,9 +258,14 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
             todo.append(i)
     summary.skipped = len(paths) - len(todo)
     if todo and registrar is None:
-        registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
-                                              config=config, court=court, rescue=rescue,
-                                              precision=precision)
+        if loaded is not None:  # as from_checkpoint below would load it
+            registrar = loaded.with_config(config).for_court(court)
+            if not rescue:
+                registrar.rescue, registrar.rescue_note = None, None
+        else:
+            registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
+                                                  config=config, court=court, rescue=rescue,
+                                                  precision=precision)
         summary.notes += [n for n in (registrar.court_note, registrar.rescue_note) if n]
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
     flushed = [time.monotonic()]
@@ -260,9 +303,18 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
         else:
             summary.error += 1
             message = str(record.get("error", ""))
-            summary.errors.append(message if message.startswith(str(path))
-                                  else f"{path}: {message}")
+            summary.errors.append(message if message.startswith(quoted(path))
+                                  else f"{quoted(path)}: {message}")
     return summary
+
+
+def load_registrar(weights=None, device: str = "cpu", backend: str | None = None,
+                   precision: str | None = None) -> Registrar:
+    """The network :func:`predict` loads for ``weights`` (its own court, the rescue it
+    names): load it once and hand it to many calls as ``loaded`` (with the same
+    ``backend`` and ``precision``, so that the rerun identity matches)."""
+    return Registrar.from_checkpoint(weights, device=device, backend=backend,
+                                     precision=precision)
 
 
 def _write_predictions(out_dir: Path, records: list[dict | None]) -> None:
@@ -287,10 +339,10 @@ def run(args) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     for line in summary.notes:
-        print(f"note: {line}", file=sys.stderr)
+        print(f"note: {printable(line)}", file=sys.stderr)
     for line in summary.errors:
-        print(f"error: {line}", file=sys.stderr)
-    print(summary.text())
+        print(f"error: {printable(line)}", file=sys.stderr)
+    print(printable(summary.text()))
     return 0 if summary.ok + summary.fallback > 0 else 2
 
 
