@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +96,22 @@ class OnnxBackend:
 
     def __call__(self, batch: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: batch})[0]
+
+
+def cached_onnx(path: Path, precision: str = "int8") -> Path:
+    """The file of the model ``--backend auto`` runs for checkpoint ``path`` at
+    ``precision`` (the fp32 export where the int8 model was refused), made on first use, so
+    that it can be made once before several processes start; a temporary file when the
+    cache cannot be written."""
+    model = cached_model(path, precision)
+    if model.data is None:  # a recorded refusal of the int8 model
+        model = cached_model(path)
+    if model.path is not None:
+        return model.path
+    fd, name = tempfile.mkstemp(prefix="kalicalib-", suffix=".onnx")
+    with os.fdopen(fd, "wb") as handle:
+        handle.write(model.data)
+    return Path(name)
 
 
 def cached_model(path: Path, precision: str = "fp32") -> onnx_cache.CachedModel:
