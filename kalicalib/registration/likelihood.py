@@ -1,0 +1,181 @@
+"""The heatmaps' likelihood of a camera: the training loss read backwards.
+
+The network classifies every heatmap cell into one of the keypoints or the background and is
+trained with the per-cell cross-entropy against disk targets (:mod:`kalicalib.datasets.targets`):
+a camera implies targets — a disk of radius ``r`` cells around each keypoint it projects inside
+the heatmap, in front of it — and the softmax heatmaps ``p`` give those targets the
+log-probability ``Σ_cells Σ_c T_c log p_c``. Against the all-background target the difference is
+
+    log-likelihood ratio = Σ_k Σ_{cells in disk_k} (log p_k − log p_background),
+
+because a cell of disk k trades ``log p_background`` for ``log p_k`` and every other cell is
+background in both. So with ``D_k = log p_k − log p_background`` convolved with the disk
+(one convolution per channel, once per frame, :class:`LikelihoodMaps`) the score of a camera
+is the sum of ``D_k ∗ disk`` at its projected keypoints — exactly the training loss's
+likelihood ratio when each projection sits on a cell centre and no two disks overlap (the
+targets give a shared cell to the nearer keypoint; the score counts it for both), read
+bilinearly between cell centres.
+
+Every hypothesis — a RANSAC fit, a dictionary camera, a mirrored reading — is judged by this
+one number; several networks' scores add (a product of experts). Probabilities are floored
+at ``PROB_FLOOR`` so that one confidently wrong cell costs at most ``log(1/PROB_FLOOR)``.
+Homographies are scored on the floor keypoints (the grid); the rims, off the floor, are not
+placed by a homography and are left to the camera stage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..camera import resize_matrix
+from ..court import KeypointGrid
+from ..datasets.targets import PAPER_RADIUS_HM
+from ..errors import InputError, as_array
+from ..heatmaps import HEATMAP_STRIDE
+
+PROB_FLOOR = 1e-6  # the smallest probability a cell is read with: bounds one cell's say
+REMAP_CHUNK = 16384  # hypotheses per cv2.remap call (OpenCV maps stay below 32 767 wide)
+
+
+def disk_kernel(radius_hm: float = PAPER_RADIUS_HM) -> np.ndarray:
+    """(2r+1, 2r+1) float32: 1 on the cells whose centres lie within ``radius_hm`` of the
+    centre cell — the target disk of a keypoint on a cell centre."""
+    r = int(np.ceil(radius_hm))
+    d = np.arange(-r, r + 1)
+    return ((d[:, None] ** 2 + d[None, :] ** 2) <= radius_hm ** 2).astype(np.float32)
+
+
+def heatmap_from_image(image_size, input_size, stride: int = HEATMAP_STRIDE) -> np.ndarray:
+    """(3, 3) affine map: pixels of the original (W, H) image → heatmap cells of a network
+    whose input is ``input_size`` (resize as :func:`kalicalib.views.resize_image`, then
+    :func:`kalicalib.heatmaps.image_to_heatmap_px`)."""
+    to_hm = np.array([[1 / stride, 0, -(stride - 1) / (2 * stride)],
+                      [0, 1 / stride, -(stride - 1) / (2 * stride)], [0, 0, 1.0]])
+    return to_hm @ resize_matrix(tuple(image_size), tuple(input_size))
+
+
+@dataclass
+class LikelihoodMaps:
+    """One network's disk-integrated log-likelihood-ratio maps of one image.
+
+    Attributes:
+        maps: (K, h, w) float32, ``(log p_k − log p_background) ∗ disk`` per keypoint channel.
+        input_size: (W, H) of the network input the heatmaps belong to.
+        stride: input pixels per heatmap cell.
+    """
+
+    maps: np.ndarray
+    input_size: tuple[int, int]
+    stride: int = HEATMAP_STRIDE
+    probs: np.ndarray | None = None  # (K, h, w) the keypoint channels, for :meth:`soft`
+
+    @classmethod
+    def from_probs(cls, probs, n_keypoints: int, radius_hm: float = PAPER_RADIUS_HM,
+                   stride: int = HEATMAP_STRIDE) -> "LikelihoodMaps":
+        """From (C, h, w) softmax heatmaps (background last, C ≥ ``n_keypoints`` + 1)."""
+        p = as_array(probs, (None, None, None), "heatmaps", dtype=np.float32)
+        if p.shape[0] < n_keypoints + 1:
+            raise InputError(f"heatmaps: {p.shape[0]} channels, need {n_keypoints} + 1")
+        logp = np.log(np.maximum(p, PROB_FLOOR))
+        ratio = logp[:n_keypoints] - logp[-1]
+        kernel = disk_kernel(radius_hm)
+        maps = np.empty_like(ratio)
+        for k in range(n_keypoints):  # zero outside the heatmap: those cells do not exist
+            maps[k] = cv2.filter2D(ratio[k], -1, kernel, borderType=cv2.BORDER_CONSTANT)
+        h, w = p.shape[1:]
+        return cls(maps, (w * stride, h * stride), stride, p[:n_keypoints])
+
+    def soft(self, sigma_hm: float) -> "LikelihoodMaps":
+        """Each keypoint's probability blurred by a Gaussian of ``sigma_hm`` cells, as maps
+        of the same layout: their sum at a camera's projections is a smooth count of the
+        keypoints it hits, bounded below — what a coarse scan and a first climb from afar
+        need, where the log-ratio is flat and negative. Kept, so a frame blurs once."""
+        cache = self.__dict__.setdefault("_soft", {})
+        if sigma_hm not in cache:
+            if self.probs is None:
+                raise ValueError("soft maps need the probabilities (from_probs)")
+            peak = 1.0 / (2 * np.pi * sigma_hm ** 2)  # a unit peak stays about 1
+            maps = np.stack([cv2.GaussianBlur(p, (0, 0), sigma_hm) for p in self.probs])
+            cache[sigma_hm] = LikelihoodMaps(maps / peak, self.input_size, self.stride)
+        return cache[sigma_hm]
+
+    @property
+    def shape_hm(self) -> tuple[int, int]:
+        """(w, h) of the heatmaps."""
+        return self.maps.shape[2], self.maps.shape[1]
+
+    def score_points(self, points_hm: np.ndarray, keypoints=None) -> np.ndarray:
+        """Scores of N hypotheses given their projections in heatmap cells.
+
+        Args:
+            points_hm: (N, M, 2) projected keypoints (x, y) in cells; NaN where a keypoint
+                is behind the camera or not projected.
+            keypoints: (M,) channel indices of the M keypoints (default 0 … M−1).
+        Returns:
+            (N,) float64: the sum over keypoints inside the heatmap of the bilinear map
+            value (a keypoint outside contributes 0, as it draws no target).
+        """
+        pts = np.asarray(points_hm, np.float32)
+        ks = np.arange(pts.shape[1]) if keypoints is None else np.asarray(keypoints)
+        x, y = self.lookup_coordinates(np.moveaxis(pts, 1, 0), ks)
+        return self.sum_lookups(x, y)
+
+    def lookup_coordinates(self, points_hm: np.ndarray, keypoints: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """(M, N, 2) projections of keypoints ``keypoints`` (M,) → the (M, N) float32
+        coordinates :meth:`sum_lookups` reads, in the channels stacked top to bottom: a
+        keypoint outside the heatmap (or NaN) points outside the stack and reads 0."""
+        w, h = self.shape_hm
+        x, y = points_hm[..., 0], points_hm[..., 1]
+        with np.errstate(invalid="ignore"):
+            inside = (x >= -0.5) & (x < w - 0.5) & (y >= -0.5) & (y < h - 0.5)
+        # clamped to the cell centres: bilinear reads never cross into the next channel
+        offset = (np.asarray(keypoints) * h)[:, None]
+        xs = np.where(inside, np.clip(x, 0, w - 1), -10.0)
+        ys = np.where(inside, np.clip(y, 0, h - 1) + offset, -10.0)
+        return (np.ascontiguousarray(xs, dtype=np.float32),
+                np.ascontiguousarray(ys, dtype=np.float32))
+
+    def sum_lookups(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """(M, N) stacked coordinates (:meth:`lookup_coordinates`) → (N,) summed bilinear
+        reads, one ``cv2.remap`` over the stacked maps."""
+        stacked = self.maps.reshape(-1, self.maps.shape[2])
+        total = np.zeros(xs.shape[1], np.float64)
+        for a in range(0, xs.shape[1], REMAP_CHUNK):
+            reads = cv2.remap(stacked, xs[:, a:a + REMAP_CHUNK], ys[:, a:a + REMAP_CHUNK],
+                              cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+            total[a:a + REMAP_CHUNK] = reads.sum(axis=0)
+        return total
+
+    def score_homographies(self, H_court_to_image, grid: KeypointGrid, image_size
+                           ) -> np.ndarray:
+        """(N,) scores of court→image homographies (pixels of the (W, H) original image),
+        on the grid's floor keypoints; (3, 3) or (N, 3, 3)."""
+        H = np.asarray(H_court_to_image, np.float64).reshape(-1, 3, 3)
+        A = heatmap_from_image(image_size, self.input_size, self.stride)
+        return self.score_points(project_floor(A @ H, grid.grid_points_cm))
+
+
+def project_floor(H, points_cm: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) homographies × (M, 2) floor points → (N, M, 2), NaN behind the camera.
+
+    "In front" is a positive third coordinate: homographies are scaled to ``H[2, 2] > 0``
+    first (the court origin in front), as :func:`kalicalib.homography.normalized_homography`.
+    """
+    H = np.asarray(H, np.float64).reshape(-1, 3, 3)
+    H = H * np.sign(H[:, 2:3, 2:3] + (H[:, 2:3, 2:3] == 0))
+    X = np.c_[points_cm, np.ones(len(points_cm))]
+    q = np.einsum("nij,mj->nmi", H, X)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = q[..., :2] / q[..., 2:3]
+    out[q[..., 2] <= 1e-9] = np.nan
+    return out
+
+
+def pooled_score(experts: list[LikelihoodMaps], H_court_to_image, grid: KeypointGrid,
+                 image_size) -> np.ndarray:
+    """(N,) the sum of several networks' scores (a product of experts)."""
+    return sum(e.score_homographies(H_court_to_image, grid, image_size) for e in experts)

@@ -1,0 +1,195 @@
+"""Global search of the likelihood: score a dictionary of cameras, climb from the best few.
+
+:func:`search_homographies` is a hypothesis generator like RANSAC voting: every frame it
+scores every dictionary camera (:mod:`.dictionary`, one vectorised lookup per network), keeps
+the best ``SearchConfig.starts`` that are distinct (their floor footprints differ by more than
+``distinct_cm`` in the official metric's terms) and maximises the score locally from each —
+Levenberg–Marquardt (``scipy.optimize.least_squares``) on the 8 free entries of the floor
+homography, first over the maps blurred by ``coarse_sigma_hm`` (a wider basin: a dictionary
+camera is seldom within a disk of the truth), then over the maps themselves.
+
+The maximisation is a least-squares problem because each keypoint's map value is bounded
+above: with ``C`` above every map value, ``Σ_k (C − L_k(p_k))`` is minimal where the score is
+maximal, and its residuals ``sqrt(2 (C − L_k))`` are smooth wherever ``L_k`` is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..court import KeypointGrid
+from ..errors import check_config
+from ..metric import pairwise_errors_cm
+from .dictionary import CameraDictionary, normalised_from_image
+from .likelihood import LikelihoodMaps
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Settings of the global search.
+
+    Attributes:
+        enabled: run the search (``--no-search``: the voting hypotheses alone).
+        starts: distinct dictionary cameras maximised locally.
+        shortlist: best-scoring dictionary entries the distinct starts are taken from.
+        distinct_cm: two starts are distinct when the official metric between them (at
+            960×540) exceeds this.
+        scan_sigma_hm: blur (heatmap cells) of the soft maps the dictionary is scanned with.
+        climb_sigmas_hm: the soft maps' blurs of the first climbs, widest first, before
+            the climb on the likelihood itself.
+        max_evaluations: residual evaluations per climb stage.
+    """
+
+    enabled: bool = True
+    starts: int = 3
+    shortlist: int = 64
+    distinct_cm: float = 150.0
+    scan_sigma_hm: float = 4.0
+    climb_sigmas_hm: tuple[float, ...] = (4.0, 1.5)
+    max_evaluations: int = 40
+
+    def __post_init__(self):
+        check_config([
+            (self.starts >= 1, f"starts must be ≥ 1, got {self.starts}"),
+            (self.shortlist >= self.starts, "shortlist must be ≥ starts"),
+            (self.scan_sigma_hm > 0, "scan_sigma_hm must be positive"),
+            (all(s > 0 for s in self.climb_sigmas_hm), "climb_sigmas_hm must be positive"),
+            (self.max_evaluations >= 1, "max_evaluations must be ≥ 1"),
+        ], "search config")
+
+
+class PreparedDictionary:
+    """A dictionary's lookups laid out for one network's heatmaps (built once per
+    registrar): (G, N) float32 cell coordinates, stacked for :meth:`LikelihoodMaps.sum_lookups`."""
+
+    def __init__(self, dictionary: CameraDictionary, maps_like: LikelihoodMaps):
+        self.dictionary = dictionary
+        self.shape_hm = maps_like.shape_hm
+        cells = dictionary.cells(maps_like.input_size, maps_like.stride)
+        self.xs, self.ys = maps_like.lookup_coordinates(np.moveaxis(cells, 1, 0),
+                                                        np.arange(cells.shape[1]))
+
+    def scores(self, maps: LikelihoodMaps) -> np.ndarray:
+        """(N,) the score of every dictionary camera under ``maps``."""
+        if maps.shape_hm != self.shape_hm:
+            raise ValueError("maps of another heatmap size than the prepared dictionary")
+        return maps.sum_lookups(self.xs, self.ys)
+
+
+def search_homographies(experts: list[LikelihoodMaps], prepared: list[PreparedDictionary],
+                        grid: KeypointGrid, image_size, config: SearchConfig = SearchConfig()
+                        ) -> list[np.ndarray]:
+    """The search's hypotheses: (3, 3) court → image-pixel homographies (``H[2, 2] = 1``),
+    best first. ``prepared[e]`` is the dictionary laid out for ``experts[e]``."""
+    dictionary = prepared[0].dictionary
+    coarse = [e.soft(config.scan_sigma_hm) for e in experts]
+    total = sum(p.scores(e) for p, e in zip(prepared, coarse))
+    order = np.argsort(-total)[: config.shortlist]
+    starts = _distinct(dictionary, order, config)
+    out = []
+    norm = normalised_from_image(image_size)
+    for index in starts:
+        H_nu = dictionary.homographies[index].astype(np.float64)
+        for sigma in config.climb_sigmas_hm:
+            H_nu = climb(H_nu, [e.soft(sigma) for e in experts], grid, config.max_evaluations)
+        H_nu = climb(H_nu, experts, grid, config.max_evaluations)
+        H = np.linalg.solve(norm, H_nu)
+        out.append(H / H[2, 2])
+    return out
+
+
+def _distinct(dictionary: CameraDictionary, order: np.ndarray, config: SearchConfig
+              ) -> list[int]:
+    """The first ``config.starts`` of ``order`` that differ pairwise by ``distinct_cm``."""
+    H = dictionary.homographies_px((960, 540), order)
+    P = np.concatenate([H[:, :, :2], np.zeros((len(H), 3, 1)), H[:, :, 2:]], axis=2)
+    far = pairwise_errors_cm(P, 960, 540) > config.distinct_cm
+    kept: list[int] = []
+    for i in range(len(order)):
+        if all(far[i, j] for j in kept):
+            kept.append(i)
+            if len(kept) == config.starts:
+                break
+    return [int(order[i]) for i in kept]
+
+
+class _Climb:
+    """Residuals and Jacobian of one climb: the score of ``H = H_nu(θ)`` over ``experts``."""
+
+    def __init__(self, experts: list[LikelihoodMaps], grid: KeypointGrid, H_nu: np.ndarray):
+        L = grid.court.length_cm
+        # court cm → about [-1, 1]: a well-conditioned parameterisation
+        self.Tc = np.array([[2 / L, 0, -1], [0, 2 / L, -grid.court.width_cm / L], [0, 0, 1]])
+        self.X = np.c_[grid.grid_points_cm, np.ones(grid.n_grid)] @ self.Tc.T
+        self.experts = experts
+        self.stacks = [np.concatenate([e.maps, *np.gradient(e.maps, axis=(2, 1))]
+                                      ).reshape(-1, e.maps.shape[2]) for e in experts]
+        self.ceiling = [float(e.maps.max()) + 1.0 for e in experts]
+        Hn = H_nu @ np.linalg.inv(self.Tc)
+        self.theta0 = (Hn / Hn[2, 2]).ravel()[:8]
+        self._memo: tuple | None = None
+
+    def homography_nu(self, theta: np.ndarray) -> np.ndarray:
+        Hn = np.append(theta, 1.0).reshape(3, 3)
+        return Hn @ self.Tc
+
+    def _evaluate(self, theta: np.ndarray):
+        if self._memo is not None and np.array_equal(self._memo[0], theta):
+            return self._memo[1:]
+        Hn = np.append(theta, 1.0).reshape(3, 3)
+        q = self.X @ Hn.T
+        w = q[:, 2]
+        front = w > 1e-9
+        w = np.where(front, w, 1.0)
+        nu = q[:, :2] / w[:, None]
+        residuals, jacobians = [], []
+        for e, stack, ceiling in zip(self.experts, self.stacks, self.ceiling):
+            scale = np.asarray(e.input_size, float) / e.stride
+            cells = nu * scale - 0.5
+            xs, ys = e.lookup_coordinates(cells[:, None], np.arange(len(cells)))
+            xs, ys = xs[:, 0], ys[:, 0]
+            K, h = e.maps.shape[0], e.maps.shape[1]
+            inside = (xs >= 0) & front
+            xs3 = np.tile(xs, 3)[None]
+            ys3 = np.concatenate([ys, ys + K * h, ys + 2 * K * h])[None]
+            reads = cv2.remap(stack, xs3, ys3, cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)[0].reshape(3, -1)
+            value = np.where(inside, reads[0], 0.0)
+            gx = np.where(inside, reads[1], 0.0) * scale[0]
+            gy = np.where(inside, reads[2], 0.0) * scale[1]
+            r = np.sqrt(2.0 * np.maximum(ceiling - value, 0.5))
+            # d nu / d theta: rows 0 and 1 of Hn, then h31, h32
+            J = np.zeros((len(r), 8))
+            Xw = self.X / w[:, None]
+            J[:, 0:3] = gx[:, None] * Xw
+            J[:, 3:6] = gy[:, None] * Xw
+            J[:, 6:8] = -(gx * nu[:, 0] + gy * nu[:, 1])[:, None] * Xw[:, :2]
+            residuals.append(r)
+            jacobians.append(-J / r[:, None])
+        out = (np.concatenate(residuals), np.concatenate(jacobians))
+        self._memo = (theta.copy(), *out)
+        return out
+
+    def residuals(self, theta):
+        return self._evaluate(theta)[0]
+
+    def jacobian(self, theta):
+        return self._evaluate(theta)[1]
+
+
+def climb(H_nu: np.ndarray, experts: list[LikelihoodMaps], grid: KeypointGrid,
+          max_evaluations: int = 40) -> np.ndarray:
+    """Maximise the pooled score locally from ``H_nu`` (court → normalised image) by
+    Levenberg–Marquardt; the start is returned when the climb does not raise the score."""
+    problem = _Climb(experts, grid, H_nu)
+    start = problem.residuals(problem.theta0)
+    result = least_squares(problem.residuals, problem.theta0, jac=problem.jacobian,
+                           method="lm", max_nfev=max_evaluations)
+    if not np.all(np.isfinite(result.x)) or np.sum(result.fun ** 2) >= np.sum(start ** 2):
+        return H_nu
+    H = problem.homography_nu(result.x)
+    return H / H[2, 2]
