@@ -25,6 +25,7 @@ from .calibrate import CameraConfig
 from .keypoints import DECODERS, Keypoints
 from .lens import LensConfig
 from .refine import RefineConfig
+from .search import SearchConfig
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,9 @@ class RegistrationConfig:
         camera: how the full camera (focal length, principal point) is estimated beyond
             the floor homography (:mod:`.calibrate`).
         lens: the radial distortion k1 from the painted straight lines (:mod:`.lens`).
+        search: the likelihood chooser and its global search (:mod:`.choose`,
+            :mod:`.search`); ``SearchConfig(enabled=False)`` (``--no-search``) keeps
+            voting's choice alone. Needs voting and the image.
     """
 
     decoder: str = "argmax"
@@ -133,6 +137,7 @@ class RegistrationConfig:
     mirror_average: bool = False
     camera: CameraConfig = CameraConfig()
     lens: LensConfig = LensConfig()
+    search: SearchConfig = SearchConfig()
 
     def __post_init__(self):
         checks = [

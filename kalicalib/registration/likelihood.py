@@ -102,6 +102,17 @@ class LikelihoodMaps:
             cache[sigma_hm] = LikelihoodMaps(maps / peak, self.input_size, self.stride)
         return cache[sigma_hm]
 
+    def with_gradients(self) -> np.ndarray:
+        """(3 K h, w) float32: the maps, their x derivatives and their y derivatives
+        (central differences, per cell) stacked, for climbs that read value and slope in
+        one lookup; kept."""
+        if "_stack" not in self.__dict__:
+            gx, gy = np.gradient(self.maps, axis=(2, 1))
+            self.__dict__["_stack"] = np.ascontiguousarray(
+                np.concatenate([self.maps, gx, gy]).reshape(-1, self.maps.shape[2]),
+                dtype=np.float32)
+        return self.__dict__["_stack"]
+
     @property
     def shape_hm(self) -> tuple[int, int]:
         """(w, h) of the heatmaps."""

@@ -24,20 +24,23 @@ from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
 from ..homography import normalized_homography
 from .backboards import centre_in_box
 from .calibrate import Observations, estimate_camera, resolve_mode, with_k1
+from .choose import choose
 from .fallback import camera_at_size, mean_camera
 from .fit import Fit, RegistrationConfig, check_homography, fit_keypoints
 from .keypoints import decode_keypoints
 from .lens import LensEstimate, estimate_k1
+from .likelihood import LikelihoodMaps
 from .refine import LineSearch, Refinement, refine_homography
 from .result import Registration
+from .search import prepared_for, search_homographies
 from .vote import vote
 
 
 def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLENGE_SIZE,
                       config: RegistrationConfig = RegistrationConfig(),
                       fallback_camera: Camera | None = None,
-                      stride: int = HEATMAP_STRIDE, image_bgr: np.ndarray | None = None
-                      ) -> Registration:
+                      stride: int = HEATMAP_STRIDE, image_bgr: np.ndarray | None = None,
+                      experts: list[LikelihoodMaps] | None = None) -> Registration:
     """Register one image from its softmax heatmaps.
 
     Args:
@@ -48,6 +51,9 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
         fallback_camera: returned when registration fails; default the mean camera.
         image_bgr: the original image; with it ``config.voting`` chooses among hypotheses by
             the painted lines (:mod:`.vote`) and ``config.refine_lines`` refines the fit.
+        experts: more readings of the same image (other networks, the mirrored image) as
+            :class:`.likelihood.LikelihoodMaps`: with ``config.search`` every hypothesis is
+            scored by the sum of their likelihoods and these heatmaps' own (:mod:`.choose`).
     """
     t0 = time.perf_counter()
     p = as_array(probs, (None, None, None), "heatmaps", dtype=np.float32)
@@ -62,7 +68,7 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     kp = decode_keypoints(p, grid.n_keypoints, config.decoder, config.min_score)
     points_px = resize_points(heatmap_to_image_px(kp.points_hm, stride), input_size, (w, h))
     t1 = time.perf_counter()
-    agreement, evidence, refinement, search = None, None, None, None
+    agreement, evidence, refinement, search, choice = None, None, None, None, None
     if config.voting and image_bgr is not None:
         ballot = vote(image_bgr, points_px, kp, grid, config)
         search = ballot.search
@@ -72,6 +78,25 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
             used, fit = ballot.chosen.used, ballot.chosen.fit
             agreement, evidence = ballot.agreement, ballot.chosen.evidence
             refinement = ballot.chosen.refinement
+        if config.search.enabled:
+            t_search = time.perf_counter()
+            readings = [LikelihoodMaps.from_probs(p, grid.n_keypoints, stride=stride),
+                        *(experts or [])]
+            found = search_homographies(readings, [prepared_for(grid, e) for e in readings],
+                                        grid, (w, h), config.search)
+            t_choose = time.perf_counter()
+            choice = choose(ballot, [("search", H) for H in found], readings, grid, image_bgr,
+                            points_px, kp, config, search)
+            chosen = choice.chosen
+            if chosen is None:
+                used, fit = np.zeros(len(kp.scores), bool), Fit(
+                    f"no hypothesis is supported by the heatmaps ({ballot.reason()})"
+                    if ballot.chosen is None else "no hypothesis is supported by the heatmaps")
+            elif choice.switched:
+                used, fit, refinement = chosen.used, chosen.fit, chosen.refinement
+                evidence, agreement = chosen.evidence, 0.5
+            choice.summary["search_ms"] = 1e3 * (t_choose - t_search)
+            choice.summary["choose_ms"] = 1e3 * (time.perf_counter() - t_choose)
     else:
         used, fit = fit_keypoints(points_px, kp, grid, (w, h), config)
     t2 = time.perf_counter()
@@ -86,8 +111,14 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     n_in, n_used = int(fit.inliers.sum()), int(used.sum())
     support = n_in / n_used * min(1.0, n_in / 8)
 
-    def from_evidence(alignment: float) -> float:  # line alignment, support, agreement
-        return float(np.clip(alignment * support * (0.5 + 0.5 * agreement), 0, 1))
+    if choice is not None:  # two readings supported alike make any choice a guess
+        m = max(choice.margin, 0.0)
+        unambiguous = 1.0 if not np.isfinite(m) else m / (m + config.search.margin_scale)
+    else:
+        unambiguous = 1.0
+
+    def from_evidence(alignment: float) -> float:  # lines, support, agreement, margin
+        return float(np.clip(alignment * support * (0.5 + 0.5 * agreement) * unambiguous, 0, 1))
 
     if evidence is None:  # the heuristic of the keypoints alone
         confidence = (float(kp.scores[fit.inliers].mean()) * support
@@ -97,7 +128,8 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     reg = Registration(
         status="ok", reason="", camera=fit.camera, homography_court_to_image=fit.H,
         homography_image_to_court=normalized_homography(np.linalg.inv(fit.H)),
-        inliers=fit.inliers, confidence=float(np.clip(confidence, 0, 1)), **common)
+        inliers=fit.inliers, confidence=float(np.clip(confidence, 0, 1)),
+        choice=None if choice is None else choice.summary, **common)
     if config.refine_lines and image_bgr is not None:
         made_ms = 0.0
         if refinement is None:  # voting refines its finalists; a single fit is refined here

@@ -43,6 +43,9 @@ class Registration:
             (:class:`~kalicalib.registration.Registrar`), or None.
         rescue: what an adapted model's starting weights gave when these weights fell back
             or were unsure (:class:`~kalicalib.registration.Registrar`), or None.
+        choice: what the likelihood chooser saw (:mod:`.choose`): the chosen hypothesis's
+            source and log-likelihood ratio, voting's, the margin to the best distant
+            hypothesis, whether it switched; None with ``--no-search``.
     """
 
     status: str
@@ -64,6 +67,7 @@ class Registration:
     court: CourtSpec = FIBA
     second_opinion: str | None = None
     rescue: str | None = None
+    choice: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -153,6 +157,7 @@ class Registration:
             "camera_provenance": self.camera_provenance,
             "second_opinion": self.second_opinion,
             "rescue": self.rescue,
+            "choice": self.choice,
             "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
         }
 

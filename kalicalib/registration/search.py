@@ -42,6 +42,13 @@ class SearchConfig:
         climb_sigmas_hm: the soft maps' blurs of the first climbs, widest first, before
             the climb on the likelihood itself.
         max_evaluations: residual evaluations per climb stage.
+        switch_ratio, line_weight: the chooser's rule (:mod:`.choose`): another hypothesis
+            replaces voting's when its likelihood is at least ``switch_ratio`` × voting's
+            and its likelihood + ``line_weight`` × line alignment is the highest.
+        refine_guard: a refinement of a switched-to hypothesis is dropped when it lowers
+            the likelihood by more than this share of it.
+        margin_scale: the confidence is multiplied by ``m / (m + margin_scale)``, m the
+            likelihood margin to the best distant hypothesis.
     """
 
     enabled: bool = True
@@ -50,16 +57,36 @@ class SearchConfig:
     distinct_cm: float = 150.0
     scan_sigma_hm: float = 4.0
     climb_sigmas_hm: tuple[float, ...] = (4.0, 1.5)
-    max_evaluations: int = 40
+    max_evaluations: int = 20
+    switch_ratio: float = 1.5
+    line_weight: float = 0.0
+    refine_guard: float = 0.25
+    margin_scale: float = 100.0
 
     def __post_init__(self):
         check_config([
+            (self.switch_ratio >= 1, f"switch_ratio must be ≥ 1, got {self.switch_ratio}"),
+            (self.line_weight >= 0, "line_weight must be ≥ 0"),
+            (self.margin_scale > 0, "margin_scale must be positive"),
             (self.starts >= 1, f"starts must be ≥ 1, got {self.starts}"),
             (self.shortlist >= self.starts, "shortlist must be ≥ starts"),
             (self.scan_sigma_hm > 0, "scan_sigma_hm must be positive"),
             (all(s > 0 for s in self.climb_sigmas_hm), "climb_sigmas_hm must be positive"),
             (self.max_evaluations >= 1, "max_evaluations must be ≥ 1"),
         ], "search config")
+
+
+_PREPARED: dict = {}
+
+
+def prepared_for(grid: KeypointGrid, maps: LikelihoodMaps) -> "PreparedDictionary":
+    """The default dictionary of ``grid``'s court laid out for ``maps``' heatmap size
+    (loaded or built once per process; :func:`.dictionary.load_dictionary`)."""
+    key = (grid.court.name, grid.rows, grid.cols, maps.input_size, maps.stride)
+    if key not in _PREPARED:
+        from .dictionary import load_dictionary
+        _PREPARED[key] = PreparedDictionary(load_dictionary(grid), maps)
+    return _PREPARED[key]
 
 
 class PreparedDictionary:
@@ -125,17 +152,21 @@ class _Climb:
         # court cm → about [-1, 1]: a well-conditioned parameterisation
         self.Tc = np.array([[2 / L, 0, -1], [0, 2 / L, -grid.court.width_cm / L], [0, 0, 1]])
         self.X = np.c_[grid.grid_points_cm, np.ones(grid.n_grid)] @ self.Tc.T
-        self.experts = experts
-        self.stacks = [np.concatenate([e.maps, *np.gradient(e.maps, axis=(2, 1))]
-                                      ).reshape(-1, e.maps.shape[2]) for e in experts]
-        self.ceiling = [float(e.maps.max()) + 1.0 for e in experts]
+        self.layers = []
+        g = grid.n_grid
+        for e in experts:
+            K, h = e.maps.shape[0], e.maps.shape[1]
+            w_hm = e.maps.shape[2]
+            rows = np.arange(g) * h
+            self.layers.append((e.with_gradients(), np.asarray(e.input_size, float) / e.stride,
+                                np.concatenate([rows, rows + K * h, rows + 2 * K * h]),
+                                (w_hm, h), float(e.maps[:g].max()) + 1.0))
         Hn = H_nu @ np.linalg.inv(self.Tc)
         self.theta0 = (Hn / Hn[2, 2]).ravel()[:8]
         self._memo: tuple | None = None
 
     def homography_nu(self, theta: np.ndarray) -> np.ndarray:
-        Hn = np.append(theta, 1.0).reshape(3, 3)
-        return Hn @ self.Tc
+        return np.append(theta, 1.0).reshape(3, 3) @ self.Tc
 
     def _evaluate(self, theta: np.ndarray):
         if self._memo is not None and np.array_equal(self._memo[0], theta):
@@ -146,30 +177,26 @@ class _Climb:
         front = w > 1e-9
         w = np.where(front, w, 1.0)
         nu = q[:, :2] / w[:, None]
+        Xw = self.X / w[:, None]
         residuals, jacobians = [], []
-        for e, stack, ceiling in zip(self.experts, self.stacks, self.ceiling):
-            scale = np.asarray(e.input_size, float) / e.stride
+        for stack, scale, rows, (w_hm, h), ceiling in self.layers:
             cells = nu * scale - 0.5
-            xs, ys = e.lookup_coordinates(cells[:, None], np.arange(len(cells)))
-            xs, ys = xs[:, 0], ys[:, 0]
-            K, h = e.maps.shape[0], e.maps.shape[1]
-            inside = (xs >= 0) & front
-            xs3 = np.tile(xs, 3)[None]
-            ys3 = np.concatenate([ys, ys + K * h, ys + 2 * K * h])[None]
-            reads = cv2.remap(stack, xs3, ys3, cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)[0].reshape(3, -1)
-            value = np.where(inside, reads[0], 0.0)
-            gx = np.where(inside, reads[1], 0.0) * scale[0]
-            gy = np.where(inside, reads[2], 0.0) * scale[1]
+            x, y = cells[:, 0], cells[:, 1]
+            inside = front & (x >= -0.5) & (x < w_hm - 0.5) & (y >= -0.5) & (y < h - 0.5)
+            xs = np.clip(x, 0, w_hm - 1).astype(np.float32)
+            ys = np.clip(y, 0, h - 1).astype(np.float32)
+            reads = cv2.remap(stack, np.tile(xs, 3)[None], (np.tile(ys, 3) + rows)[None]
+                              .astype(np.float32), cv2.INTER_LINEAR).reshape(3, -1)
+            reads *= inside
+            value, gx, gy = reads[0], reads[1] * scale[0], reads[2] * scale[1]
             r = np.sqrt(2.0 * np.maximum(ceiling - value, 0.5))
             # d nu / d theta: rows 0 and 1 of Hn, then h31, h32
-            J = np.zeros((len(r), 8))
-            Xw = self.X / w[:, None]
+            J = np.empty((len(r), 8))
             J[:, 0:3] = gx[:, None] * Xw
             J[:, 3:6] = gy[:, None] * Xw
             J[:, 6:8] = -(gx * nu[:, 0] + gy * nu[:, 1])[:, None] * Xw[:, :2]
             residuals.append(r)
-            jacobians.append(-J / r[:, None])
+            jacobians.append(J / -r[:, None])
         out = (np.concatenate(residuals), np.concatenate(jacobians))
         self._memo = (theta.copy(), *out)
         return out
