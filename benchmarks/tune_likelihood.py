@@ -14,6 +14,16 @@ so that post-processing variants are compared on the same network outputs.
 ``evaluate`` registers every cached frame under each named post-processing variant and
 prints the official metric (mean, median, frames beyond 1 m).
 
+The decision rule, written before any result: among the variants of ``VARIANTS`` (today's
+voting alone; the chooser with ``switch_ratio`` 1, 1.2, 1.5, 2 and ``line_weight`` 0; 1 and
+1.5 with ``line_weight`` 500), the default is the one with the lowest sum of the means of
+the two hold-out-look sets, provided the training-looks set's mean is not above today's by
+more than 2 % and no set has more frames beyond 1 m than today; variants within 1 % of the
+best sum: the one nearest voting (the highest ``switch_ratio``, then the lowest
+``line_weight``). The first model ships beside the bundled one as a second expert when the
+chosen variant with both networks pooled (``--pooled``) has a lower sum than without, by the
+same constraints.
+
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate --variants A B ... [--out F]
 """
@@ -21,7 +31,9 @@ Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundl
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +42,11 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from kalicalib.challenge import read_ground_truth_P  # noqa: E402
-from kalicalib.files import read_image  # noqa: E402
+from kalicalib.files import read_image, write_json  # noqa: E402
+from kalicalib.metric import per_image_errors_cm  # noqa: E402
 from kalicalib.registration import Registrar  # noqa: E402
 from kalicalib.registration.keypoints import softmax  # noqa: E402
+from kalicalib.registration.search import SearchConfig  # noqa: E402
 
 import eval_tuning_sets  # noqa: E402
 
@@ -66,10 +80,79 @@ def cache(work: Path, frames: int, experts: list[str]) -> None:
             tmp.rename(target)
 
 
-def load_set(work: Path, seed: int):
-    folder = work / f"seed{seed}"
-    size, gt = read_ground_truth_P(folder / "ground_truth.json")
-    return folder, size, gt
+class CachedReadings:
+    """A registrar's network that returns a cached frame's readings: ``log p`` as logits
+    (their softmax is ``p``), the mirrored reading through ``mirrored``."""
+
+    def __init__(self, readings: dict, key: str):
+        self.readings, self.key = readings, key
+
+    def __call__(self, batch):
+        return np.log(np.maximum(self.readings[self.key].astype(np.float32), 1e-30))[None]
+
+
+def registrar_for(readings: dict, config, experts: int, base: Registrar) -> Registrar:
+    """A registrar over one cached frame: the bundled model's reading (and mirror), plus
+    ``experts`` − 1 more networks' readings pooled with it."""
+    reg = Registrar(CachedReadings(readings, "expert0"), base.grid, base.input_size, config,
+                    base.fallback_camera)
+    reg._mirrored_probs = lambda images: [readings["mirror0"].astype(np.float32)]
+    reg.experts = [Registrar(CachedReadings(readings, f"expert{e}"), base.grid,
+                             base.input_size, config, base.fallback_camera)
+                   for e in range(1, experts)]
+    return reg
+
+
+VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
+    "today": (dict(search=SearchConfig(enabled=False)), 1),
+    "a1": (dict(search=SearchConfig(switch_ratio=1.0)), 1),
+    "a1.2": (dict(search=SearchConfig(switch_ratio=1.2)), 1),
+    "a1.5": (dict(search=SearchConfig(switch_ratio=1.5)), 1),
+    "a2": (dict(search=SearchConfig(switch_ratio=2.0)), 1),
+    "a1 l500": (dict(search=SearchConfig(switch_ratio=1.0, line_weight=500.0)), 1),
+    "a1.5 l500": (dict(search=SearchConfig(switch_ratio=1.5, line_weight=500.0)), 1),
+}
+
+
+def evaluate(work: Path, variants: list[str], frames: int, out: Path | None,
+             pooled: bool) -> dict:
+    base = Registrar.from_checkpoint(None, backend="torch")
+    result = {}
+    for name in variants:
+        changes, experts = VARIANTS[name]
+        if pooled:
+            experts, name = 2, f"{name} + first model"
+        config = dataclasses.replace(base.config, **changes)
+        result[name] = {}
+        for set_name, (_, _, seed) in SETS.items():
+            folder = work / f"seed{seed}"
+            size, gt = read_ground_truth_P(folder / "ground_truth.json")
+            Ps, cpu_ms, switched, kept = [], [], 0, []
+            for i in tqdm(range(min(frames, len(gt))), desc=f"{name} / {set_name}",
+                          leave=False):
+                cached = folder / "probs" / f"{i}.npz"
+                if not cached.is_file():
+                    continue
+                with np.load(cached) as f:
+                    readings = dict(f)
+                image = read_image(folder / "images" / f"{i}.png")
+                t = time.process_time()
+                reg = registrar_for(readings, config, experts, base).register(image)
+                cpu_ms.append(1e3 * (time.process_time() - t))
+                switched += bool(reg.choice and reg.choice.get("switched"))
+                Ps.append(reg.camera.P)
+                kept.append(i)
+            e = per_image_errors_cm(np.stack(Ps), gt[kept], *size)
+            result[name][set_name] = {
+                "frames": len(e), "mean_cm": float(e.mean()), "median_cm": float(np.median(e)),
+                "over_1m": int((e > 100).sum()), "switched": switched,
+                "cpu_ms_per_frame": float(np.mean(cpu_ms)),
+                "per_image_cm": [round(float(x), 3) for x in e]}
+            print(f"| {name} | {set_name} | {e.mean():.1f} | {np.median(e):.2f} | "
+                  f"{(e > 100).sum()} | {switched} | {np.mean(cpu_ms):.0f} |", flush=True)
+    if out is not None:
+        write_json(out, result, indent=1)
+    return result
 
 
 def main() -> None:
@@ -79,9 +162,17 @@ def main() -> None:
     c.add_argument("--frames", type=int, default=96)
     c.add_argument("--experts", nargs="+", default=["bundled"])
     c.add_argument("--work", type=Path, default=Path("/work/tune36/sets"))
+    v = sub.add_parser("evaluate")
+    v.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    v.add_argument("--frames", type=int, default=96)
+    v.add_argument("--pooled", action="store_true", help="pool the first model's reading")
+    v.add_argument("--work", type=Path, default=Path("/work/tune36/sets"))
+    v.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     if args.command == "cache":
         cache(args.work, args.frames, args.experts)
+    else:
+        evaluate(args.work, args.variants, args.frames, args.out, args.pooled)
 
 
 if __name__ == "__main__":

@@ -82,8 +82,9 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
             t_search = time.perf_counter()
             readings = [LikelihoodMaps.from_probs(p, grid.n_keypoints, stride=stride),
                         *(experts or [])]
+            known = [hyp.fit.H for hyp in ballot.hypotheses if hyp.plausible]
             found = search_homographies(readings, [prepared_for(grid, e) for e in readings],
-                                        grid, (w, h), config.search)
+                                        grid, (w, h), config.search, known)
             t_choose = time.perf_counter()
             choice = choose(ballot, [("search", H) for H in found], readings, grid, image_bgr,
                             points_px, kp, config, search)

@@ -38,6 +38,7 @@ from ..views import recentred, resize_image
 from .backends import load_backend
 from .fit import RegistrationConfig
 from .keypoints import softmax
+from .likelihood import LikelihoodMaps
 from .postprocess import register_heatmaps
 from .result import Registration
 
@@ -58,11 +59,15 @@ class Registrar:
                  config: RegistrationConfig = RegistrationConfig(),
                  fallback_camera: Camera | None = None, imagenet_normalize: bool = True,
                  trained_courts: tuple[str, ...] | None = None,
-                 rescue: "Registrar | None" = None, rescue_note: str | None = None):
+                 rescue: "Registrar | None" = None, rescue_note: str | None = None,
+                 experts: "list[Registrar] | None" = None):
         """``network``: a callable (B, 3, H, W) float32 → (B, C, H/4, W/4) logits;
         ``rescue``: a registrar of the same court for the images this one falls back on or
         is unsure of (``config.rescue_below``);
-        ``rescue_note``: why a rescue the weights name is not used."""
+        ``rescue_note``: why a rescue the weights name is not used;
+        ``experts``: registrars of other networks of the same grid whose readings of every
+        image are pooled with this one's in the likelihood (a product of experts:
+        their scores add, ``config.search``); their own post-processing is not run."""
         self.network = network
         self.imagenet_normalize = imagenet_normalize
         self.grid = grid
@@ -71,6 +76,7 @@ class Registrar:
         self.fallback_camera = fallback_camera
         self.trained_courts = tuple(trained_courts or (grid.court.name,))
         self.rescue, self.rescue_note = rescue, rescue_note
+        self.experts = list(experts or [])
 
     @classmethod
     def from_meta(cls, network, meta: dict, config: RegistrationConfig = RegistrationConfig(),
@@ -88,12 +94,26 @@ class Registrar:
                         ) -> "Registrar":
         """Load a checkpoint (``.pt``) or an exported ``.onnx`` file (default: bundled model).
 
+        ``path`` may be a list of weights files: the first one's network registers, the
+        others are pooled with it as experts (same grid layout required).
+
         ``backend`` is ``"torch"`` or ``"onnx"``; by default it follows the file suffix.
         ``court`` (a :class:`CourtSpec` or ``"fiba"``, ``"nba"``, ``"ncaa"``; default the
         weights' grid court) is the court registered. ``rescue``: load the starting weights
         an adapted model names (meta ``rescue``) as its rescue; a missing file leaves
         ``rescue_note`` saying so.
         """
+        if isinstance(path, (list, tuple)):
+            if not path:
+                raise InputError("weights: no file given")
+            first = cls.from_checkpoint(path[0], device, backend, config, court, rescue)
+            for other in path[1:]:
+                expert = cls.from_checkpoint(other, device, backend, config, court, False)
+                if expert.grid.n_channels != first.grid.n_channels:
+                    raise InputError(f"{other}: {expert.grid.n_channels} channels, the first "
+                                     f"network has {first.grid.n_channels}")
+                first.experts.append(expert)
+            return first
         path = weights_path(path)
         if not path.is_file():
             raise InputError(f"{path}: weights not found")
@@ -115,7 +135,8 @@ class Registrar:
         """The same network and model with other post-processing settings."""
         return Registrar(self.network, self.grid, self.input_size, config, self.fallback_camera,
                          self.imagenet_normalize, self.trained_courts,
-                         self.rescue and self.rescue.with_config(config), self.rescue_note)
+                         self.rescue and self.rescue.with_config(config), self.rescue_note,
+                         [e.with_config(config) for e in self.experts])
 
     def for_court(self, court: CourtSpec | str) -> "Registrar":
         """The same network registering ``court``: its grid (same channel layout) from that
@@ -127,7 +148,14 @@ class Registrar:
             fallback = recentred(fallback, court, self.grid.court)
         return Registrar(self.network, replace(self.grid, court=court), self.input_size,
                          self.config, fallback, self.imagenet_normalize, self.trained_courts,
-                         self.rescue and self.rescue.for_court(court), self.rescue_note)
+                         self.rescue and self.rescue.for_court(court), self.rescue_note,
+                         [e.for_court(court) for e in self.experts])
+
+    def fast(self) -> "Registrar":
+        """This network alone: no experts pooled (``--fast``)."""
+        return Registrar(self.network, self.grid, self.input_size, self.config,
+                         self.fallback_camera, self.imagenet_normalize, self.trained_courts,
+                         self.rescue, self.rescue_note)
 
     @property
     def court_trained(self) -> bool:
@@ -178,6 +206,9 @@ class Registrar:
         t_mirror = time.perf_counter()
         mirror = self._mirrored_probs(images) if self.config.mirror_average else None
         mirror_ms = 1e3 * (time.perf_counter() - t_mirror) / len(images)
+        t_experts = time.perf_counter()
+        pooled = self._expert_maps(images)
+        experts_ms = 1e3 * (time.perf_counter() - t_experts) / len(images)
         out, first = [], []  # the first readings stay for a second opinion
         for k, (image, lg) in enumerate(zip(images, logits)):
             t3 = time.perf_counter()
@@ -186,14 +217,29 @@ class Registrar:
             first.append(probs)
             if mirror is not None:
                 probs = 0.5 * (probs + mirror[k])
-            reg = self._register(probs, image)
+            reg = self._register(probs, image, experts=pooled[k])
             reg.timings_ms = {"preprocess": 1e3 * (t1 - t0) / len(images),
                               "network": 1e3 * (t2 - t1) / len(images),
                               "softmax": 1e3 * (t4 - t3), **reg.timings_ms}
             if mirror is not None:
                 reg.timings_ms["mirror"] = mirror_ms
+            if self.experts:
+                reg.timings_ms["experts"] = experts_ms
             out.append(reg)
-        return self._rescued(self._second_opinions(out, images, first, mirror), images)
+        return self._rescued(self._second_opinions(out, images, first, mirror, pooled), images)
+
+    def _expert_maps(self, images) -> list[list[LikelihoodMaps]]:
+        """Per image, the experts' readings as likelihood maps (empty lists without
+        experts or with the search off)."""
+        if not self.experts or not self.config.search.enabled:
+            return [[] for _ in images]
+        per_image: list[list[LikelihoodMaps]] = [[] for _ in images]
+        for expert in self.experts:
+            logits = np.asarray(expert.network(expert.preprocess(images)))
+            for k, lg in enumerate(logits):
+                per_image[k].append(LikelihoodMaps.from_probs(
+                    softmax(lg, axis=0), expert.grid.n_keypoints))
+        return per_image
 
     def _rescued(self, out: list[Registration], images) -> list[Registration]:
         """``out`` with each registration that falls back or is below
@@ -220,7 +266,7 @@ class Registrar:
                              timings_ms={**mine.timings_ms, "rescue": ms})
         return out
 
-    def _second_opinions(self, out: list[Registration], images, first, mirror
+    def _second_opinions(self, out: list[Registration], images, first, mirror, pooled=None
                          ) -> list[Registration]:
         """``out`` with each unsure registration replaced by the most confident of it and its
         alternatives. ``first``: each image's first reading (softmax heatmaps); ``mirror``:
@@ -228,7 +274,8 @@ class Registrar:
         and the alternatives are each reading alone. Otherwise the alternative is the
         mirrored image's reading, and when that falls back too (``config.mean_on_fallback``)
         the mean of the two readings, and when that does, each of the three at the looser
-        ``config.last_try_ransac_px``."""
+        ``config.last_try_ransac_px``. With the search on, each alternative reading is
+        scored together with the first reading's likelihood and the experts' (``pooled``)."""
         unsure = [i for i, r in enumerate(out) if self._unsure(r)]
         if not unsure:
             return out
@@ -243,25 +290,34 @@ class Registrar:
                 readings = [first[i], mirror[i]]
             else:
                 names, readings = ("the mirrored image",), [mirrored[i]]
-            alternatives = [self._register(p, images[i]) for p in readings]
+            experts = self._alternative_experts(first[i], pooled[i] if pooled else [])
+            alternatives = [self._register(p, images[i], experts=experts) for p in readings]
             if (mirror is None and self.config.mean_on_fallback
                     and not any(r.ok for r in (out[i], *alternatives))):
                 mean = 0.5 * (first[i] + mirrored[i])
                 names += ("the mean of both readings",)
-                alternatives.append(self._register(mean, images[i]))
+                alternatives.append(self._register(mean, images[i], experts=experts))
                 if self.config.last_try_ransac_px > 0 and not alternatives[-1].ok:
                     names, alternatives = self._last_try(
-                        images[i], [first[i], mirrored[i], mean], names, alternatives)
+                        images[i], [first[i], mirrored[i], mean], names, alternatives, experts)
             ms = network_ms + 1e3 * (time.perf_counter() - t1)
             out[i] = self._most_confident(out[i], alternatives, names, ms)
         return out
 
     def _register(self, probs: np.ndarray, image: np.ndarray,
-                  config: RegistrationConfig | None = None) -> Registration:
+                  config: RegistrationConfig | None = None, experts=None) -> Registration:
         return register_heatmaps(probs, self.grid, (image.shape[1], image.shape[0]),
-                                 config or self.config, self.fallback_camera, image_bgr=image)
+                                 config or self.config, self.fallback_camera, image_bgr=image,
+                                 experts=experts)
 
-    def _last_try(self, image, readings, names, alternatives):
+    def _alternative_experts(self, first_probs, pooled) -> list[LikelihoodMaps]:
+        """What an alternative reading is scored with besides its own heatmaps: the first
+        reading's and the experts' (none with the search off)."""
+        if not self.config.search.enabled:
+            return []
+        return [LikelihoodMaps.from_probs(first_probs, self.grid.n_keypoints), *pooled]
+
+    def _last_try(self, image, readings, names, alternatives, experts=None):
         """``names`` and ``alternatives`` with each reading (first, mirrored, mean)
         registered again at the looser ``config.last_try_ransac_px`` added."""
         looser = self.config.last_try_ransac_px
@@ -269,7 +325,8 @@ class Registrar:
             looser, *self.config.voting_thresholds_px))
         names += tuple(f"{name}, RANSAC up to {looser:g} px" for name in (
             "the image", "the mirrored image", "the mean of both readings"))
-        return names, alternatives + [self._register(p, image, config) for p in readings]
+        return names, alternatives + [self._register(p, image, config, experts)
+                                      for p in readings]
 
     def _unsure(self, reg: Registration) -> bool:
         below = self.config.second_opinion_below

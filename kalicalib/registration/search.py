@@ -42,6 +42,8 @@ class SearchConfig:
         climb_sigmas_hm: the soft maps' blurs of the first climbs, widest first, before
             the climb on the likelihood itself.
         max_evaluations: residual evaluations per climb stage.
+        start_share: a start must score at least this share of the best known hypothesis
+            on the scan's soft maps (:func:`search_homographies`).
         switch_ratio, line_weight: the chooser's rule (:mod:`.choose`): another hypothesis
             replaces voting's when its likelihood is at least ``switch_ratio`` × voting's
             and its likelihood + ``line_weight`` × line alignment is the highest.
@@ -56,8 +58,9 @@ class SearchConfig:
     shortlist: int = 64
     distinct_cm: float = 150.0
     scan_sigma_hm: float = 4.0
-    climb_sigmas_hm: tuple[float, ...] = (4.0, 1.5)
-    max_evaluations: int = 20
+    climb_sigmas_hm: tuple[float, ...] = (2.0,)
+    max_evaluations: int = 15
+    start_share: float = 0.5
     switch_ratio: float = 1.5
     line_weight: float = 0.0
     refine_guard: float = 0.25
@@ -76,6 +79,7 @@ class SearchConfig:
         ], "search config")
 
 
+SCAN_EVERY = 2  # the scan reads every other grid keypoint: a coarse look, half the cost
 _PREPARED: dict = {}
 
 
@@ -91,14 +95,16 @@ def prepared_for(grid: KeypointGrid, maps: LikelihoodMaps) -> "PreparedDictionar
 
 class PreparedDictionary:
     """A dictionary's lookups laid out for one network's heatmaps (built once per
-    registrar): (G, N) float32 cell coordinates, stacked for :meth:`LikelihoodMaps.sum_lookups`."""
+    process): (G / ``every``, N) float32 cell coordinates of every ``every``-th grid
+    keypoint, stacked for :meth:`LikelihoodMaps.sum_lookups`."""
 
-    def __init__(self, dictionary: CameraDictionary, maps_like: LikelihoodMaps):
+    def __init__(self, dictionary: CameraDictionary, maps_like: LikelihoodMaps,
+                 every: int = SCAN_EVERY):
         self.dictionary = dictionary
         self.shape_hm = maps_like.shape_hm
-        cells = dictionary.cells(maps_like.input_size, maps_like.stride)
-        self.xs, self.ys = maps_like.lookup_coordinates(np.moveaxis(cells, 1, 0),
-                                                        np.arange(cells.shape[1]))
+        keypoints = np.arange(0, dictionary.points.shape[1], every)
+        cells = dictionary.cells(maps_like.input_size, maps_like.stride)[:, keypoints]
+        self.xs, self.ys = maps_like.lookup_coordinates(np.moveaxis(cells, 1, 0), keypoints)
 
     def scores(self, maps: LikelihoodMaps) -> np.ndarray:
         """(N,) the score of every dictionary camera under ``maps``."""
@@ -108,17 +114,29 @@ class PreparedDictionary:
 
 
 def search_homographies(experts: list[LikelihoodMaps], prepared: list[PreparedDictionary],
-                        grid: KeypointGrid, image_size, config: SearchConfig = SearchConfig()
-                        ) -> list[np.ndarray]:
+                        grid: KeypointGrid, image_size, config: SearchConfig = SearchConfig(),
+                        known=()) -> list[np.ndarray]:
     """The search's hypotheses: (3, 3) court → image-pixel homographies (``H[2, 2] = 1``),
-    best first. ``prepared[e]`` is the dictionary laid out for ``experts[e]``."""
+    best start first. ``prepared[e]`` is the dictionary laid out for ``experts[e]``.
+
+    ``known``: homographies other generators already propose (court → image px). A start
+    must be distinct from them too, and score at least ``config.start_share`` of the best
+    of them on the scan's soft maps: on a frame voting read right no dictionary camera comes
+    near, and the search costs its scan alone."""
     dictionary = prepared[0].dictionary
     coarse = [e.soft(config.scan_sigma_hm) for e in experts]
     total = sum(p.scores(e) for p, e in zip(prepared, coarse))
-    order = np.argsort(-total)[: config.shortlist]
-    starts = _distinct(dictionary, order, config)
-    out = []
     norm = normalised_from_image(image_size)
+    known_nu = [norm @ np.asarray(H, float) for H in known]
+    bar = -np.inf
+    if known_nu:
+        known_scores = sum(e.score_homographies(np.stack(known), grid, image_size)
+                           for e in coarse)
+        bar = config.start_share * float(np.max(known_scores))
+    order = np.argsort(-total)[: config.shortlist]
+    order = order[total[order] >= bar]
+    starts = _distinct(dictionary, order, known_nu, config)
+    out = []
     for index in starts:
         H_nu = dictionary.homographies[index].astype(np.float64)
         for sigma in config.climb_sigmas_hm:
@@ -129,19 +147,28 @@ def search_homographies(experts: list[LikelihoodMaps], prepared: list[PreparedDi
     return out
 
 
-def _distinct(dictionary: CameraDictionary, order: np.ndarray, config: SearchConfig
+def _distinct(dictionary: CameraDictionary, order: np.ndarray, known_nu: list, config: SearchConfig
               ) -> list[int]:
-    """The first ``config.starts`` of ``order`` that differ pairwise by ``distinct_cm``."""
+    """The first ``config.starts`` of ``order`` that differ pairwise, and from every
+    ``known_nu`` (court → normalised image), by ``distinct_cm``."""
+    if len(order) == 0:
+        return []
+    to_960 = np.linalg.inv(normalised_from_image((960, 540)))
     H = dictionary.homographies_px((960, 540), order)
+    if known_nu:
+        H = np.concatenate([to_960 @ np.stack(known_nu), H])
     P = np.concatenate([H[:, :, :2], np.zeros((len(H), 3, 1)), H[:, :, 2:]], axis=2)
     far = pairwise_errors_cm(P, 960, 540) > config.distinct_cm
-    kept: list[int] = []
-    for i in range(len(order)):
+    n_known = len(known_nu)
+    kept: list[int] = list(range(n_known))
+    picked: list[int] = []
+    for i in range(n_known, len(H)):
         if all(far[i, j] for j in kept):
             kept.append(i)
-            if len(kept) == config.starts:
+            picked.append(int(order[i - n_known]))
+            if len(picked) == config.starts:
                 break
-    return [int(order[i]) for i in kept]
+    return picked
 
 
 class _Climb:
