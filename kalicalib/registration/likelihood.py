@@ -17,8 +17,10 @@ targets give a shared cell to the nearer keypoint; the score counts it for both)
 bilinearly between cell centres.
 
 Every hypothesis — a RANSAC fit, a dictionary camera, a mirrored reading — is judged by this
-one number; several networks' scores add (a product of experts). Probabilities are floored
-at ``PROB_FLOOR`` so that one confidently wrong cell costs at most ``log(1/PROB_FLOOR)``.
+one number; several networks' scores add (a product of experts). It is made robust twice:
+probabilities are floored at ``PROB_FLOOR`` (one confidently wrong cell costs at most
+``log(1/PROB_FLOOR)``) and each keypoint's term at ``KEYPOINT_FLOOR`` (one wrong channel
+cannot outvote the others); ``keypoint_floor=-inf`` gives the plain likelihood ratio.
 Homographies are scored on the floor keypoints (the grid); the rims, off the floor, are not
 placed by a homography and are left to the camera stage.
 """
@@ -37,6 +39,11 @@ from ..errors import InputError, as_array
 from ..heatmaps import HEATMAP_STRIDE
 
 PROB_FLOOR = 1e-6  # the smallest probability a cell is read with: bounds one cell's say
+# the least one keypoint can add: about what one confidently detected keypoint earns
+# (21 disk cells × log(0.95 / 0.05)), so one channel the network got wrong cannot veto a
+# camera the other channels support — a robust likelihood (a keypoint is an outlier with a
+# small prior probability), and what lets experts that fail on different channels agree
+KEYPOINT_FLOOR = -60.0
 REMAP_CHUNK = 16384  # hypotheses per cv2.remap call (OpenCV maps stay below 32 767 wide)
 
 
@@ -118,7 +125,8 @@ class LikelihoodMaps:
         """(w, h) of the heatmaps."""
         return self.maps.shape[2], self.maps.shape[1]
 
-    def score_points(self, points_hm: np.ndarray, keypoints=None) -> np.ndarray:
+    def score_points(self, points_hm: np.ndarray, keypoints=None,
+                     keypoint_floor: float = KEYPOINT_FLOOR) -> np.ndarray:
         """Scores of N hypotheses given their projections in heatmap cells.
 
         Args:
@@ -127,12 +135,13 @@ class LikelihoodMaps:
             keypoints: (M,) channel indices of the M keypoints (default 0 … M−1).
         Returns:
             (N,) float64: the sum over keypoints inside the heatmap of the bilinear map
-            value (a keypoint outside contributes 0, as it draws no target).
+            value, each at least ``keypoint_floor`` (a keypoint outside contributes 0, as
+            it draws no target).
         """
         pts = np.asarray(points_hm, np.float32)
         ks = np.arange(pts.shape[1]) if keypoints is None else np.asarray(keypoints)
         x, y = self.lookup_coordinates(np.moveaxis(pts, 1, 0), ks)
-        return self.sum_lookups(x, y)
+        return self.sum_lookups(x, y, keypoint_floor)
 
     def lookup_coordinates(self, points_hm: np.ndarray, keypoints: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray]:
@@ -150,24 +159,28 @@ class LikelihoodMaps:
         return (np.ascontiguousarray(xs, dtype=np.float32),
                 np.ascontiguousarray(ys, dtype=np.float32))
 
-    def sum_lookups(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    def sum_lookups(self, xs: np.ndarray, ys: np.ndarray,
+                    keypoint_floor: float = -np.inf) -> np.ndarray:
         """(M, N) stacked coordinates (:meth:`lookup_coordinates`) → (N,) summed bilinear
-        reads, one ``cv2.remap`` over the stacked maps."""
+        reads (each at least ``keypoint_floor``), one ``cv2.remap`` over the stacked maps."""
         stacked = self.maps.reshape(-1, self.maps.shape[2])
         total = np.zeros(xs.shape[1], np.float64)
         for a in range(0, xs.shape[1], REMAP_CHUNK):
             reads = cv2.remap(stacked, xs[:, a:a + REMAP_CHUNK], ys[:, a:a + REMAP_CHUNK],
                               cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+            if keypoint_floor > -np.inf:
+                np.maximum(reads, keypoint_floor, out=reads)
             total[a:a + REMAP_CHUNK] = reads.sum(axis=0)
         return total
 
-    def score_homographies(self, H_court_to_image, grid: KeypointGrid, image_size
-                           ) -> np.ndarray:
+    def score_homographies(self, H_court_to_image, grid: KeypointGrid, image_size,
+                           keypoint_floor: float = KEYPOINT_FLOOR) -> np.ndarray:
         """(N,) scores of court→image homographies (pixels of the (W, H) original image),
         on the grid's floor keypoints; (3, 3) or (N, 3, 3)."""
         H = np.asarray(H_court_to_image, np.float64).reshape(-1, 3, 3)
         A = heatmap_from_image(image_size, self.input_size, self.stride)
-        return self.score_points(project_floor(A @ H, grid.grid_points_cm))
+        return self.score_points(project_floor(A @ H, grid.grid_points_cm),
+                                 keypoint_floor=keypoint_floor)
 
 
 def project_floor(H, points_cm: np.ndarray) -> np.ndarray:

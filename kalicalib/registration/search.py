@@ -25,7 +25,7 @@ from ..court import KeypointGrid
 from ..errors import check_config
 from ..metric import pairwise_errors_cm
 from .dictionary import CameraDictionary, normalised_from_image
-from .likelihood import LikelihoodMaps
+from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps
 
 
 @dataclass(frozen=True)
@@ -141,7 +141,7 @@ def search_homographies(experts: list[LikelihoodMaps], prepared: list[PreparedDi
         H_nu = dictionary.homographies[index].astype(np.float64)
         for sigma in config.climb_sigmas_hm:
             H_nu = climb(H_nu, [e.soft(sigma) for e in experts], grid, config.max_evaluations)
-        H_nu = climb(H_nu, experts, grid, config.max_evaluations)
+        H_nu = climb(H_nu, experts, grid, config.max_evaluations, KEYPOINT_FLOOR)
         H = np.linalg.solve(norm, H_nu)
         out.append(H / H[2, 2])
     return out
@@ -174,7 +174,9 @@ def _distinct(dictionary: CameraDictionary, order: np.ndarray, known_nu: list, c
 class _Climb:
     """Residuals and Jacobian of one climb: the score of ``H = H_nu(θ)`` over ``experts``."""
 
-    def __init__(self, experts: list[LikelihoodMaps], grid: KeypointGrid, H_nu: np.ndarray):
+    def __init__(self, experts: list[LikelihoodMaps], grid: KeypointGrid, H_nu: np.ndarray,
+                 keypoint_floor: float = -np.inf):
+        self.floor = keypoint_floor
         L = grid.court.length_cm
         # court cm → about [-1, 1]: a well-conditioned parameterisation
         self.Tc = np.array([[2 / L, 0, -1], [0, 2 / L, -grid.court.width_cm / L], [0, 0, 1]])
@@ -215,7 +217,9 @@ class _Climb:
             reads = cv2.remap(stack, np.tile(xs, 3)[None], (np.tile(ys, 3) + rows)[None]
                               .astype(np.float32), cv2.INTER_LINEAR).reshape(3, -1)
             reads *= inside
-            value, gx, gy = reads[0], reads[1] * scale[0], reads[2] * scale[1]
+            reads[1:, reads[0] < self.floor] = 0.0  # a floored keypoint pulls no more
+            value, gx, gy = np.maximum(reads[0], self.floor), reads[1] * scale[0], \
+                reads[2] * scale[1]
             r = np.sqrt(2.0 * np.maximum(ceiling - value, 0.5))
             # d nu / d theta: rows 0 and 1 of Hn, then h31, h32
             J = np.empty((len(r), 8))
@@ -236,10 +240,11 @@ class _Climb:
 
 
 def climb(H_nu: np.ndarray, experts: list[LikelihoodMaps], grid: KeypointGrid,
-          max_evaluations: int = 40) -> np.ndarray:
+          max_evaluations: int = 40, keypoint_floor: float = -np.inf) -> np.ndarray:
     """Maximise the pooled score locally from ``H_nu`` (court → normalised image) by
-    Levenberg–Marquardt; the start is returned when the climb does not raise the score."""
-    problem = _Climb(experts, grid, H_nu)
+    Levenberg–Marquardt; the start is returned when the climb does not raise the score.
+    ``keypoint_floor``: each keypoint's term is at least this (the likelihood's floor)."""
+    problem = _Climb(experts, grid, H_nu, keypoint_floor)
     start = problem.residuals(problem.theta0)
     result = least_squares(problem.residuals, problem.theta0, jac=problem.jacobian,
                            method="lm", max_nfev=max_evaluations)
