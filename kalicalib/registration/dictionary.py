@@ -4,32 +4,36 @@ Entries are views drawn by the synthetic pose sampler (:class:`~kalicalib.synthe
 the real rigs' ranges of centre, pan, tilt and roll, both cameras of a pair, i.e. both ends)
 cut as challenge-style crops over a wider zoom range than the challenge's (``DICTIONARY_POSES``:
 30–260 px/m, floor points nearer both sidelines), each also mirrored (the other side of the
-court's centre line). It needs no data set: it is a pure function of (court, seed, size),
-built once (a few seconds) and cached in ``$KALICALIB_CACHE`` under those three.
+court's centre line). It needs no data set: it is a pure function of (seed, size).
 
-Stored compactly: per entry the court→image homography and the floor keypoints' projections,
-both in *normalised image coordinates* ``ν = (u + 0.5) / W`` (invariant under resizing, so
-one dictionary serves every frame and network size), the projections as float16.
+It ships as package data (``assets/camera_dictionary.npz``, 0.9 MB: per entry the FIBA
+court→image floor homography in *normalised image coordinates* ``ν = (u + 0.5) / W``, which
+resizing leaves unchanged, so one dictionary serves every frame and network size), with its
+seed, size and version recorded; drawing it again takes about 30 s of CPU
+(``python -m kalicalib.registration.dictionary``). Another court's dictionary is the same
+cameras moved to face its centre (:func:`kalicalib.views.recentred`); the grid keypoints'
+projections are computed on loading, once per process.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..challenge import CHALLENGE_SIZE
-from ..court import CourtSpec, KeypointGrid
+from ..court import FIBA, KeypointGrid
 from ..errors import DegenerateGeometryError, KalicalibError
 from ..synthetic.poses import PoseConfig, PoseSampler
 from .likelihood import project_floor
 
 DICTIONARY_SEED = 20260
 DICTIONARY_SIZE = 12000  # sampled views; with their mirrors twice as many entries
-DICTIONARY_VERSION = 1  # bump when the drawing changes: the cache key includes it
+DICTIONARY_VERSION = 1  # bump when the drawing changes: a stale asset is drawn again
+ASSET = Path(__file__).resolve().parents[1] / "assets" / "camera_dictionary.npz"
 DICTIONARY_POSES = PoseConfig(px_per_m=(30.0, 260.0), view_y_cm=(150.0, 1350.0),
                               tilt_deg=(8.0, 32.0), roll_deg=(-3.0, 10.0))
 
@@ -46,7 +50,7 @@ class CameraDictionary:
 
     Attributes:
         homographies: (N, 3, 3) float32 court cm → normalised image coordinates.
-        points: (N, G, 2) float16 normalised projections of the G floor keypoints (NaN
+        points: (N, G, 2) float32 normalised projections of the G floor keypoints (NaN
             behind the camera).
         court, seed, size: what it was built from.
     """
@@ -69,61 +73,78 @@ class CameraDictionary:
         """(N, G, 2) float32 projections in heatmap cells of a network with ``input_size``."""
         # u_input = ν W − 0.5 and cell x = (u_input − (stride − 1) / 2) / stride
         scale = np.asarray(input_size, np.float32) / stride
-        return self.points.astype(np.float32) * scale - 0.5
+        return self.points * scale - 0.5
 
 
-def build_dictionary(grid: KeypointGrid, seed: int = DICTIONARY_SEED,
-                     size: int = DICTIONARY_SIZE, config: PoseConfig = DICTIONARY_POSES
-                     ) -> CameraDictionary:
-    """Draw ``size`` views of ``grid.court`` (and their mirrors) → the dictionary."""
-    court: CourtSpec = grid.court
-    sampler = PoseSampler(seed, CHALLENGE_SIZE, config, court)
+def draw_homographies(seed: int = DICTIONARY_SEED, size: int = DICTIONARY_SIZE,
+                      config: PoseConfig = DICTIONARY_POSES) -> np.ndarray:
+    """Draw ``size`` FIBA views (and their mirrors) → (N, 3, 3) float32 court cm →
+    normalised image homographies, ``H[2, 2] = 1``."""
+    sampler = PoseSampler(seed, CHALLENGE_SIZE, config, FIBA)
     N = normalised_from_image(CHALLENGE_SIZE)
-    homographies = []
+    out = []
     for index in range(size):
         try:
             camera = sampler.view(index).camera
         except (DegenerateGeometryError, KalicalibError):
             continue
-        for view in (camera, camera.flipped(court.length_cm, CHALLENGE_SIZE[0])):
+        for view in (camera, camera.flipped(FIBA.length_cm, CHALLENGE_SIZE[0])):
             H = N @ view.floor_homography
-            homographies.append(H / H[2, 2])
-    H = np.stack(homographies)
-    points = project_floor(H, grid.grid_points_cm)
-    with np.errstate(invalid="ignore"):
-        far = ~np.all(np.isfinite(points), axis=-1) | (np.abs(points) > 60).any(axis=-1)
-    points[far] = np.nan
-    return CameraDictionary(H.astype(np.float32), points.astype(np.float16), court.name,
-                            int(seed), int(size))
+            out.append(H / H[2, 2])
+    return np.stack(out).astype(np.float32)
 
 
-def cache_path(grid: KeypointGrid, seed: int, size: int) -> Path:
-    from .backends import cache_dir  # the cache the exported networks share
-    return cache_dir() / (f"dictionary-v{DICTIONARY_VERSION}-{grid.court.name}-"
-                          f"{grid.rows}x{grid.cols}-seed{seed}-n{size}.npz")
+def _shipped_homographies(seed: int, size: int) -> np.ndarray | None:
+    if not ASSET.is_file():
+        return None
+    with np.load(ASSET) as f:
+        if (int(f["version"]), int(f["seed"]), int(f["size"])) != (DICTIONARY_VERSION, seed,
+                                                                      size):
+            return None
+        return np.asarray(f["homographies"], np.float32)
+
+
+_LOADED: dict = {}
 
 
 def load_dictionary(grid: KeypointGrid, seed: int = DICTIONARY_SEED,
                     size: int = DICTIONARY_SIZE) -> CameraDictionary:
-    """The dictionary from the cache, built (and cached, when the cache is writable) on
-    first use; a damaged cache file is rebuilt."""
-    path = cache_path(grid, seed, size)
-    if path.is_file():
-        try:
-            with np.load(path) as f:
-                found = CameraDictionary(f["homographies"], f["points"], grid.court.name,
-                                         seed, size)
-            if found.points.shape[1:] == (grid.n_grid, 2) and len(found):
-                return found
-        except (OSError, ValueError, KeyError):
-            pass
-    dictionary = build_dictionary(grid, seed, size)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, homographies=dictionary.homographies, points=dictionary.points)
-        os.replace(tmp, path)
-    except OSError as exc:
-        print(f"kalicalib: the camera dictionary cannot be cached ({exc}); it is rebuilt "
-              "each run", file=sys.stderr)
-    return dictionary
+    """The dictionary of ``grid``'s court: the shipped FIBA cameras (drawn anew when the
+    asset is missing or of another seed, size or version), moved to face that court's
+    centre, with the grid keypoints projected. Kept per process."""
+    key = (grid.court, grid.rows, grid.cols, seed, size)
+    if key not in _LOADED:
+        H = _shipped_homographies(seed, size)
+        if H is None:
+            H = draw_homographies(seed, size)
+        court = grid.court
+        shift = np.array([[1, 0, -(court.length_cm - FIBA.length_cm) / 2],
+                          [0, 1, -(court.width_cm - FIBA.width_cm) / 2], [0, 0, 1]])
+        H = H.astype(np.float64) @ shift
+        H /= H[:, 2:3, 2:3]
+        points = project_floor(H, grid.grid_points_cm)
+        with np.errstate(invalid="ignore"):
+            far = (np.abs(points) > 60).any(axis=-1)  # far beyond the image: never read
+        points[far] = np.nan
+        _LOADED[key] = CameraDictionary(H.astype(np.float32), points.astype(np.float32),
+                                        court.name, seed, size)
+    return _LOADED[key]
+
+
+def write_asset(path: Path = ASSET, seed: int = DICTIONARY_SEED,
+                size: int = DICTIONARY_SIZE) -> Path:
+    """Draw the dictionary and write it as the package asset (temporary file + rename)."""
+    H = draw_homographies(seed, size)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, homographies=H, seed=seed, size=size, version=DICTIONARY_VERSION)
+    os.replace(tmp, path)
+    return path
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description="draw the camera dictionary asset")
+    parser.add_argument("--seed", type=int, default=DICTIONARY_SEED)
+    parser.add_argument("--size", type=int, default=DICTIONARY_SIZE)
+    parser.add_argument("--out", type=Path, default=ASSET)
+    a = parser.parse_args()
+    print(write_asset(a.out, a.seed, a.size))

@@ -192,7 +192,7 @@ def project_floor(H, points_cm: np.ndarray) -> np.ndarray:
     H = np.asarray(H, np.float64).reshape(-1, 3, 3)
     H = H * np.sign(H[:, 2:3, 2:3] + (H[:, 2:3, 2:3] == 0))
     X = np.c_[points_cm, np.ones(len(points_cm))]
-    q = np.einsum("nij,mj->nmi", H, X)
+    q = np.swapaxes(H @ X.T, 1, 2)  # (N, M, 3)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = q[..., :2] / q[..., 2:3]
     out[q[..., 2] <= 1e-9] = np.nan
