@@ -106,6 +106,7 @@ def registrar_for(readings: dict, config, experts: int, base: Registrar) -> Regi
 VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "today": (dict(search=SearchConfig(enabled=False)), 1),
     "a1": (dict(search=SearchConfig(switch_ratio=1.0)), 1),
+    "default": (dict(), 1),  # the shipped settings
     "a1.2": (dict(search=SearchConfig(switch_ratio=1.2)), 1),
     "a1.5": (dict(search=SearchConfig(switch_ratio=1.5)), 1),
     "a2": (dict(search=SearchConfig(switch_ratio=2.0)), 1),

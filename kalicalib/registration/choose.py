@@ -12,7 +12,9 @@ likelihood ``L(c) ≥ switch_ratio · L(voting)`` (any ``L(c) > 0`` when voting'
 it found nothing): near the optimum the likelihood is flat and the lines do the fine fit, so
 the switch is kept for frames the heatmaps say voting got wrong. A switched-to hypothesis is
 refined against the lines like voting's, and the refinement is kept only when the likelihood
-does not reject it (a drop of more than ``refine_guard`` of its score).
+does not reject it (a drop of more than ``refine_guard`` of its score). Where the lines did
+not refine the chosen hypothesis (too few in view, or rejected), the likelihood does the fine
+fit: a climb from it replaces it when it scores higher.
 
 No hypothesis is *supported* unless its likelihood is above 0 — the score of the
 all-background reading, "no court keypoint anywhere": a camera whose keypoints land where the
@@ -34,11 +36,14 @@ from ..court import KeypointGrid
 from ..homography import apply_homography, normalized_homography
 from ..metric import pairwise_errors_cm
 from .fit import Fit, RegistrationConfig, check_homography
-from .likelihood import LikelihoodMaps
+from .dictionary import normalised_from_image
+from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps
 from .refine import LineSearch, Refinement, refine_homography
+from .search import climb
 from .vote import COARSE_EVERY, COARSE_RADIUS_PX, Vote
 
 SUPPORT_MIN = 0.0  # the all-background reading's log-likelihood ratio
+POLISH_SIGMAS_HM = (0.0, 1.0)  # the heatmaps' fine fit climbs from these soft starts
 
 
 @dataclass
@@ -140,6 +145,12 @@ def choose(ballot: Vote | None, proposals: list[tuple[str, np.ndarray]],
         chosen = None
     if chosen is not None and switched and config.refine_lines:
         _refine(chosen, experts, grid, image_bgr, points_px, config, search, size)
+    polished = False
+    if chosen is not None and not (chosen.refinement is not None and chosen.refinement.accepted):
+        polished = _polish(chosen, experts, grid, points_px, kp, config, size)
+        if polished:
+            chosen = polished
+            switched = True
     margin = _margin(chosen, candidates, size, sc.distinct_cm) if chosen is not None else 0.0
     summary = {"candidates": len(candidates), "switched": switched,
                "chosen": None if chosen is None else chosen.source,
@@ -163,6 +174,30 @@ def _refine(c: Candidate, experts, grid, image_bgr, points_px, config, search, s
     c.refinement = r
     if r.accepted:
         c.H = _px(r.H)
+
+
+def _polish(c: Candidate, experts, grid, points_px, kp, config, size):
+    """Where the lines did not refine ``c``, its fine fit from the heatmaps: a climb of the
+    likelihood from it (:func:`.search.climb`) → a new candidate when it scores higher and
+    stays plausible, else None."""
+    norm = normalised_from_image(size)
+    n = config.search.max_evaluations
+    best, after = None, -np.inf
+    for sigma in POLISH_SIGMAS_HM:  # straight up, and from a one-cell blur's optimum
+        start = norm @ c.H if sigma == 0 else climb(norm @ c.H, [e.soft(sigma) for e in experts],
+                                                    grid, n)
+        H = np.linalg.solve(norm, climb(start, experts, grid, n, KEYPOINT_FLOOR))
+        score = float(sum(e.score_homographies(H, grid, size)[0] for e in experts))
+        if score > after:
+            best, after = H, score
+    H = best
+    if not after > c.likelihood:
+        return None
+    out = candidate_from_homography(f"{c.source}, climbed", H, points_px, kp, grid, size, config)
+    if out.fit.reason:
+        return None
+    out.likelihood, out.evidence, out.refinement = after, c.evidence, c.refinement
+    return out
 
 
 def _margin(chosen: Candidate, candidates: list[Candidate], size, distinct_cm: float) -> float:

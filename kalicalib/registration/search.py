@@ -61,7 +61,7 @@ class SearchConfig:
     climb_sigmas_hm: tuple[float, ...] = (2.0,)
     max_evaluations: int = 15
     start_share: float = 0.5
-    switch_ratio: float = 1.5
+    switch_ratio: float = 1.0
     line_weight: float = 0.0
     refine_guard: float = 0.25
     margin_scale: float = 100.0

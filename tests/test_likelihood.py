@@ -1,0 +1,227 @@
+"""The likelihood of a camera under the heatmaps, its global search and the chooser."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from kalicalib.camera import Camera
+from kalicalib.court import PAPER_GRID
+from kalicalib.datasets.targets import draw_targets, frame_targets
+from kalicalib.metric import per_image_errors_cm
+from kalicalib.registration import RegistrationConfig
+from kalicalib.registration.choose import SUPPORT_MIN
+from kalicalib.registration.dictionary import (DICTIONARY_SEED, DICTIONARY_SIZE, draw_homographies,
+                                               load_dictionary)
+from kalicalib.registration.likelihood import LikelihoodMaps, project_floor
+from kalicalib.registration.postprocess import register_heatmaps
+from kalicalib.registration.search import SearchConfig
+from kalicalib.synthetic.poses import PoseSampler
+from kalicalib.views import crop_matrix
+
+SIZE = (960, 540)
+INPUT = (480, 272)
+BLACK = np.zeros((540, 960, 3), np.uint8)  # no painted lines: the heatmaps alone decide
+
+
+def _views(n: int, seed: int = 7) -> list[Camera]:
+    sampler = PoseSampler(seed)  # the product's sampler: another seed than the dictionary's
+    return [sampler.view(i).camera for i in range(n)]
+
+
+def _targets(camera: Camera) -> np.ndarray:
+    return frame_targets(camera.resized(INPUT), PAPER_GRID, INPUT)["target"]
+
+
+def _oracle(camera: Camera, peak: float = 0.9) -> np.ndarray:
+    """Heatmaps a perfect network would give: its disk targets, softened as a network's
+    outputs are (a one-cell blur)."""
+    t = _targets(camera)
+    t = np.stack([cv2.GaussianBlur(c, (0, 0), 0.7) for c in t])
+    p = peak * t + (1 - peak) / t.shape[0]
+    return (p / p.sum(0)).astype(np.float32)
+
+
+def _error_cm(reg, camera: Camera) -> float:
+    return float(per_image_errors_cm(reg.camera.P[None], camera.P[None])[0])
+
+
+def _register(probs, config=RegistrationConfig(), experts=None):
+    return register_heatmaps(probs, PAPER_GRID, SIZE, config, image_bgr=BLACK, experts=experts)
+
+
+def test_score_is_the_cross_entropy_ratio_of_the_disk_targets():
+    """(c) On a small case (keypoints on cell centres, disks apart) the score is exactly the
+    training cross-entropy of the all-background target minus that of the disk targets."""
+    rng = np.random.default_rng(0)
+    k, h, w = 5, 17, 30
+    logits = rng.normal(size=(k + 1, h, w)) * 3
+    p = np.exp(logits) / np.exp(logits).sum(0)
+    cells = np.array([[3, 3], [10, 4], [20, 8], [26, 13], [5, 13]], float)
+    targets, _ = draw_targets(cells * 4 + 1.5, np.ones(k, bool), (w * 4, h * 4), k + 1)
+    background = np.zeros_like(targets)
+    background[-1] = 1
+    logp = np.log(np.maximum(p, 1e-6))
+    brute = (targets * logp).sum() - (background * logp).sum()  # −CE(T) − (−CE(background))
+    maps = LikelihoodMaps.from_probs(p, k)
+    assert maps.score_points(cells[None], keypoint_floor=-np.inf)[0] == pytest.approx(
+        brute, rel=1e-5)
+    # a keypoint outside the heatmap draws no disk: it adds nothing
+    outside = cells.copy()
+    outside[0] = (-5, 3)
+    assert maps.score_points(outside[None], keypoint_floor=-np.inf)[0] == pytest.approx(
+        brute - (targets[0] * (logp[0] - logp[-1])).sum(), rel=1e-5)
+
+
+def test_score_of_a_camera_matches_rendered_targets():
+    """A camera's score against the cross-entropy ratio of its rendered disk targets, on
+    smooth heatmaps (the bilinear read between cell centres is then close)."""
+    camera = _views(1, seed=3)[0]
+    h, w = INPUT[1] // 4, INPUT[0] // 4
+    yy, xx = np.mgrid[0:h, 0:w]
+    p = np.empty((PAPER_GRID.n_channels, h, w))
+    for c in range(PAPER_GRID.n_channels):
+        p[c] = 1 + 0.5 * np.sin(xx / 9 + c) * np.cos(yy / 7 - c) + 0.3 * (c % 3)
+    p /= p.sum(0)
+    t = _targets(camera)
+    logp = np.log(p)
+    terms = t[:-1] * (logp[:-1] - logp[-1])
+    maps = LikelihoodMaps.from_probs(p, PAPER_GRID.n_keypoints)
+    score = maps.score_homographies(camera.floor_homography, PAPER_GRID, SIZE,
+                                    keypoint_floor=-np.inf)[0]
+    # off cell centres and where disks overlap the two differ a little
+    assert abs(score - terms.sum()) < 0.05 * np.abs(terms).sum()
+
+
+def test_scoring_is_vectorised_and_agrees_with_one_by_one():
+    camera = _views(1)[0]
+    maps = LikelihoodMaps.from_probs(_oracle(camera), PAPER_GRID.n_keypoints)
+    dictionary = load_dictionary(PAPER_GRID)
+    H = dictionary.homographies_px(SIZE, np.arange(50))
+    together = maps.score_homographies(H, PAPER_GRID, SIZE)
+    alone = [maps.score_homographies(h, PAPER_GRID, SIZE)[0] for h in H]
+    np.testing.assert_allclose(together, alone, rtol=1e-6)
+
+
+def test_truth_is_the_maximum_over_the_dictionary():
+    """(b) On oracle heatmaps the true camera scores above every dictionary camera."""
+    dictionary = load_dictionary(PAPER_GRID)
+    H = dictionary.homographies_px(SIZE)
+    for camera in _views(4):
+        maps = LikelihoodMaps.from_probs(_oracle(camera), PAPER_GRID.n_keypoints)
+        truth = maps.score_homographies(camera.floor_homography, PAPER_GRID, SIZE)[0]
+        assert truth > SUPPORT_MIN
+        assert truth > maps.score_homographies(H, PAPER_GRID, SIZE).max()
+
+
+def test_dictionary_is_the_shipped_drawing():
+    """The shipped asset is what the sampler draws with the recorded seed and size."""
+    dictionary = load_dictionary(PAPER_GRID)
+    assert (dictionary.seed, dictionary.size) == (DICTIONARY_SEED, DICTIONARY_SIZE)
+    assert len(dictionary) > 1.9 * DICTIONARY_SIZE  # each view and its mirror
+    np.testing.assert_allclose(draw_homographies(size=5), dictionary.homographies[:10],
+                               rtol=1e-5, atol=1e-7)
+
+
+def test_false_peaks_on_a_third_of_the_channels_are_outvoted():
+    """(a) Oracle heatmaps with 30 % of the keypoint channels given a strong false peak
+    elsewhere: the true camera within 2 cm."""
+    rng = np.random.default_rng(5)
+    for camera in _views(3, seed=11):
+        p = _oracle(camera)
+        for k in rng.choice(PAPER_GRID.n_grid, int(0.3 * PAPER_GRID.n_grid), replace=False):
+            y, x = rng.integers(3, p.shape[1] - 3), rng.integers(3, p.shape[2] - 3)
+            p[k, y - 2:y + 3, x - 2:x + 3] += 3.0
+        p /= p.sum(0)
+        reg = _register(p)
+        assert reg.ok
+        assert _error_cm(reg, camera) < 2.0
+
+
+def test_search_recovers_what_voting_misses():
+    """Heatmaps whose peaks are all on the wrong keypoints' places (each channel's argmax
+    is another camera's) but whose mass favours the true camera: voting alone takes the
+    decoy, the search and the chooser the truth."""
+    truth, decoy = _views(2, seed=21)
+    p = 0.55 * _targets(truth) + 0.45 * _targets(decoy) * 1.6 + 0.01
+    p /= p.sum(0)
+    maps = LikelihoodMaps.from_probs(p, PAPER_GRID.n_keypoints)
+    assert maps.score_homographies(truth.floor_homography, PAPER_GRID, SIZE)[0] > \
+        maps.score_homographies(decoy.floor_homography, PAPER_GRID, SIZE)[0]
+    searched = _register(p)
+    assert _error_cm(searched, truth) < 5.0
+
+
+def test_mirror_ambiguous_view_is_unsure():
+    """(d) A tight view of one key whose heatmaps support it and its mirror alike is
+    reported with low confidence; the same view read unambiguously is sure."""
+    raw = _views(1, seed=2)[0]
+    A = crop_matrix(raw, np.array([300.0, 750.0]), 150.0, SIZE)  # the left key, tight
+    camera = raw.transformed(A, SIZE)
+    mirror = camera.flipped(PAPER_GRID.court.length_cm, SIZE[0])
+    clear = _register(_oracle(camera))
+    both = 0.5 * (_targets(camera) + _targets(mirror))
+    ambiguous = 0.9 * both + 0.1 / both.shape[0]
+    unsure = _register((ambiguous / ambiguous.sum(0)).astype(np.float32))
+    assert clear.ok and clear.confidence > 0.5
+    assert unsure.confidence < 0.25
+    assert unsure.confidence < 0.5 * clear.confidence
+
+
+def test_two_experts_failing_on_different_halves_are_recovered():
+    """(e) Expert A reads the truth on one half of the channels and a decoy camera on the
+    other; expert B the other way round with another decoy. Alone each fails; pooled (their
+    scores add) the truth wins."""
+    truth, decoy_a, decoy_b = _views(3, seed=31)
+    half = np.zeros(PAPER_GRID.n_channels, bool)
+    half[: PAPER_GRID.n_grid // 2] = True
+    half[PAPER_GRID.n_grid:] = True
+
+    def expert(good, decoy, strong=0.95, weak=0.6):
+        t, d = _targets(truth), _targets(decoy)
+        mix = np.where(good[:, None, None], weak * t, strong * d)
+        mix[-1] = 0
+        mix[-1] = np.clip(1 - mix[:-1].sum(0), 0.01, 1)
+        mix += 1e-3
+        return (mix / mix.sum(0)).astype(np.float32)
+
+    pa, pb = expert(half, decoy_a), expert(~half, decoy_b)
+    alone_a, alone_b = _register(pa), _register(pb)
+    assert _error_cm(alone_a, truth) > 50 and _error_cm(alone_b, truth) > 50
+    maps_b = LikelihoodMaps.from_probs(pb, PAPER_GRID.n_keypoints)
+    pooled = _register(pa, experts=[maps_b])
+    assert _error_cm(pooled, truth) < 5.0
+
+
+def test_no_search_keeps_voting_and_reports_no_choice():
+    camera = _views(1)[0]
+    reg = _register(_oracle(camera), RegistrationConfig(search=SearchConfig(enabled=False)))
+    assert reg.ok and reg.choice is None
+    assert _error_cm(reg, camera) < 2.0
+    on = _register(_oracle(camera))
+    assert on.choice is not None and on.choice["candidates"] >= 1
+    assert "choice" in on.to_dict()
+
+
+def test_unsupported_heatmaps_fall_back():
+    """Heatmaps that see no keypoint anywhere support no camera: the fallback."""
+    p = np.full((PAPER_GRID.n_channels, INPUT[1] // 4, INPUT[0] // 4), 1e-4, np.float32)
+    p[-1] = 1.0
+    p /= p.sum(0)
+    reg = _register(p)
+    assert not reg.ok
+
+
+def test_project_floor_marks_points_behind_the_camera():
+    H = np.array([[1.0, 0, 0], [0, 1, 0], [0.001, 0, 1]])
+    out = project_floor(H, np.array([[0.0, 0], [-2000.0, 0]]))
+    assert np.isfinite(out[0, 0]).all() and np.isnan(out[0, 1]).all()
+
+
+def test_search_config_is_checked():
+    with pytest.raises(Exception, match="switch_ratio"):
+        SearchConfig(switch_ratio=0.5)
+    assert dataclasses.replace(SearchConfig(), starts=1).starts == 1
