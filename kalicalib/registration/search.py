@@ -25,7 +25,7 @@ from ..court import KeypointGrid
 from ..errors import check_config
 from ..metric import pairwise_errors_cm
 from .dictionary import CameraDictionary, normalised_from_image
-from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps
+from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps, heatmap_from_image, project_floor
 
 
 @dataclass(frozen=True)
@@ -54,9 +54,9 @@ class SearchConfig:
     """
 
     enabled: bool = True
-    starts: int = 3
+    starts: int = 6
     shortlist: int = 64
-    distinct_cm: float = 150.0
+    distinct_cm: float = 50.0
     scan_sigma_hm: float = 4.0
     climb_sigmas_hm: tuple[float, ...] = (2.0,)
     max_evaluations: int = 15
@@ -102,9 +102,18 @@ class PreparedDictionary:
                  every: int = SCAN_EVERY):
         self.dictionary = dictionary
         self.shape_hm = maps_like.shape_hm
-        keypoints = np.arange(0, dictionary.points.shape[1], every)
+        self.keypoints = keypoints = np.arange(0, dictionary.points.shape[1], every)
         cells = dictionary.cells(maps_like.input_size, maps_like.stride)[:, keypoints]
         self.xs, self.ys = maps_like.lookup_coordinates(np.moveaxis(cells, 1, 0), keypoints)
+
+    def scores_of(self, maps: LikelihoodMaps, H_court_to_image, grid: KeypointGrid, image_size
+                  ) -> np.ndarray:
+        """(n,) other homographies (court → image px) scored as the scan scores the
+        dictionary: on the same keypoints."""
+        A = heatmap_from_image(image_size, maps.input_size, maps.stride)
+        points = project_floor(A @ np.asarray(H_court_to_image, float),
+                               grid.grid_points_cm[self.keypoints])
+        return maps.score_points(points, self.keypoints, keypoint_floor=-np.inf)
 
     def scores(self, maps: LikelihoodMaps) -> np.ndarray:
         """(N,) the score of every dictionary camera under ``maps``."""
@@ -130,8 +139,8 @@ def search_homographies(experts: list[LikelihoodMaps], prepared: list[PreparedDi
     known_nu = [norm @ np.asarray(H, float) for H in known]
     bar = -np.inf
     if known_nu:
-        known_scores = sum(e.score_homographies(np.stack(known), grid, image_size)
-                           for e in coarse)
+        known_scores = sum(p.scores_of(e, np.stack(known), grid, image_size)
+                           for p, e in zip(prepared, coarse))
         bar = config.start_share * float(np.max(known_scores))
     order = np.argsort(-total)[: config.shortlist]
     order = order[total[order] >= bar]
