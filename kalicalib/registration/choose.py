@@ -8,8 +8,8 @@ alignment with the painted lines (:class:`.refine.LineSearch`, the same coarse r
 
 The rule (``SearchConfig``, fixed on the tuning sets, docs/REGISTRATION.md): voting's choice
 stands unless another hypothesis ``c`` has ``L(c) + line_weight · E(c)`` higher and a
-likelihood ``L(c) ≥ switch_ratio · L(voting)`` (any ``L(c) > 0`` when voting's own is ≤ 0 or
-it found nothing): near the optimum the likelihood is flat and the lines do the fine fit, so
+likelihood ``L(c) ≥ switch_ratio · L(voting)`` (``L(c) > L(voting)`` when voting's own is
+≤ 0; ``L(c) > 0`` when voting found nothing): near the optimum the likelihood is flat and the lines do the fine fit, so
 the switch is kept for frames the heatmaps say voting got wrong. A switched-to hypothesis is
 refined against the lines like voting's, and the refinement is kept only when the likelihood
 does not reject it (a drop of more than ``refine_guard`` of its score). Where the lines did
@@ -137,7 +137,7 @@ def choose(ballot: Vote | None, proposals: list[tuple[str, np.ndarray]],
     chosen, switched = incumbent, False
     if incumbent is None or best is not incumbent:
         base = incumbent.likelihood if incumbent is not None else SUPPORT_MIN
-        beats = (best.likelihood > SUPPORT_MIN if base <= SUPPORT_MIN
+        beats = (best.likelihood > base if base <= SUPPORT_MIN
                  else best.likelihood >= sc.switch_ratio * base)
         if incumbent is None or beats:
             chosen, switched = best, True

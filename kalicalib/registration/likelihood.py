@@ -77,7 +77,7 @@ class LikelihoodMaps:
     maps: np.ndarray
     input_size: tuple[int, int]
     stride: int = HEATMAP_STRIDE
-    probs: np.ndarray | None = None  # (K, h, w) the keypoint channels, for :meth:`soft`
+    probs: np.ndarray | None = None  # (C, h, w) the softmax heatmaps, background last
 
     @classmethod
     def from_probs(cls, probs, n_keypoints: int, radius_hm: float = PAPER_RADIUS_HM,
@@ -93,7 +93,7 @@ class LikelihoodMaps:
         for k in range(n_keypoints):  # zero outside the heatmap: those cells do not exist
             maps[k] = cv2.filter2D(ratio[k], -1, kernel, borderType=cv2.BORDER_CONSTANT)
         h, w = p.shape[1:]
-        return cls(maps, (w * stride, h * stride), stride, p[:n_keypoints])
+        return cls(maps, (w * stride, h * stride), stride, p)
 
     def soft(self, sigma_hm: float) -> "LikelihoodMaps":
         """Each keypoint's probability blurred by a Gaussian of ``sigma_hm`` cells, as maps
@@ -105,7 +105,8 @@ class LikelihoodMaps:
             if self.probs is None:
                 raise ValueError("soft maps need the probabilities (from_probs)")
             peak = 1.0 / (2 * np.pi * sigma_hm ** 2)  # a unit peak stays about 1
-            maps = np.stack([cv2.GaussianBlur(p, (0, 0), sigma_hm) for p in self.probs])
+            k = len(self.maps)
+            maps = np.stack([cv2.GaussianBlur(p, (0, 0), sigma_hm) for p in self.probs[:k]])
             cache[sigma_hm] = LikelihoodMaps(maps / peak, self.input_size, self.stride)
         return cache[sigma_hm]
 

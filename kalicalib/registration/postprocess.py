@@ -21,7 +21,7 @@ from ..challenge import CHALLENGE_SIZE
 from ..court import PAPER_GRID, KeypointGrid
 from ..errors import DegenerateGeometryError, InputError, KalicalibError, as_array
 from ..heatmaps import HEATMAP_STRIDE, heatmap_to_image_px
-from ..homography import normalized_homography
+from ..homography import estimate_homography, normalized_homography
 from .backboards import centre_in_box
 from .calibrate import Observations, estimate_camera, resolve_mode, with_k1
 from .choose import choose
@@ -86,8 +86,10 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
             found = search_homographies(readings, [prepared_for(grid, e) for e in readings],
                                         grid, (w, h), config.search, known)
             t_choose = time.perf_counter()
-            choice = choose(ballot, [("search", H) for H in found], readings, grid, image_bgr,
-                            points_px, kp, config, search)
+            proposals = [("search", H) for H in found] + _pooled_keypoint_fits(
+                readings, grid, (w, h), config)
+            choice = choose(ballot, proposals, readings, grid, image_bgr, points_px, kp, config,
+                            search)
             chosen = choice.chosen
             if chosen is None:
                 used, fit = np.zeros(len(kp.scores), bool), Fit(
@@ -149,6 +151,31 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
         search = LineSearch(image_bgr, grid.court, config.refine)
     matches = refinement.matches if refinement is not None and refinement.accepted else None
     return calibrate_registration(reg, grid, config, search, matches)
+
+
+def _pooled_keypoint_fits(readings: list[LikelihoodMaps], grid: KeypointGrid, size,
+                          config: RegistrationConfig) -> list[tuple[str, np.ndarray]]:
+    """With several readings (experts, a mirrored image), one more hypothesis: RANSAC over
+    every reading's decoded keypoints together — where two networks each got a different
+    half of the channels right, only their union holds the whole court."""
+    if len(readings) < 2:
+        return []
+    court, image = [], []
+    for r in readings:
+        kp = decode_keypoints(r.probs, grid.n_keypoints, config.decoder, config.min_score)
+        px = resize_points(heatmap_to_image_px(kp.points_hm, r.stride), r.input_size, size)
+        on = np.flatnonzero(kp.detected[: grid.n_grid])
+        court.append(grid.grid_points_cm[on])
+        image.append(px[on])
+    court_cm, image_px = np.concatenate(court), np.concatenate(image)
+    if len(court_cm) < config.min_points:
+        return []
+    threshold = config.ransac_threshold_px * size[0] / CHALLENGE_SIZE[0]
+    try:
+        H, _ = estimate_homography(court_cm, image_px, threshold)
+    except KalicalibError:
+        return []
+    return [("every reading's keypoints", H)]
 
 
 def _fallback(fit: Fit, common: dict, fallback_camera: Camera | None) -> Registration:
