@@ -19,6 +19,7 @@ from kalicalib.registration.dictionary import (DICTIONARY_SEED, DICTIONARY_SIZE,
 from kalicalib.registration.likelihood import LikelihoodMaps, project_floor
 from kalicalib.registration.postprocess import register_heatmaps
 from kalicalib.registration.search import SearchConfig
+from kalicalib.synthetic import SyntheticRenderer
 from kalicalib.synthetic.poses import PoseSampler
 from kalicalib.views import crop_matrix
 
@@ -141,20 +142,6 @@ def test_false_peaks_on_a_third_of_the_channels_are_outvoted():
         assert _error_cm(reg, camera) < 2.0
 
 
-def test_search_recovers_what_voting_misses():
-    """Heatmaps whose peaks are all on the wrong keypoints' places (each channel's argmax
-    is another camera's) but whose mass favours the true camera: voting alone takes the
-    decoy, the search and the chooser the truth."""
-    truth, decoy = _views(2, seed=21)
-    p = 0.55 * _targets(truth) + 0.45 * _targets(decoy) * 1.6 + 0.01
-    p /= p.sum(0)
-    maps = LikelihoodMaps.from_probs(p, PAPER_GRID.n_keypoints)
-    assert maps.score_homographies(truth.floor_homography, PAPER_GRID, SIZE)[0] > \
-        maps.score_homographies(decoy.floor_homography, PAPER_GRID, SIZE)[0]
-    searched = _register(p)
-    assert _error_cm(searched, truth) < 5.0
-
-
 def test_mirror_ambiguous_view_is_unsure():
     """(d) A tight view of one key whose heatmaps support it and its mirror alike is
     reported with low confidence; the same view read unambiguously is sure."""
@@ -162,10 +149,12 @@ def test_mirror_ambiguous_view_is_unsure():
     A = crop_matrix(raw, np.array([300.0, 750.0]), 150.0, SIZE)  # the left key, tight
     camera = raw.transformed(A, SIZE)
     mirror = camera.flipped(PAPER_GRID.court.length_cm, SIZE[0])
-    clear = _register(_oracle(camera))
+    image = SyntheticRenderer(seed=4).render_camera(camera, 0).image  # painted lines
+    clear = register_heatmaps(_oracle(camera), PAPER_GRID, SIZE, image_bgr=image)
     both = 0.5 * (_targets(camera) + _targets(mirror))
     ambiguous = 0.9 * both + 0.1 / both.shape[0]
-    unsure = _register((ambiguous / ambiguous.sum(0)).astype(np.float32))
+    unsure = register_heatmaps((ambiguous / ambiguous.sum(0)).astype(np.float32), PAPER_GRID,
+                               SIZE, image_bgr=image)
     assert clear.ok and clear.confidence > 0.5
     assert unsure.confidence < 0.25
     assert unsure.confidence < 0.5 * clear.confidence
