@@ -47,6 +47,20 @@ def _whole(minimum: int):
 _count, _natural = _whole(1), _whole(0)
 
 
+def _weights_options(p) -> None:
+    """``--weights`` (one or more: the first registers, the others are pooled experts),
+    ``--fast`` and ``--no-search``."""
+    p.add_argument("--weights", nargs="+", metavar="W",
+                   help="checkpoint .pt or exported .onnx (default: bundled model); more than "
+                        "one: every network's heatmaps judge every hypothesis, their "
+                        "likelihoods add (the first one's keypoints are voted on)")
+    p.add_argument("--fast", action="store_true",
+                   help="the first network of --weights alone (no experts pooled)")
+    p.add_argument("--no-search", action="store_true",
+                   help="voting's choice alone: no global search of the heatmaps' likelihood "
+                        "and no likelihood chooser")
+
+
 def _court_option(p, help_text: str) -> None:
     """``--court``: one of the known courts; an unknown name is a one-line error listing them."""
     p.add_argument("--court", default="fiba", choices=sorted(COURTS),
@@ -108,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("predict", help="register images: cameras, overlays, predictions.json")
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="images, folders or globs")
-    p.add_argument("--weights", help="checkpoint .pt or exported .onnx (default: bundled model)")
+    _weights_options(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--overlay", action="store_true", help="also write <stem>.png overlays")
     p.add_argument("--backend", choices=("torch", "onnx", "auto"),
@@ -190,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "camera per shot)")
     p.add_argument("input", help="video file (mp4, mov, mkv, avi …) or a folder of frames")
     p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
-    p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
+    _weights_options(p)
     p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
                    help="network runtime; auto (default): onnxruntime on CPU when installed, "
                         "the checkpoint exported once into ~/.cache/kalicalib ($KALICALIB_CACHE)")

@@ -31,6 +31,7 @@ from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, quot
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig, parse_principal_point
+from ..registration.search import SearchConfig
 from ..viz.overlay import overlay_image
 
 FLUSH_EVERY_S = 2.0  # how often a running batch rewrites predictions.json
@@ -171,9 +172,22 @@ def _stamp(path: Path) -> list[int] | None:
     return [stat.st_size, stat.st_mtime_ns]
 
 
+def weights_argument(args):
+    """``--weights`` as the jobs take it: None, one path, or a list (experts pooled)."""
+    weights = getattr(args, "weights", None)
+    if not weights:
+        return None
+    if getattr(args, "fast", False) or len(weights) == 1:
+        return weights[0]
+    return list(weights)
+
+
 def weights_identity(weights, post: str) -> str:
     """``"sha256:<first 16 hex> (<post>)"``: what a rerun must match to reuse work (the
     weights' content, not their file name, and the post-processing, e.g. ``"argmax"``)."""
+    if isinstance(weights, (list, tuple)):  # experts pooled: every file's content counts
+        digests = "+".join(file_sha256(weights_path(w), "weights")[:16] for w in weights)
+        return f"sha256:{digests} ({post})"
     return f"sha256:{file_sha256(weights_path(weights), 'weights')[:16]} ({post})"
 
 
@@ -191,7 +205,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
             refine: bool = True, principal_point="auto", court: str = "fiba",
             second_opinion: bool = True, tta: bool = False, rescue: bool = True,
-            loaded=None) -> PredictSummary:
+            loaded=None, search: bool = True) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
@@ -207,7 +221,8 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     killed batch leaves its finished items usable; the output folder is locked meanwhile.
     ``loaded``: the network of ``weights`` already loaded (:func:`load_registrar`, e.g. by a
     ``kalicalib batch`` worker), used instead of loading it; outputs and the rerun identity
-    are the same.
+    are the same. ``weights`` may be a list (the first registers, the others are pooled
+    experts); ``search``: the likelihood chooser and its global search (``--no-search``).
     """
     if batch_size < 1:
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
@@ -223,6 +238,7 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
         config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
                                     camera=CameraConfig(principal_point=principal_point),
                                     mirror_average=tta,
+                                    search=SearchConfig(enabled=search),
                                     **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
                            registrar, progress, config, flush_every_s, court_spec, rescue,
@@ -242,7 +258,8 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
         ("voting", config.voting), ("refine", config.refine_lines)) if on]
         + [f"principal point {pp if isinstance(pp, str) else ','.join(map(str, pp))}"]
         + ([f"court {court.name}"] if court.name != "fiba" else [])
-        + ([] if rescue else ["no rescue"]))
+        + ([] if rescue else ["no rescue"])
+        + ([] if config.search.enabled else ["no search"]))
     weights_id = None if registrar is not None else weights_identity(weights, post)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
@@ -350,14 +367,15 @@ def run(args) -> int:
     fallback), 2 when none was; SIGTERM, like Ctrl-C, still writes predictions.json."""
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
+        summary = predict(args.inputs, args.out, weights=weights_argument(args),
+                          overlay=args.overlay,
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
                           progress=not args.quiet, decoder=args.decoder,
                           voting=not args.no_voting, refine=not args.no_refine,
                           second_opinion=not args.no_second_opinion, tta=args.tta,
                           rescue=not args.no_rescue,
                           principal_point=parse_principal_point(args.principal_point),
-                          court=args.court)
+                          court=args.court, search=not args.no_search)
     finally:
         signal.signal(signal.SIGTERM, previous)
     for line in summary.notes:

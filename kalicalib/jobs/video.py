@@ -33,7 +33,7 @@ from ..video.io import FrameSource, VideoWriter
 from ..video.registrar import SOURCES, FrameRegistration, VideoConfig, VideoRegistrar
 from ..viz.minimap import MinimapAnnotator, minimap_size
 from ..viz.overlay import draw_caption, draw_court
-from .predict import weights_identity
+from .predict import weights_argument, weights_identity
 
 MAX_ID = 2 ** 63 - 1  # --points ids are int64
 
@@ -129,14 +129,15 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
           overlay: bool = False, minimap: bool = False, points_path=None, court: str = "fiba",
           keyframe_every: int = 25, fps: float = 25.0, progress: bool = True,
           backend: str = "auto", keyframe_voting: str = "unfollowed",
-          corrections_path=None, registrar=None) -> dict:
+          corrections_path=None, registrar=None, search: bool = True) -> dict:
     """Register ``input_path`` (video or image folder) into ``out_dir``; returns the summary.
 
     ``corrections_path``: a ``corrections.json`` of ``kalicalib review``; its frames keep
     their corrected cameras and anchor their shots (:meth:`VideoRegistrar.run`).
     ``registrar``: the keyframe registrar of ``weights`` already loaded
     (:meth:`VideoRegistrar.load_registrar`, e.g. by a ``kalicalib batch`` worker), used
-    instead of loading it; the outputs are the same."""
+    instead of loading it; the outputs are the same. ``weights`` may be a list (experts
+    pooled); ``search``: the keyframes' likelihood chooser and global search."""
     court_spec = court_named(court)
     source = FrameSource(input_path, start_s, end_s, fps)
     points = read_points(points_path) if points_path else None
@@ -144,7 +145,8 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
         if corrections_path else None
     config = VideoConfig(mode=mode, keyframe_every=keyframe_every, court=court_spec,
                          keyframe_voting=keyframe_voting)
-    registrations = (VideoRegistrar.from_checkpoint(weights, config, backend=backend)
+    registrations = (VideoRegistrar.from_checkpoint(weights, config, backend=backend,
+                                                    search=search)
                      if registrar is None else VideoRegistrar(registrar, config))
     for note in (registrations.registrar.court_note, registrations.registrar.rescue_note):
         if note:
@@ -160,7 +162,7 @@ def video(input_path, out_dir, weights=None, mode: str = "offline", start_s=None
                     "keyframe_every": keyframe_every, "keyframe_voting": keyframe_voting,
                     "court": court,
                     "points": str(points_path) if points_path else None,
-                    "weights": weights_identity(weights, "video")}
+                    "weights": weights_identity(weights, "video" + ("" if search else ", no search"))}
         if corrections_path:  # absent without: earlier runs still resume
             identity["corrections"] = file_sha256(corrections_path, "corrections file")[:16]
         cameras = out_dir / "cameras.jsonl"
@@ -303,12 +305,12 @@ def _write_videos(source: FrameSource, records, out_dir: Path, overlay: bool, mi
 def run(args) -> int:
     """``kalicalib video``: exit 0 when frames were registered (a truncated tail is
     reported, not an error), 2 on bad input."""
-    summary = video(args.input, args.out, weights=args.weights, mode=args.mode,
+    summary = video(args.input, args.out, weights=weights_argument(args), mode=args.mode,
                     start_s=args.start, end_s=args.end, overlay=args.overlay,
                     minimap=args.minimap, points_path=args.points, court=args.court,
                     keyframe_every=args.keyframe_every, fps=args.fps, progress=not args.quiet,
                     backend=args.backend, keyframe_voting=args.keyframe_voting,
-                    corrections_path=args.corrections)
+                    corrections_path=args.corrections, search=not args.no_search)
     for item in summary["unreadable_frames"]:
         print(f"error: frame {item['frame']}: {printable(item['error'])}", file=sys.stderr)
     if summary["stopped"]:

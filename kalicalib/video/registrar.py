@@ -25,6 +25,7 @@ from ..challenge import camera_to_entry
 from ..errors import InputError, as_array, check_config
 from ..registration import Registrar, RegistrationConfig
 from ..registration.calibrate import CameraConfig
+from ..registration.search import SearchConfig
 from ..registration.fallback import camera_at_size, mean_camera
 from ..registration.lens import LensConfig
 from ..registration.result import unit_scale
@@ -165,20 +166,22 @@ class VideoRegistrar:
 
     @classmethod
     def from_checkpoint(cls, path=None, config: VideoConfig = VideoConfig(), device: str = "cpu",
-                        backend: str | None = "auto") -> "VideoRegistrar":
+                        backend: str | None = "auto", search: bool = True) -> "VideoRegistrar":
         """With a checkpoint or ``.onnx`` file (default: the bundled model), by default run
         with onnxruntime on a cached export (:mod:`kalicalib.registration.backends`).
         Keyframes are registered with the principal point at the image centre (a broadcast
         frame's) and without the lens fit: the shot camera replaces that stage."""
-        return cls(cls.load_registrar(path, device, backend), config)
+        return cls(cls.load_registrar(path, device, backend, search), config)
 
     @staticmethod
-    def load_registrar(path=None, device: str = "cpu", backend: str | None = "auto"
-                       ) -> Registrar:
+    def load_registrar(path=None, device: str = "cpu", backend: str | None = "auto",
+                       search: bool = True) -> Registrar:
         """The keyframe :class:`~kalicalib.Registrar` :meth:`from_checkpoint` wraps, in the
-        weights' own court: loaded once, it serves any number of videos of any court."""
+        weights' own court: loaded once, it serves any number of videos of any court.
+        ``path`` may be a list (experts pooled); ``search``: the likelihood chooser."""
         return Registrar.from_checkpoint(path, device, backend, RegistrationConfig(
-            camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False)))
+            camera=CameraConfig(principal_point="centre"), lens=LensConfig(enabled=False),
+            search=SearchConfig(enabled=search)))
 
     def run(self, frames: Iterable[Frame], points: dict | None = None, first_shot: int = 0,
             first_cut: bool = False, corrections: dict | None = None
