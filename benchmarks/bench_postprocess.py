@@ -5,7 +5,8 @@ The network runs once per frame (its time is reported apart); each post-processi
 configuration then registers the same cached heatmaps with the image, all configurations on
 one frame before the next (the machine's speed drifts within minutes; this way every row
 sees the same drift). Targets: voting + refinement ≤ 40 ms per frame; the full camera (principal point from the backboards, k1
-from the lines: :mod:`kalicalib.registration.calibrate`) ≤ 5 ms more. Last, the second
+from the lines: :mod:`kalicalib.registration.calibrate`) ≤ 5 ms more; the likelihood search
+and chooser (:mod:`kalicalib.registration.choose`) ≤ 30 ms more. Last, the second
 opinion (the mirrored image's network pass and post-processing, on the frames the default
 leaves unsure) averaged over all frames.
 
@@ -36,19 +37,25 @@ from kalicalib.registration import Registrar, RegistrationConfig, register_heatm
 from kalicalib.registration.calibrate import CameraConfig
 from kalicalib.registration.keypoints import softmax
 from kalicalib.registration.lens import LensConfig
+from kalicalib.registration.search import SearchConfig
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
 
 from eval_camera import in_view  # beside this script: the same test of what a view shows
 
+NO_SEARCH = SearchConfig(enabled=False)
 CONFIGS = {
-    "keypoints only (one RANSAC pass)": RegistrationConfig(voting=False, refine_lines=False),
-    "refine": RegistrationConfig(voting=False, refine_lines=True),
-    "vote": RegistrationConfig(voting=True, refine_lines=False),
+    "keypoints only (one RANSAC pass)": RegistrationConfig(voting=False, refine_lines=False,
+                                                           search=NO_SEARCH),
+    "refine": RegistrationConfig(voting=False, refine_lines=True, search=NO_SEARCH),
+    "vote": RegistrationConfig(voting=True, refine_lines=False, search=NO_SEARCH),
     "vote + refine, floor-exact camera": RegistrationConfig(
         voting=True, refine_lines=True, lens=LensConfig(enabled=False),
-        camera=CameraConfig(principal_point="free", backboards=False)),
-    "vote + refine + full camera (default)": RegistrationConfig(voting=True, refine_lines=True),
+        camera=CameraConfig(principal_point="free", backboards=False), search=NO_SEARCH),
+    "vote + refine + full camera (--no-search)": RegistrationConfig(search=NO_SEARCH),
+    "+ likelihood search and chooser (default)": RegistrationConfig(),
 }
+DEFAULT, BEFORE = "+ likelihood search and chooser (default)", \
+    "vote + refine + full camera (--no-search)"
 
 
 def main() -> dict:
@@ -103,17 +110,19 @@ def main() -> dict:
               f"(p90 {np.percentile(times[name], 90):5.1f})")
     print(f"{'network (480×272 input)':34s} {result['network_ms']:6.1f} ms")
     post = result["post_ms"]
-    result["full_camera_added_ms"] = (post["vote + refine + full camera (default)"]["mean"]
+    result["full_camera_added_ms"] = (post[BEFORE]["mean"]
                                       - post["vote + refine, floor-exact camera"]["mean"])
     # the camera stage's own timer, the same frames: a steadier figure than the rows' difference
     result["full_camera_stage_added_ms"] = (
-        post["vote + refine + full camera (default)"]["stages"]["calibrate"]
+        post[BEFORE]["stages"]["calibrate"]
         - post["vote + refine, floor-exact camera"]["stages"]["calibrate"])
+    result["search_added_ms"] = post[DEFAULT]["mean"] - post[BEFORE]["mean"]
+    print(f"{'added by the likelihood search':34s} {result['search_added_ms']:6.1f} ms")
     print(f"{'added by the full camera':34s} {result['full_camera_added_ms']:6.1f} ms "
           f"(its stage alone: {result['full_camera_stage_added_ms']:.1f} ms)")
     if with_rim is not None:  # the backboard scan runs on these: the stage on them apart
         rim = np.array(with_rim)
-        added = (np.array(calibrate_ms["vote + refine + full camera (default)"])
+        added = (np.array(calibrate_ms[BEFORE])
                  - np.array(calibrate_ms["vote + refine, floor-exact camera"]))
         result["full_camera_stage_added_ms_by_view"] = {
             "rim in view": {"views": int(rim.sum()), "mean": float(np.mean(added[rim]))},

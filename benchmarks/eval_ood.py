@@ -29,6 +29,7 @@ from kalicalib.metric import per_image_errors_cm, summarize
 from kalicalib.registration import Registrar, RegistrationConfig
 from kalicalib.registration.calibrate import CameraConfig
 from kalicalib.registration.lens import LensConfig
+from kalicalib.registration.search import SearchConfig
 
 REPO = Path(__file__).resolve().parents[1]
 POSES = REPO.parent / "shared" / "data" / "poses" / "dsr_val.json"
@@ -39,7 +40,8 @@ CONFIGS = {
     "baseline": RegistrationConfig(voting=False, refine_lines=False, second_opinion_below=0.0),
     "refine": RegistrationConfig(voting=False, refine_lines=True),
     "vote": RegistrationConfig(voting=True, refine_lines=False),
-    "vote+refine": RegistrationConfig(voting=True, refine_lines=True),
+    "vote+refine": RegistrationConfig(voting=True, refine_lines=True),  # the default
+    "vote+refine, no search": RegistrationConfig(search=SearchConfig(enabled=False)),
     "vote+refine, no second opinion": RegistrationConfig(second_opinion_below=0.0),
     "vote+refine, mirror average (--tta)": RegistrationConfig(mirror_average=True),
     # the floor-exact camera without the full-camera stage: nearest the centre, no lens
