@@ -177,12 +177,25 @@ class LikelihoodMaps:
     def score_homographies(self, H_court_to_image, grid: KeypointGrid, image_size,
                            keypoint_floor: float = KEYPOINT_FLOOR) -> np.ndarray:
         """(N,) scores of court→image homographies (pixels of the (W, H) original image),
-        on the grid's floor keypoints; (3, 3) or (N, 3, 3)."""
+        on the grid's floor keypoints; (3, 3) or (N, 3, 3). In front means a positive third
+        coordinate with ``H[2, 2] > 0`` (:func:`project_floor`)."""
         H = np.asarray(H_court_to_image, np.float64).reshape(-1, 3, 3)
-        A = heatmap_from_image(image_size, self.input_size, self.stride)
-        return self.score_points(project_floor(A @ H, grid.grid_points_cm),
-                                 keypoint_floor=keypoint_floor)
-
+        G = heatmap_from_image(image_size, self.input_size, self.stride) @ H
+        G = (G * np.sign(G[:, 2:3, 2:3] + (G[:, 2:3, 2:3] == 0))).astype(np.float32)
+        X = np.c_[grid.grid_points_cm, np.ones(grid.n_grid)].astype(np.float32)
+        w = X @ G[:, 2].T  # (M, N): three small products straight into the lookups' layout
+        front = w > 1e-9
+        np.copyto(w, 1.0, where=~front)
+        x = (X @ G[:, 0].T) / w
+        y = (X @ G[:, 1].T) / w
+        width, height = self.shape_hm
+        inside = front & (x >= -0.5) & (x < width - 0.5) & (y >= -0.5) & (y < height - 0.5)
+        np.clip(x, 0, width - 1, out=x)
+        np.clip(y, 0, height - 1, out=y)
+        y += (np.arange(grid.n_grid, dtype=np.float32) * height)[:, None]
+        x[~inside] = -10.0
+        y[~inside] = -10.0
+        return self.sum_lookups(x, y, keypoint_floor)
 
 def project_floor(H, points_cm: np.ndarray) -> np.ndarray:
     """(N, 3, 3) homographies × (M, 2) floor points → (N, M, 2), NaN behind the camera.
