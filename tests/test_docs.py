@@ -23,12 +23,15 @@ RESULTS = REPO / "benchmarks" / "results"
 MAX_README_LINES = 200
 
 
-def _ood(set_name: str, court: str = "fiba") -> list:
+def _ood(set_name: str, court: str = "fiba", config: str = "vote+refine") -> list:
     """mean / median cm and fallbacks of one eval_ood.py set (default post-processing)."""
     name = set_name if court == "fiba" else f"{set_name} [{court}]"
-    path = ("sets", name, "vote+refine")
+    path = ("sets", name, config)
     return [("ood_eval.json", path + ("mse_cm",), 1), ("ood_eval.json", path + ("median_cm",), 1),
             ("ood_eval.json", path + ("fallbacks",), 0)]
+
+
+NO_SEARCH = "vote+refine, no search"
 
 
 def _video(row: str) -> list:
@@ -42,10 +45,14 @@ FIGURES = {
     "FIBA, hold-out looks (out of distribution)": _ood("appearance hold-out"),
     "FIBA, harsh (beyond the training ranges)": _ood("harsh"),
     "FIBA, in-distribution": _ood("in-distribution"),
-    "NBA, hold-out looks · in-distribution":
-        _ood("appearance hold-out", "nba") + _ood("in-distribution", "nba"),
-    "NCAA, hold-out looks · in-distribution":
-        _ood("appearance hold-out", "ncaa") + _ood("in-distribution", "ncaa"),
+    "FIBA, hold-out looks · in-distribution · harsh, with `--no-search`":
+        _ood("appearance hold-out", config=NO_SEARCH) + _ood("in-distribution", config=NO_SEARCH)
+        + _ood("harsh", config=NO_SEARCH),
+    "NBA, hold-out looks · in-distribution, with `--no-search`":
+        _ood("appearance hold-out", "nba", NO_SEARCH) + _ood("in-distribution", "nba", NO_SEARCH),
+    "NCAA, hold-out looks · in-distribution, with `--no-search`":
+        _ood("appearance hold-out", "ncaa", NO_SEARCH)
+        + _ood("in-distribution", "ncaa", NO_SEARCH),
     "the constant mean camera, for scale": [("release_eval.json", ("mean_camera", "mse_cm"), 1)],
     "challenge crops: principal point px from the truth (centre assumption), focal length "
     "error %": [

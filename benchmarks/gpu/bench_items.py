@@ -9,7 +9,7 @@ them far more often, so the arena builds are timed apart and the steady state is
 (time without arenas + arenas per epoch × mean build time) / items per epoch; it is
 extrapolated to the device machine's 15 rendering workers by frames per CPU second. It
 also times the validation's registration of one frame's heatmaps (``register_heatmaps``
-without the image, as the run validates). Writes benchmarks/results/gpu_item_rate.json.
+without the image, as the run validates). Writes benchmarks/gpu/item_rate.json.
 
 Run: ``python benchmarks/gpu/bench_items.py [--items 120] [--size 960x540] [--workers 15]``
 """
@@ -34,7 +34,7 @@ from kalicalib.files import write_json  # noqa: E402
 from kalicalib.registration import register_heatmaps  # noqa: E402
 from kalicalib.training import load_config  # noqa: E402
 
-RESULT = Path(__file__).resolve().parents[1] / "results" / "gpu_item_rate.json"
+RESULT = Path(__file__).resolve().parent / "item_rate.json"
 
 
 class ArenaTimer:

@@ -11,6 +11,8 @@ actor that dies is replaced and its item tried again, ``retries`` times at most.
 
 from __future__ import annotations
 
+import importlib
+
 from typing import Iterator
 
 from ..errors import InputError, one_line
@@ -24,10 +26,9 @@ EXTRA = "pip install 'kalicalib[ray]' torch==2.13.0"
 def import_ray():
     """The ``ray`` module, or a one-line error naming the extra."""
     try:
-        import ray
+        return importlib.import_module("ray")
     except ImportError:
         raise InputError(f"--engine ray needs Ray, which is not installed ({EXTRA})") from None
-    return ray
 
 
 class _Actor:

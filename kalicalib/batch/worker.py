@@ -16,8 +16,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import cv2
+
 from ..errors import KalicalibError, one_line
+from ..jobs.predict import collect_inputs, predict, unique_stems
+from ..jobs.predict import load_registrar as predict_registrar
+from ..jobs.video import video
+from ..video.registrar import VideoRegistrar
 from .items import BatchItem
+
+try:
+    import resource
+except ImportError:  # Windows: no peak memory in the summary
+    resource = None
 
 ROW_FIELDS = ("item", "input", "kind", "status", "frames", "seconds", "frames_per_s",
               "mean_confidence", "fallbacks", "cuts", "attempts", "worker_peak_rss_mb", "error")
@@ -27,9 +38,7 @@ def load_registrar(kind: str, weights: str | None, device: str):
     """The registrar the single command loads: ``video``'s keyframe registrar (onnxruntime
     on a cached export on CPU) or ``predict``'s."""
     if kind == "video":
-        from ..video.registrar import VideoRegistrar
         return VideoRegistrar.load_registrar(weights, device)
-    from ..jobs.predict import load_registrar as predict_registrar
     return predict_registrar(weights, device)
 
 
@@ -100,9 +109,6 @@ class ItemWorker:
                 "worker_peak_rss_mb": _peak_rss_mb()}
 
     def _video(self, item: BatchItem, out: Path, registrar) -> dict:
-        import cv2
-
-        from ..jobs.video import video
         c = self.config
         # tracking's RANSAC draws from OpenCV's process-wide generator: start each item from
         # the state a fresh `kalicalib video` process starts from (seed 0 is that state)
@@ -122,7 +128,6 @@ class ItemWorker:
                                    for u in summary["unreadable_frames"])}
 
     def _stills(self, item: BatchItem, out: Path, registrar) -> dict:
-        from ..jobs.predict import collect_inputs, predict, unique_stems
         summary = predict([item.path], out, weights=item.weights, overlay=self.config.overlay,
                           device=self.config.device, court=item.court, progress=False,
                           loaded=registrar)
@@ -141,9 +146,7 @@ class ItemWorker:
 
 def _peak_rss_mb() -> float | None:
     """The worker process's peak resident memory so far (Linux and macOS)."""
-    try:
-        import resource
-    except ImportError:  # Windows
+    if resource is None:  # Windows
         return None
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return round(peak / (2**20 if sys.platform == "darwin" else 2**10), 1)

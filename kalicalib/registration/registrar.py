@@ -1,23 +1,18 @@
-"""Image → :class:`Registration` with a trained network: preprocess → network → postprocess.
+"""Image → :class:`Registration`: preprocess → network(s) → post-processing.
 
-``Registrar.from_checkpoint()`` loads the bundled model (or a ``.pt`` / ``.onnx`` file);
-``register`` / ``register_batch`` take BGR images of any size and record the time of each
-stage in ``Registration.timings_ms``. A registration that falls back or is unsure
-(``RegistrationConfig.second_opinion_below``) gets a second opinion: the network reads the
-mirrored image, and the more confident of the two registrations is kept (when both fall
-back, the mean of the two readings is registered too, then each reading at a looser RANSAC
-threshold: ``mean_on_fallback``, ``last_try_ransac_px``). With
-``mirror_average`` the network reads every image and its mirror, the mean of the two
-heatmaps is registered, and an unsure result is compared with each reading alone.
+``Registrar.from_checkpoint()`` loads the bundled model (or ``.pt`` / ``.onnx`` files; with
+several, the others are *experts* whose likelihoods are pooled with the first network's,
+:mod:`.choose`). ``register`` / ``register_batch`` take BGR images of any size and record
+each stage's time in ``Registration.timings_ms``. An unsure registration
+(``second_opinion_below``) gets a second opinion: the mirrored image's reading, scored with
+the first reading's likelihood, the more confident kept (when both fall back, the mean of
+the readings, then a looser RANSAC threshold). ``mirror_average`` reads every image and
+its mirror and registers the mean heatmaps.
 
-An adapted model (``kalicalib adapt``) names the weights it started from (meta ``rescue``);
-``from_checkpoint`` loads them as its *rescue*: an image the adapted weights fall back on or
-are unsure of (``RegistrationConfig.rescue_below``), even after their second opinion, is
-registered by the starting weights too, and the result the painted lines support better is
-kept (:attr:`Registration.line_alignment`: the image's evidence, which both networks share,
-where the confidence also weighs each network's own consistency). Adaptation
-trades some of what the start knew (tight views of the training looks, docs/ADAPT.md) for
-the venue; the rescue takes part of it back where the adapted weights' evidence is weak.
+An adapted model (``kalicalib adapt``) names the weights it started from (meta ``rescue``),
+loaded as its *rescue*: an image the adapted weights fall back on or are unsure of
+(``rescue_below``) is registered by the starting weights too, and the result the painted
+lines support better is kept (:attr:`Registration.line_alignment`).
 """
 
 from __future__ import annotations

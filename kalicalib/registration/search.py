@@ -24,7 +24,7 @@ from scipy.optimize import least_squares
 from ..court import KeypointGrid
 from ..errors import check_config
 from ..metric import pairwise_errors_cm
-from .dictionary import CameraDictionary, normalised_from_image
+from .dictionary import CameraDictionary, load_dictionary, normalised_from_image
 from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps, heatmap_from_image, project_floor
 
 
@@ -88,7 +88,6 @@ def prepared_for(grid: KeypointGrid, maps: LikelihoodMaps) -> "PreparedDictionar
     (loaded or built once per process; :func:`.dictionary.load_dictionary`)."""
     key = (grid.court.name, grid.rows, grid.cols, maps.input_size, maps.stride)
     if key not in _PREPARED:
-        from .dictionary import load_dictionary
         _PREPARED[key] = PreparedDictionary(load_dictionary(grid), maps)
     return _PREPARED[key]
 
