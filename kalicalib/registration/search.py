@@ -54,13 +54,13 @@ class SearchConfig:
     """
 
     enabled: bool = True
-    starts: int = 6
+    starts: int = 3
     shortlist: int = 64
     distinct_cm: float = 50.0
     scan_sigma_hm: float = 4.0
     climb_sigmas_hm: tuple[float, ...] = (2.0,)
     max_evaluations: int = 15
-    start_share: float = 0.5
+    start_share: float = 0.7
     switch_ratio: float = 1.0
     line_weight: float = 0.0
     refine_guard: float = 0.25
