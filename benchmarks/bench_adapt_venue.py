@@ -8,7 +8,8 @@ after game. Per venue (an arena seed, fixed before any result was seen):
    8 shots) is the user's footage, game B (300 frames, 6 shots) the evaluation;
 2. ``kalicalib adapt`` on game A's video (its labels are never read), default budget;
 3. game B registered frame by frame (every ``--every``-th frame, default post-processing)
-   by the bundled and by the adapted model, against its exact cameras;
+   by the bundled and by the adapted model, against its exact cameras; and game B through
+   ``kalicalib video`` (every frame: keyframes, tracking, shot cameras) with each model;
 4. the adapted model on the in-distribution set of ``eval_ood.py`` (the 164 dsr_val poses in
    the training families), against the bundled model's figure there, for forgetting;
 5. game C (300 frames, 6 shots, another seed) in tight zooms, 100–200 px/m instead of
@@ -16,7 +17,7 @@ after game. Per venue (an arena seed, fixed before any result was seen):
    adaptation saw only game A's default zooms.
 
 Usage: python benchmarks/bench_adapt_venue.py [--venues 424242 515151 606060]
-       [--budget-minutes 15] [--every 3] [--work DIR]
+       [--budget-minutes 15] [--every 3] [--work DIR] [--skip-tight] [--skip-in-distribution]
 Writes benchmarks/results/adapt_venue.json and docs/adapt_venue.png (game B's error frame by
 frame) and prints a Markdown table.
 """
@@ -33,7 +34,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from kalicalib.challenge import read_ground_truth_P
+from kalicalib.challenge import camera_from_entry, read_ground_truth_P
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import Registrar
 from kalicalib.synthetic.sequence import SequenceConfig, write_sequence
@@ -93,6 +94,22 @@ def evaluate_game(sequence: Path, weights: str | None, every: int) -> dict:
             "per_frame_cm": [round(float(e), 2) for e in errors]}
 
 
+def evaluate_video(sequence: Path, weights: str | None, out: Path) -> dict:
+    """Every frame of the game through ``kalicalib video`` (offline, defaults) against the
+    exact cameras."""
+    if not (out / "summary.json").is_file():
+        cli("video", str(sequence / "sequence.mp4"), "--out", str(out), "--quiet",
+            *(["--weights", weights] if weights else []))
+    size, gt = read_ground_truth_P(sequence / "ground_truth.json")
+    records = [json.loads(line) for line in open(out / "cameras.jsonl")]
+    P = np.stack([camera_from_entry(r["camera"], f"frame {r['frame']}").P for r in records])
+    errors = per_image_errors_cm(P, gt[[r["frame"] for r in records]], *size)
+    summary = json.loads((out / "summary.json").read_text())
+    return {"n": len(errors), "mean_cm": float(errors.mean()),
+            "median_cm": float(np.median(errors)), "p90_cm": float(np.percentile(errors, 90)),
+            "sources": summary["sources"], "shots": summary["shots"]}
+
+
 def plot(result: dict, out: Path) -> None:
     """Game B's error frame by frame, bundled against adapted, one panel per venue."""
     venues = result["venues"]
@@ -125,10 +142,14 @@ def main() -> None:
     parser.add_argument("--budget-minutes", type=float, default=15.0)
     parser.add_argument("--every", type=int, default=3)
     parser.add_argument("--work", default="/tmp/kalicalib-adapt-venue")
+    parser.add_argument("--skip-tight", action="store_true", help="no game C")
+    parser.add_argument("--skip-in-distribution", action="store_true",
+                        help="no forgetting check on the in-distribution set")
     args = parser.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    base_in = in_distribution(None, work / "in_distribution_bundled.json")
+    base_in = (None if args.skip_in_distribution
+               else in_distribution(None, work / "in_distribution_bundled.json"))
     result = {"budget_minutes": args.budget_minutes, "every": args.every, "games": GAMES,
               "bundled_in_distribution": base_in, "venues": {}}
     for k, venue in enumerate(args.venues):
@@ -139,34 +160,50 @@ def main() -> None:
             cli("adapt", str(game_a / "sequence.mp4"), "--out", str(run), "--budget-minutes",
                 str(args.budget_minutes), "--quiet")
         report = json.loads((run / "report.json").read_text())
-        game_c = render_tight_game(out, venue, k)
+        model = str(run / "model.pt")
         row = {"bundled": evaluate_game(game_b, None, args.every),
-               "adapted": evaluate_game(game_b, str(run / "model.pt"), args.every),
-               "tight_bundled": evaluate_game(game_c, None, args.every),
-               "tight_adapted": evaluate_game(game_c, str(run / "model.pt"), args.every),
-               "in_distribution": in_distribution(str(run / "model.pt"),
-                                                  out / "in_distribution_adapted.json"),
+               "adapted": evaluate_game(game_b, model, args.every),
+               "video_bundled": evaluate_video(game_b, None, out / "video_bundled"),
+               "video_adapted": evaluate_video(game_b, model, out / "video_adapted"),
                "blend": report.get("blend", 1.0),  # (before 2026-12-17: none)
                "kept": [r["kept"] for r in report["rounds"]],
-               "training_images": [r["training_images"] for r in report["rounds"]]}
+               "training_images": [r["training_images"] for r in report["rounds"]],
+               "sources": report.get("sources"), "seconds": report.get("seconds")}
         row["game_b_change"] = row["adapted"]["mean_cm"] / row["bundled"]["mean_cm"] - 1
-        row["tight_change"] = (row["tight_adapted"]["mean_cm"] / row["tight_bundled"]["mean_cm"]
+        row["video_change"] = (row["video_adapted"]["mean_cm"] / row["video_bundled"]["mean_cm"]
                                - 1)
-        row["in_distribution_change"] = row["in_distribution"]["mean_cm"] / base_in["mean_cm"] - 1
+        if not args.skip_tight:
+            game_c = render_tight_game(out, venue, k)
+            row["tight_bundled"] = evaluate_game(game_c, None, args.every)
+            row["tight_adapted"] = evaluate_game(game_c, model, args.every)
+            row["tight_change"] = (row["tight_adapted"]["mean_cm"]
+                                   / row["tight_bundled"]["mean_cm"] - 1)
+        if base_in is not None:
+            row["in_distribution"] = in_distribution(model, out / "in_distribution_adapted.json")
+            row["in_distribution_change"] = (row["in_distribution"]["mean_cm"]
+                                             / base_in["mean_cm"] - 1)
         result["venues"][str(venue)] = row
         (RESULTS / "adapt_venue.json").write_text(json.dumps(result, indent=1) + "\n")
     plot(result, REPO / "docs" / "adapt_venue.png")
-    print("| arena seed | game B bundled mean / median cm | adapted mean / median cm | change "
-          "| in-distribution change | kept per round | game C (tight) bundled → adapted mean cm, "
+    print("| arena seed | game B per frame: bundled → adapted mean / median cm | change | "
+          "game B `kalicalib video`: bundled → adapted mean / median cm | change | "
+          "in-distribution change | kept per round | game C (tight) bundled → adapted mean cm, "
           "fallbacks |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for venue, r in result["venues"].items():
-        b, a = r["tight_bundled"], r["tight_adapted"]
-        print(f"| {venue} | {r['bundled']['mean_cm']:.1f} / {r['bundled']['median_cm']:.2f} | "
+        vb, va = r["video_bundled"], r["video_adapted"]
+        tight = "–"
+        if "tight_bundled" in r:
+            b, a = r["tight_bundled"], r["tight_adapted"]
+            tight = (f"{b['mean_cm']:.1f} → {a['mean_cm']:.1f} ({100 * r['tight_change']:+.1f} %)"
+                     f", {b['fallbacks']} → {a['fallbacks']}")
+        forgetting = (f"{100 * r['in_distribution_change']:+.1f} %"
+                      if "in_distribution_change" in r else "–")
+        print(f"| {venue} | {r['bundled']['mean_cm']:.1f} / {r['bundled']['median_cm']:.2f} → "
               f"{r['adapted']['mean_cm']:.1f} / {r['adapted']['median_cm']:.2f} | "
-              f"{100 * r['game_b_change']:+.1f} % | {100 * r['in_distribution_change']:+.1f} % | "
-              f"{r['kept']} | {b['mean_cm']:.1f} → {a['mean_cm']:.1f} "
-              f"({100 * r['tight_change']:+.1f} %), {b['fallbacks']} → {a['fallbacks']} |")
+              f"{100 * r['game_b_change']:+.1f} % | {vb['mean_cm']:.1f} / {vb['median_cm']:.2f} → "
+              f"{va['mean_cm']:.1f} / {va['median_cm']:.2f} | {100 * r['video_change']:+.1f} % | "
+              f"{forgetting} | {r['kept']} | {tight} |")
 
 
 if __name__ == "__main__":

@@ -12,17 +12,22 @@ import torch
 from helpers import write_tiny_release
 from kalicalib import Camera
 from kalicalib.adapt.finetune import FinetuneConfig, blend_weights
-from kalicalib.adapt.inputs import Sampling, sample_frames
-from kalicalib.adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
+from kalicalib.adapt.inputs import Sampling, is_sequence_folder, sample_frames
+from kalicalib.adapt.pseudo import (PseudoLabelConfig, judge, judge_tracked,
+                                    neighbour_agreement, reason_kinds)
+from kalicalib.adapt.video import TrackedFrame, spread_by_view
 from kalicalib.challenge import write_ground_truth
 from kalicalib.cli import main
 from kalicalib.errors import InputError
 from kalicalib.files import natural_key, write_image
 from kalicalib.network.model import KaliCalibNet, NetConfig
 from kalicalib.network.weights import load_checkpoint, save_release
+from kalicalib import PAPER_GRID
 from kalicalib.registration import Registrar
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
+from kalicalib.video.cuts import thumbnail
 from kalicalib.video.io import VideoWriter
+from kalicalib.video.registrar import VideoConfig, VideoRegistrar
 
 SIZE = (480, 270)
 
@@ -158,6 +163,10 @@ def test_adapt_with_labels_writes_a_model_that_predict_and_registrar_load(
     report = json.loads((out / "report.json").read_text())
     assert [r["round"] for r in report["rounds"]] == [1, 2]
     assert report["rounds"][0]["exact_labels"] == 24 and report["frames"] == 24
+    # a folder of stills (named 0.png … 23.png) is labelled frame by frame
+    assert [(r["label_source"], r["frames"]) for r in report["sources"]] == [
+        ("single frame", 24)]
+    assert report["sources"][0]["kept"] + sum(report["sources"][0]["not_kept"].values()) >= 24
     assert set(report["labelled_error_cm"]) == {"before", "after"}
     assert (out / "report.png").stat().st_size > 1000
     assert report["blend"] == 0.5  # the release is the blend, not round 2's weights
@@ -231,3 +240,131 @@ def test_bad_inputs_are_one_line_errors(tmp_path, tiny, capsys):
 def test_the_blend_default_is_the_one_the_help_names(capsys):
     assert main(["adapt", "--help"]) == 0
     assert f"(default {FinetuneConfig.blend:g}," in " ".join(capsys.readouterr().out.split())
+
+
+# ---------------------------------------------------------------- labels from the video registrar
+PAN_SIZE = (640, 360)
+
+
+@pytest.fixture(scope="module")
+def panning(tmp_path_factory):
+    """A 40-frame shot of one scene, panning and zooming, as a folder of numbered frames:
+    (folder, images, cameras)."""
+    renderer = SyntheticRenderer(seed=3, size=PAN_SIZE, appearance=AppearanceConfig(
+        families="holdout", lens_distortion=False))
+    cameras = [Camera.look_at([1420, 3300, -900], [500 + 30 * i, 650 + 3 * i, 0],
+                              900 + 4 * i, PAN_SIZE, roll_deg=1.0) for i in range(40)]
+    images = [renderer.render_camera(c, 0).image for c in cameras]
+    folder = tmp_path_factory.mktemp("panning") / "frames"
+    folder.mkdir()
+    for i, image in enumerate(images):
+        write_image(folder / f"frame_{i:04d}.png", image)
+    return folder, images, cameras
+
+
+class OracleRegistrar:
+    """A stand-in network that registers a frame right only every 25th frame of the shot
+    (recognised by its thumbnail, so also as a JPEG) and falls back on the others."""
+
+    def __init__(self, images, cameras, every=25):
+        self.thumbs = np.stack([thumbnail(im, (48, 27))[0] for im in images])
+        self.cameras, self.every = cameras, every
+        self.grid, self.fallback_camera = PAPER_GRID, None
+        self.calls = 0
+
+    def register(self, image):
+        self.calls += 1
+        i = int(np.argmin(np.abs(self.thumbs - thumbnail(image, (48, 27))[0]).mean((1, 2))))
+        ok = i % self.every == 0
+        camera = self.cameras[i] if ok else _shifted(self.cameras[i], 300.0, 0.0)
+        H = camera.floor_homography
+        return SimpleNamespace(ok=ok, reason="" if ok else "fallback: stub", confidence=0.9,
+                               camera=camera, refinement={"accepted": ok},
+                               homography_court_to_image=H / H[2, 2], status="ok")
+
+
+def test_a_sequence_single_frames_cannot_label_trains_on_the_video_registrars_labels(
+        tmp_path, tiny, panning, capsys, monkeypatch):
+    from kalicalib.jobs import adapt as job
+
+    folder, images, cameras = panning
+    oracle = OracleRegistrar(images, cameras)
+    monkeypatch.setattr(job, "_registrar", lambda *a: oracle)
+    monkeypatch.setattr(job, "_video_registrar", lambda *a: VideoRegistrar(oracle, VideoConfig()))
+    monkeypatch.setattr(job, "images_per_second", lambda *args, **kwargs: 0.15)
+    # the same frames as stills (a glob): each labelled alone, 2 of 40 pass
+    rc = main(["adapt", str(folder / "*.png"), "--out", str(tmp_path / "stills"), "--weights",
+               str(tiny), "--rounds", "1", "--budget-minutes", "15", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "2 of 40 frames passed the pseudo-label check (need 20)" in err
+    assert not (tmp_path / "stills" / "model.pt").exists()
+    # the folder is a sequence: the video registrar tracks the two keyframes through the shot
+    assert is_sequence_folder(folder)
+    out = tmp_path / "video"
+    assert main(["adapt", str(folder), "--out", str(out), "--weights", str(tiny),
+                 "--rounds", "1", "--budget-minutes", "15", "--quiet"]) == 0
+    assert (out / "model.pt").is_file()
+    report = json.loads((out / "report.json").read_text())
+    [source] = report["sources"]
+    assert source["label_source"] == "video" and source["input"] == str(folder)
+    assert source["kept"] >= 20 and source["registered"] >= source["kept"]
+    assert source["kept"] + sum(source["not_kept"].values()) >= source["frames"]
+    frames = json.loads((out / "frames.json").read_text())
+    assert {f["label"] for f in frames["frames"]} == {"video"}
+    assert frames["videos"][0]["frames"] == 40 and frames["videos"][0]["shots"] == 1
+    assert len(frames["frames"]) == source["frames"] >= 20  # spread by view: 40 distinct
+    # a rerun continues after the finished round: no training again
+    monkeypatch.setattr(job, "run_round", lambda *a, **k: pytest.fail("round run again"))
+    assert main(["adapt", str(folder), "--out", str(out), "--weights", str(tiny),
+                 "--rounds", "1", "--budget-minutes", "15", "--quiet"]) == 0
+    assert json.loads((out / "report.json").read_text())["rounds"] == report["rounds"]
+
+
+def test_a_tracked_camera_the_frames_lines_reject_is_not_kept(rendered):
+    """Tracking can carry a wrong camera into a frame: the frame's own lines decide."""
+    r = rendered[0]
+    right = judge_tracked(TrackedFrame(0, 0, "tracked", 0.9, r.camera), r.image)
+    assert right.kept, right
+    for shift in ((60.0, 0.0), (0.0, -60.0)):
+        wrong = judge_tracked(TrackedFrame(0, 0, "tracked", 0.9, _shifted(r.camera, *shift)),
+                              r.image)
+        assert not wrong.kept and "line alignment" in wrong.reason, wrong
+        assert reason_kinds(wrong.reason) == ["line alignment < 0.9"]
+    fallback = judge_tracked(TrackedFrame(0, 0, "fallback", 0.0, r.camera), r.image)
+    assert not fallback.kept and "fallback" in fallback.reason
+
+
+def test_video_frames_are_sampled_across_shots_and_views(rendered):
+    cams = [r.camera for r in rendered]
+    frames = {}
+    for t in range(30):  # shot 0: one static view; shot 1: a pan over three views
+        frames[t] = TrackedFrame(t, 0, "tracked", 0.9, cams[0])
+    for t in range(30, 90):
+        frames[t] = TrackedFrame(t, 1, "tracked", 0.9, cams[1 + (t - 30) // 20])
+    for t in range(90, 190):  # shot 2: no camera at all
+        frames[t] = TrackedFrame(t, 2, "fallback", 0.0, cams[0])
+    picked = spread_by_view(frames, 100)
+    shots = [frames[t].shot for t in picked]
+    assert shots.count(0) == 1  # a static shot is one view
+    assert shots.count(1) == 3 and len({id(frames[t].camera) for t in picked if t >= 30 and
+                                         t < 90}) == 3
+    assert shots.count(2) == 4  # 25 frames apart
+    few = spread_by_view(frames, 3)
+    assert sorted(frames[t].shot for t in few) == [0, 1, 2]  # every shot before a second view
+
+
+def test_the_sequence_rule_needs_numbered_names_and_continuous_pictures(tmp_path, panning,
+                                                                        labelled):
+    folder, images, _ = panning
+    assert is_sequence_folder(folder)
+    assert not is_sequence_folder(labelled / "images")  # 0.png … 23.png: stills
+    gap = tmp_path / "gap"
+    gap.mkdir()
+    for i in list(range(10)) + [12]:
+        write_image(gap / f"f{i}.png", images[i])
+    assert not is_sequence_folder(gap)  # a gap in the numbers
+    few = tmp_path / "few"
+    few.mkdir()
+    for i in range(9):
+        write_image(few / f"f{i}.png", images[i])
+    assert not is_sequence_folder(few)

@@ -5,10 +5,19 @@ stride so that ``max_frames`` spread over all inputs; a frame that looks like th
 kept from the same input (mean absolute difference of 96×54 grey thumbnails below
 ``min_difference`` grey levels: a static shot, a paused replay) is skipped. Unreadable
 images are recorded and skipped.
+
+A folder of images is a video (:func:`is_sequence_folder`) when its names and its pictures
+both say so: at least ``MIN_SEQUENCE_IMAGES`` images, every name one prefix + a frame number
++ one suffix, the numbers contiguous; and consecutive images continuous, at least half of
+``SEQUENCE_PAIRS`` neighbouring pairs spread over the folder differing by less than
+``SEQUENCE_MAX_CHANGE`` (the cut detector's thumbnail difference, grey levels: a fast pan of
+a rendered game reaches 12, two stills of one arena 90–140). A folder of stills named 0.png,
+1.png … (``kalicalib render --random``) has the names but not the continuity.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -16,12 +25,16 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import InputError
-from ..files import read_image
-from ..video.cuts import thumbnail
+from ..files import IMAGE_SUFFIXES, read_image
+from ..video.cuts import CutConfig, thumbnail
 from ..video.io import FrameSource
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".m4v", ".webm", ".ts")
 THUMBNAIL = (96, 54)
+MIN_SEQUENCE_IMAGES = 10  # fewer images are stills, whatever their names
+SEQUENCE_PAIRS = 8  # neighbouring pairs whose continuity is checked
+SEQUENCE_MAX_CHANGE = 30.0  # grey levels (CutDetector.difference) between continuous frames
+_NUMBERED = re.compile(r"^(.*?)(\d+)(\D*)$")  # prefix, frame number, suffix
 
 
 @dataclass
@@ -41,6 +54,31 @@ class Sampling:
 
 def is_video(path: Path) -> bool:
     return path.suffix.lower() in VIDEO_SUFFIXES
+
+
+def is_sequence_folder(folder: Path) -> bool:
+    """Whether ``folder``'s images are the consecutive frames of a video (module doc)."""
+    images = [p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
+    if len(images) < MIN_SEQUENCE_IMAGES:
+        return False
+    parts = [_NUMBERED.match(p.name) for p in images]
+    if not all(parts) or len({(m[1], m[3]) for m in parts}) != 1:
+        return False
+    numbers = sorted(int(m[2]) for m in parts)
+    if numbers[-1] - numbers[0] != len(numbers) - 1 or len(set(numbers)) != len(numbers):
+        return False
+    by_number = {int(m[2]): p for m, p in zip(parts, images)}
+    starts = np.linspace(numbers[0], numbers[-1] - 1, min(SEQUENCE_PAIRS, len(numbers) - 1))
+    continuous = []
+    for n in sorted({int(round(s)) for s in starts}):
+        try:
+            a, b = (thumbnail(read_image(by_number[k]), CutConfig.thumbnail) for k in (n, n + 1))
+        except InputError:
+            continue
+        change = (np.abs(a[0] - b[0]).mean()  # CutDetector.difference of the pair
+                  + CutConfig.histogram_weight * np.abs(a[1] - b[1]).sum())
+        continuous.append(change < SEQUENCE_MAX_CHANGE)
+    return bool(continuous) and 2 * sum(continuous) >= len(continuous)
 
 
 def sample_frames(videos: list[Path], images: list[Path], max_frames: int = 500,
@@ -91,4 +129,5 @@ def sample_frames(videos: list[Path], images: list[Path], max_frames: int = 500,
             stats.unreadable.append({"input": str(source.path), "error": source.stopped})
 
 
-__all__ = ["SampledFrame", "Sampling", "is_video", "sample_frames", "VIDEO_SUFFIXES"]
+__all__ = ["SampledFrame", "Sampling", "is_sequence_folder", "is_video", "sample_frames",
+           "VIDEO_SUFFIXES"]

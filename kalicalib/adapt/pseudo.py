@@ -13,6 +13,10 @@ A registration is kept when every check passes:
 - in a video, it agrees with the kept registrations of its neighbouring samples of the same
   shot (:func:`neighbour_agreement`), when there are any.
 
+A video registrar's camera of a frame (:mod:`kalicalib.adapt.video`) is kept when it is not
+a fallback and passes the same line check on the frame (:func:`judge_tracked`): its
+keyframes were judged by the registrar, tracking and the shot camera by their own checks.
+
 The thresholds were chosen on the project's own rendered evaluation frames, never on a
 user's footage: ``benchmarks/tune_pseudo_labels.py`` (results in
 ``benchmarks/results/pseudo_labels.json``).
@@ -83,6 +87,44 @@ def judge(registration, image_bgr: np.ndarray, config: PseudoLabelConfig = Pseud
     return Verdict(not reason, reason, confidence, float(alignment), int(samples))
 
 
+def judge_tracked(tracked, image_bgr: np.ndarray,
+                  config: PseudoLabelConfig = PseudoLabelConfig(), court: CourtSpec = FIBA
+                  ) -> Verdict:
+    """The :class:`Verdict` on a video registrar's camera of one frame
+    (:class:`~kalicalib.adapt.video.TrackedFrame`): the frame's own painted lines decide."""
+    confidence = float(tracked.confidence)
+    if tracked.source == "fallback":
+        return Verdict(False, "fallback (no camera from the video registrar)", confidence,
+                       0.0, 0)
+    alignment, samples = line_alignment(image_bgr, tracked.camera.floor_homography,
+                                        config.radius_px, court)
+    reason = line_rejection(alignment, samples, config)
+    return Verdict(not reason, reason, confidence, float(alignment), int(samples))
+
+
+def line_rejection(alignment: float, samples: int,
+                   config: PseudoLabelConfig = PseudoLabelConfig()) -> str:
+    """Why this line evidence does not confirm a camera ("" when it does)."""
+    if samples < config.min_samples:
+        return f"{samples} line samples visible < {config.min_samples}"
+    if alignment < config.min_alignment:
+        return f"line alignment {alignment:.2f} < {config.min_alignment}"
+    return ""
+
+
+def reason_kinds(reason: str) -> list[str]:
+    """The kinds of a rejection, its figures left out ("line alignment 0.62 < 0.9" →
+    "line alignment < 0.9"), for counting."""
+    kinds = []
+    for part in filter(None, reason.split("; ")):
+        if "<" in part:
+            left, right = part.split("<", 1)
+            left = " ".join(w for w in left.split() if not w.replace(".", "").isdigit())
+            part = f"{left} < {right.strip()}"
+        kinds.append(part)
+    return kinds
+
+
 def rejection(refined: bool, confidence: float, alignment: float, samples: int,
               config: PseudoLabelConfig = PseudoLabelConfig()) -> str:
     """Why an ``ok`` registration with this evidence is not kept ("" when it is)."""
@@ -91,11 +133,8 @@ def rejection(refined: bool, confidence: float, alignment: float, samples: int,
         reasons.append("line refinement not accepted")
     if confidence < config.min_confidence:
         reasons.append(f"confidence {confidence:.2f} < {config.min_confidence}")
-    if samples < config.min_samples:
-        reasons.append(f"{samples} line samples visible < {config.min_samples}")
-    elif alignment < config.min_alignment:
-        reasons.append(f"line alignment {alignment:.2f} < {config.min_alignment}")
-    return "; ".join(reasons)
+    reasons.append(line_rejection(alignment, samples, config))
+    return "; ".join(filter(None, reasons))
 
 
 def neighbour_agreement(P: np.ndarray, neighbours_P: list[np.ndarray], image_size,
@@ -109,5 +148,5 @@ def neighbour_agreement(P: np.ndarray, neighbours_P: list[np.ndarray], image_siz
     return bool(np.nanmin(distances) <= config.neighbour_cm)
 
 
-__all__ = ["PseudoLabelConfig", "Verdict", "judge", "line_alignment", "neighbour_agreement",
-           "rejection"]
+__all__ = ["PseudoLabelConfig", "Verdict", "judge", "judge_tracked", "line_alignment",
+           "line_rejection", "neighbour_agreement", "reason_kinds", "rejection"]

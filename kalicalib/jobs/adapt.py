@@ -10,15 +10,20 @@
                            back on or is unsure of
     OUT/report.json, OUT/report.png
 
-Each round registers every sampled frame with the current model, keeps the registrations
-the image's evidence confirms (:mod:`kalicalib.adapt.pseudo`) and fine-tunes on them
+Each round labels every sampled frame with the current model, keeps the labels the image's
+evidence confirms (:mod:`kalicalib.adapt.pseudo`) and fine-tunes on them
 (:mod:`kalicalib.adapt.finetune`); the next round re-labels with the improved model. A
-rerun into the same folder continues after the last finished round.
+frame of a video (a video file or a folder of consecutive frames,
+:func:`~kalicalib.adapt.inputs.is_sequence_folder`) is labelled by the video registrar over
+the whole video and sampled by view (:mod:`kalicalib.adapt.video`); an image by its own
+single-frame registration. A rerun into the same folder continues after the last finished
+round.
 """
 
 from __future__ import annotations
 
 import glob
+import math
 import time
 from pathlib import Path
 
@@ -27,8 +32,10 @@ from tqdm import tqdm
 
 from ..adapt.finetune import (FinetuneConfig, LabelledFrames, blend_weights, images_per_second,
                               run_round)
-from ..adapt.inputs import Sampling, is_video, sample_frames
-from ..adapt.pseudo import PseudoLabelConfig, judge, neighbour_agreement
+from ..adapt.inputs import Sampling, is_sequence_folder, is_video, sample_frames
+from ..adapt.pseudo import (PseudoLabelConfig, Verdict, judge, judge_tracked,
+                            neighbour_agreement, reason_kinds)
+from ..adapt.video import register_video, spread_by_view
 from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
 from ..court import court_named
 from ..datasets.zoom import ZoomConfig
@@ -39,6 +46,8 @@ from ..metric import per_image_errors_cm
 from ..network.meta import weights_path, weights_reference
 from ..network.weights import read_state_dict, with_meta
 from ..registration import Registrar
+from ..video.io import FrameSource
+from ..video.registrar import VideoConfig, VideoRegistrar
 from ..viz.plots import plot_adaptation
 from .predict import collect_inputs, weights_identity
 
@@ -76,7 +85,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             raise InputError(f"{out_dir}: holds an adaptation with other inputs or settings; "
                              "choose another --out")
         write_json(run_file, identity)
-        frames = _sampled_frames(inputs, out_dir, max_frames, progress)
+        frames, passes = _sampled_frames(inputs, out_dir, max_frames, progress, path, court,
+                                         device)
         exact = _exact_labels(labels) if labels else []
         state_file = out_dir / "state.json"
         state = load_json(state_file, "state") if state_file.exists() else {"rounds": []}
@@ -85,12 +95,14 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         budget_s = 60.0 * budget_minutes
         current = out_dir / state["rounds"][-1]["model"] if state["rounds"] else path
         speed = None  # training images/s on this device, probed once
-        stopped = None
+        stopped, sources = None, None
         checked = list(range(0, len(frames), max(1, len(frames) // CHECK_FRAMES)))[:CHECK_FRAMES]
         for k in range(len(state["rounds"]), rounds):
             t0 = time.perf_counter()
+            cached = passes if current == path else {}  # sampling's pass, same weights
             labelling = _label(current, out_dir, frames, court, pseudo, device, progress,
-                               f"round {k + 1}")
+                               f"round {k + 1}", cached)
+            sources = _sources(frames, labelling)
             kept = [f for f, v in zip(frames, labelling) if v["kept"]]
             if len(kept) + len(exact) < MIN_KEPT:
                 raise InputError(
@@ -101,14 +113,19 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                      for f, v in zip(frames, labelling) if v["kept"]] + exact
             label_s = time.perf_counter() - t0
             # this and every later round label all frames, the check CHECK_FRAMES of them
-            left = budget_s - spent - label_s * (rounds - k + min(1.0, CHECK_FRAMES / len(frames)))
+            # (a video pass for every video: the one sampling lent this round counts too)
+            ahead_s = label_s + (passes.get("seconds", 0.0) if cached else 0.0)
+            left = budget_s - spent - label_s - ahead_s * (
+                rounds - k - 1 + (1.0 if any(f.get("label") == "video" for f in frames)
+                                  else min(1.0, CHECK_FRAMES / len(frames))))
             speed = speed or images_per_second(meta, finetune.batch_size, device)
             images = int(max(0.0, left / (rounds - k)) * TRAIN_EFFICIENCY * speed)
             row = {"round": k + 1, "frames": len(frames), "kept": len(kept),
                    "exact_labels": len(exact), "evidence_before": _evidence(labelling),
                    # the same on the frames the final check judges: like with like
                    "evidence_before_checked": _evidence([labelling[i] for i in checked]),
-                   "training_images": images, "labelling_s": round(label_s, 1)}
+                   "training_images": images, "labelling_s": round(label_s, 1),
+                   "sources": sources}
             if images < finetune.min_images:
                 stopped = f"round {k + 1}: the budget left time for {images} training images"
                 break
@@ -133,7 +150,10 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         final = _label(tmp, out_dir, check, court, pseudo, device, progress, "check")
         report = {**identity, "blend": finetune.blend, "budget_minutes": budget_minutes,
                   "frames": len(frames),
+                  # per input: label source, frames registered, kept, why not (last labelling)
+                  "sources": sources or state["rounds"][-1].get("sources"),
                   "rounds": state["rounds"], "stopped": stopped, "check_frames": len(check),
+                  "check_sources": _sources(check, final),
                   "evidence_after": _evidence(final),
                   "kept_after": int(sum(v["kept"] for v in final)),
                   "seconds": round(spent + time.perf_counter() - t0, 1)}
@@ -147,31 +167,71 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
     return report
 
 
-def _sampled_frames(inputs, out_dir: Path, max_frames: int, progress: bool) -> list[dict]:
-    """The sampled frames, written once to OUT/frames/ (a rerun reads them back)."""
+def _sampled_frames(inputs, out_dir: Path, max_frames: int, progress: bool, weights: Path,
+                    court: str, device: str) -> tuple[list[dict], dict]:
+    """The sampled frames, written once to OUT/frames/ (a rerun reads them back), and when
+    sampled now, the video registrar's pass over each video with ``weights`` (group →
+    frame → TrackedFrame, and its "seconds").
+
+    Images: every ``stride``-th, near-duplicates skipped (:func:`sample_frames`). Videos:
+    each registered whole, then its share of ``max_frames`` (its frames / ``stride``) spread
+    over its shots and views (:func:`~kalicalib.adapt.video.spread_by_view`)."""
     index = out_dir / "frames.json"
     if index.exists():
-        return load_json(index, "frames index")["frames"]
+        return load_json(index, "frames index")["frames"], {}
     folder = out_dir / "frames"
     folder.mkdir(parents=True, exist_ok=True)
-    stats, frames = Sampling(), []
+    stats, frames, passes, videos_seen = Sampling(), [], {}, []
     videos, images = _split_inputs(inputs)
-    for i, frame in enumerate(tqdm(sample_frames(videos, images, max_frames, stats=stats),
-                                   desc="sampling", unit="frame", disable=not progress)):
-        name = f"frames/{i:05d}.jpg"
-        write_image(out_dir / name, frame.image)
-        frames.append({"file": name, "key": frame.key, "group": frame.group,
-                       "index": frame.index, "size": list(frame.image.shape[1::-1])})
+    sources = [FrameSource(v) for v in videos]  # an unreadable video: one-line error first
+    total = len(images) + sum(v.expected_frames or 1 for v in sources)
+    stride = max(1, math.ceil(total / max(1, max_frames)))
+
+    def keep(image, key, group, number, label, shot=None):
+        name = f"frames/{len(frames):05d}.jpg"
+        write_image(out_dir / name, image)
+        frames.append({"file": name, "key": key, "group": group, "index": number,
+                       "size": list(image.shape[1::-1]), "label": label,
+                       **({} if shot is None else {"shot": shot})})
+
+    chosen = images[::stride]
+    for frame in tqdm(sample_frames([], chosen, len(chosen), stats=stats), desc="sampling",
+                      unit="frame", disable=not progress):
+        keep(frame.image, frame.key, frame.group, frame.index, "single frame")
+    registrar = _video_registrar(weights, court, device) if sources else None
+    t0 = time.perf_counter()
+    for source in sources:
+        group = str(source.path)
+        tracked, decoded = register_video(registrar, source.path, progress, "sampling")
+        stats.frames_seen += len(tracked)
+        quota = min(max_frames - len(frames), math.ceil(len(tracked) / stride))
+        picked = set(spread_by_view(tracked, max(0, quota)))
+        for frame in decoded.frames():
+            if frame.index > max(picked, default=-1):
+                break
+            if frame.index in picked:
+                keep(frame.image, f"{group}#{frame.index}", group, frame.index, "video",
+                     tracked[frame.index].shot)
+        passes[group] = tracked
+        stats.near_duplicates += max(0, quota - len(picked))
+        videos_seen.append({"input": group, "frames": len(tracked), "sampled": len(picked),
+                            "shots": len({t.shot for t in tracked.values()}),
+                            "with_camera": sum(t.source != "fallback" for t in tracked.values())})
+        for problem in ([decoded.stopped] if decoded.stopped else []) + [
+                f"frame {s['frame']}: {s['error']}" for s in decoded.skipped]:
+            stats.unreadable.append({"input": group, "error": problem})
+    passes["seconds"] = time.perf_counter() - t0
     if not frames:
         raise InputError("adapt: no readable frame in the inputs")
-    write_json(index, {"frames": frames, "seen": stats.frames_seen,
+    write_json(index, {"frames": frames, "seen": stats.frames_seen, "videos": videos_seen,
                        "near_duplicates": stats.near_duplicates, "unreadable": stats.unreadable})
-    return frames
+    return frames, passes
 
 
 def _split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
-    """(video files, image files) of the command line (folders and globs expanded as
-    ``predict`` expands them; a folder holding videos gives its videos)."""
+    """(videos, image files) of the command line (folders and globs expanded as ``predict``
+    expands them; a folder holding videos gives its videos; a folder of consecutive frames
+    is a video, :func:`~kalicalib.adapt.inputs.is_sequence_folder`)."""
     videos, others = [], []
     for text in inputs:
         path = Path(text)
@@ -181,33 +241,89 @@ def _split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
             videos.append(path)
         elif path.is_dir() and any(is_video(p) for p in path.iterdir()):
             videos += sorted(p for p in path.iterdir() if is_video(p))
+        elif path.is_dir() and is_sequence_folder(path):
+            videos.append(path)
         else:
             others.append(text)
     return videos, collect_inputs(others) if others else []
 
 
-def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
-           pseudo: PseudoLabelConfig, device: str, progress: bool, desc: str) -> list[dict]:
-    """Register and judge every frame; a video sample must also agree with its kept
-    neighbours (within NEIGHBOUR_FRAMES frames of the same input)."""
-    registrar = Registrar.from_checkpoint(weights, device=device, court=court,
+def _registrar(weights: Path, court: str, device: str) -> Registrar:
+    return Registrar.from_checkpoint(weights, device=device, court=court,
+                                     backend="auto" if device == "cpu" else "torch")
+
+
+def _video_registrar(weights: Path, court: str, device: str) -> VideoRegistrar:
+    """The registrar of ``kalicalib video``, with its defaults."""
+    return VideoRegistrar.from_checkpoint(weights, VideoConfig(court=court_named(court)),
+                                          device=device,
                                           backend="auto" if device == "cpu" else "torch")
-    out = []
-    for frame in tqdm(frames, desc=f"{desc}: labelling", unit="frame", disable=not progress):
-        image = read_image(out_dir / frame["file"])
-        reg = registrar.register(image)
-        verdict = judge(reg, image, pseudo, registrar.grid.court)
-        out.append({**verdict.as_dict(), "camera": camera_to_entry(reg.camera),
-                    "P": reg.camera.P})
-    for i, (frame, v) in enumerate(zip(frames, out)):
-        near = [o["P"] for f, o in zip(frames, out) if o["kept"] and f is not frame
-                and f["group"] == frame["group"] and f["index"] != 0
-                and abs(f["index"] - frame["index"]) <= NEIGHBOUR_FRAMES]
-        if v["kept"] and not neighbour_agreement(v["P"], near, frame["size"], pseudo):
-            v.update(kept=False, reason="disagrees with its neighbouring frames")
-    for v in out:
-        v.pop("P")
+
+
+def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
+           pseudo: PseudoLabelConfig, device: str, progress: bool, desc: str,
+           passes: dict | None = None) -> list[dict]:
+    """Label and judge every frame: a video frame by the video registrar's pass over its
+    video (``passes``: one already made with ``weights``), confirmed by its own lines; an
+    image by its own registration, which a video sample of a single-frame run (an earlier
+    ``frames.json``) must also agree with its kept neighbours (within NEIGHBOUR_FRAMES)."""
+    out: list = [None] * len(frames)
+    singles = [i for i, f in enumerate(frames) if f.get("label") != "video"]
+    if singles:
+        registrar = _registrar(weights, court, device)
+        for i in tqdm(singles, desc=f"{desc}: labelling", unit="frame", disable=not progress):
+            image = read_image(out_dir / frames[i]["file"])
+            reg = registrar.register(image)
+            verdict = judge(reg, image, pseudo, registrar.grid.court)
+            out[i] = {**verdict.as_dict(), "registered": bool(reg.ok),
+                      "camera": camera_to_entry(reg.camera), "P": reg.camera.P}
+        for i in singles:
+            frame, v = frames[i], out[i]
+            near = [out[j]["P"] for j in singles if out[j]["kept"] and j != i
+                    and frames[j]["group"] == frame["group"] and frames[j]["index"] != 0
+                    and abs(frames[j]["index"] - frame["index"]) <= NEIGHBOUR_FRAMES]
+            if v["kept"] and not neighbour_agreement(v["P"], near, frame["size"], pseudo):
+                v.update(kept=False, reason="disagrees with its neighbouring frames")
+        for i in singles:
+            out[i].pop("P")
+    groups: dict[str, list[int]] = {}
+    for i, f in enumerate(frames):
+        if f.get("label") == "video":
+            groups.setdefault(f["group"], []).append(i)
+    video_registrar = None
+    for group, idx in groups.items():
+        tracked = (passes or {}).get(group)
+        if tracked is None:
+            video_registrar = video_registrar or _video_registrar(weights, court, device)
+            tracked, _ = register_video(video_registrar, Path(group), progress, f"{desc}: video")
+        for i in tqdm(idx, desc=f"{desc}: checking", unit="frame", disable=not progress):
+            t = tracked.get(frames[i]["index"])
+            if t is None:
+                verdict = Verdict(False, "not decoded from the video", 0.0, 0.0, 0)
+            else:
+                verdict = judge_tracked(t, read_image(out_dir / frames[i]["file"]), pseudo,
+                                        court_named(court))
+            out[i] = {**verdict.as_dict(), "registered": t is not None and t.source != "fallback",
+                      "camera": camera_to_entry(t.camera) if t is not None else None,
+                      "source": t.source if t is not None else None}
     return out
+
+
+def _sources(frames: list[dict], labelling: list[dict]) -> list[dict]:
+    """Per input and label source ("video" or "single frame"): frames, registered (an
+    ``ok`` registration; a camera from the video registrar), kept, and why not (counts)."""
+    rows: dict = {}
+    for f, v in zip(frames, labelling):
+        label = f.get("label", "single frame")
+        row = rows.setdefault((f["group"], label), {
+            "input": f["group"], "label_source": label, "frames": 0, "registered": 0,
+            "kept": 0, "not_kept": {}})
+        row["frames"] += 1
+        row["registered"] += int(v["registered"])
+        row["kept"] += int(v["kept"])
+        for kind in ([] if v["kept"] else reason_kinds(v["reason"])):
+            row["not_kept"][kind] = row["not_kept"].get(kind, 0) + 1
+    return list(rows.values())
 
 
 def _evidence(labelling: list[dict]) -> dict:
@@ -231,8 +347,7 @@ def _exact_labels(labels) -> list[tuple[Path, object]]:
 
 
 def _labelled_error(weights: Path, exact: list, device: str, court: str) -> dict:
-    registrar = Registrar.from_checkpoint(weights, device=device, court=court,
-                                          backend="auto" if device == "cpu" else "torch")
+    registrar = _registrar(weights, court, device)
     errors = []
     for image_path, camera in exact:
         reg = registrar.register(read_image(image_path))
