@@ -8,9 +8,15 @@
 3. The bundled and the adapted model through ``eval_ood.py`` with the default
    post-processing (vote+refine): the hold-out set (dsr_val.json poses in the hold-out
    families, seed 990001) and the in-distribution set (the same poses, training families).
+4. Video where it will be used: ``--sequences N`` (default 2) hold-out sequences that
+   adaptation did not see (``kalicalib render --sequence N --seed 560001``, each its own
+   arena of the hold-out families, 200 frames, 3 shots), registered frame by frame (every
+   third frame) and through ``kalicalib video`` by each model (``bench_adapt_venue.py``'s
+   measures). The footage here is stills of many arenas, so no sequence shares its arena;
+   ``bench_adapt_venue.py`` measures one venue.
 
 Usage: python benchmarks/bench_adapt.py [--frames 400] [--budget-minutes 15] [--rounds 2]
-       [--work DIR] [--skip-adapt] [--tag T]
+       [--work DIR] [--skip-adapt] [--tag T] [--sequences 2]
 Writes benchmarks/results/adapt.json (and the two eval_ood files it reads); with ``--tag T``
 adapt_T.json, adapt_eval_bundled_T.json and adapt_eval_adapted_T.json, so that a run under
 other settings or another post-processing measures the bundled model afresh.
@@ -28,6 +34,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 TARGET_SEED = 550001
+SEQUENCE_SEED = 560001
 SETS = ["appearance hold-out", "in-distribution"]
 
 
@@ -41,6 +48,25 @@ def evaluate(weights: str | None, out: Path) -> dict:
             for name in SETS}
 
 
+def evaluate_sequences(work: Path, n: int, weights: str | None, name: str) -> list[dict]:
+    """Per-frame and ``kalicalib video`` errors of each hold-out sequence (step 4)."""
+    from bench_adapt_venue import evaluate_game, evaluate_video
+
+    folder = work / "sequences"
+    if n and not (folder / f"seq_{n - 1:03d}" / "ground_truth.json").is_file():
+        subprocess.run([sys.executable, "-m", "kalicalib.cli", "render", "--sequence", str(n),
+                        "--seed", str(SEQUENCE_SEED), "--out", str(folder), "--quiet"],
+                       check=True)
+    rows = []
+    for k in range(n):
+        sequence = folder / f"seq_{k:03d}"
+        per_frame = evaluate_game(sequence, weights, 3)
+        video = evaluate_video(sequence, weights, work / f"video_{name}_{k:03d}")
+        rows.append({"sequence": k, "per_frame": {key: per_frame[key] for key in (
+            "n", "mean_cm", "median_cm", "p90_cm", "fallbacks")}, "video": video})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=400)
@@ -49,6 +75,8 @@ def main() -> None:
     parser.add_argument("--work", default="/tmp/adapt")
     parser.add_argument("--skip-adapt", action="store_true", help="reuse WORK/run")
     parser.add_argument("--tag", default="", help="suffix of the result files")
+    parser.add_argument("--sequences", type=int, default=2,
+                        help="hold-out sequences registered per frame and as video (0: none)")
     args = parser.parse_args()
     work = Path(args.work)
     target = work / "target_holdout"
@@ -80,7 +108,11 @@ def main() -> None:
                                          for r in rounds],
               "kept_after_of_checked": [report["kept_after"], report["check_frames"]],
               "blend": report.get("blend", 1.0),
-              "bundled": base, "adapted": adapted, "mean_change": change}
+              "bundled": base, "adapted": adapted, "mean_change": change,
+              "sequences": {"seed": SEQUENCE_SEED,
+                            "bundled": evaluate_sequences(work, args.sequences, None, "bundled"),
+                            "adapted": evaluate_sequences(work, args.sequences,
+                                                          str(run / "model.pt"), "adapted")}}
     (RESULTS / f"adapt{tag}.json").write_text(json.dumps(result, indent=1) + "\n")
     print("| set | bundled mean / median cm | adapted mean / median cm | mean change |")
     print("|---|---|---|---|")
@@ -88,6 +120,13 @@ def main() -> None:
         print(f"| {name} | {base[name]['mse_cm']:.1f} / {base[name]['median_cm']:.1f} | "
               f"{adapted[name]['mse_cm']:.1f} / {adapted[name]['median_cm']:.1f} | "
               f"{100 * change[name]:+.1f} % |")
+    print("| hold-out sequence | per frame: bundled → adapted mean cm | "
+          "`kalicalib video`: bundled → adapted mean cm |")
+    print("|---|---|---|")
+    for b, a in zip(result["sequences"]["bundled"], result["sequences"]["adapted"]):
+        print(f"| {b['sequence']} | {b['per_frame']['mean_cm']:.1f} → "
+              f"{a['per_frame']['mean_cm']:.1f} | {b['video']['mean_cm']:.1f} → "
+              f"{a['video']['mean_cm']:.1f} |")
     print(json.dumps(result["rounds"]), result["labelling_frames_per_s"])
 
 

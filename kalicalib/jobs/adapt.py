@@ -138,8 +138,9 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             state["rounds"].append(row)
             write_json(state_file, state)
         if current == path:
+            why = f" ({stopped}, fewer than {finetune.min_images})" if stopped else ""
             raise InputError(f"adapt: the budget of {budget_minutes:g} minutes left no time to "
-                             "train; raise --budget-minutes or lower --max-frames")
+                             f"train{why}; raise --budget-minutes or lower --max-frames")
         t0 = time.perf_counter()
         if finetune.blend < 1:  # not in the run's identity: a rerun may blend otherwise
             current = blend_weights(path, current, out_dir / "blended.pt", finetune.blend)
