@@ -74,8 +74,12 @@ def render_tight_game(out: Path, venue: int, k: int) -> Path:
     return folder
 
 
-def evaluate_game(sequence: Path, weights: str | None, every: int) -> dict:
-    """Frame-by-frame registration of every ``every``-th frame against the exact cameras."""
+def evaluate_game(sequence: Path, weights: str | None, every: int,
+                  cache: Path | None = None) -> dict:
+    """Frame-by-frame registration of every ``every``-th frame against the exact cameras
+    (kept in ``cache``, a JSON file, so that a rerun does not register them again)."""
+    if cache is not None and cache.is_file():
+        return json.loads(cache.read_text())
     registrar = Registrar.from_checkpoint(weights)
     size, gt = read_ground_truth_P(sequence / "ground_truth.json")
     P, frames, fallbacks = [], [], 0
@@ -88,10 +92,13 @@ def evaluate_game(sequence: Path, weights: str | None, every: int) -> dict:
             frames.append(frame.index)
             fallbacks += reg.status == "fallback"
     errors = per_image_errors_cm(np.stack(P), gt[frames], *size)
-    return {"n": len(errors), "mean_cm": float(errors.mean()),
-            "median_cm": float(np.median(errors)), "p90_cm": float(np.percentile(errors, 90)),
-            "fallbacks": fallbacks, "frames": frames,
-            "per_frame_cm": [round(float(e), 2) for e in errors]}
+    result = {"n": len(errors), "mean_cm": float(errors.mean()),
+              "median_cm": float(np.median(errors)), "p90_cm": float(np.percentile(errors, 90)),
+              "fallbacks": fallbacks, "frames": frames,
+              "per_frame_cm": [round(float(e), 2) for e in errors]}
+    if cache is not None:
+        cache.write_text(json.dumps(result))
+    return result
 
 
 def evaluate_video(sequence: Path, weights: str | None, out: Path) -> dict:
@@ -161,8 +168,8 @@ def main() -> None:
                 str(args.budget_minutes), "--quiet")
         report = json.loads((run / "report.json").read_text())
         model = str(run / "model.pt")
-        row = {"bundled": evaluate_game(game_b, None, args.every),
-               "adapted": evaluate_game(game_b, model, args.every),
+        row = {"bundled": evaluate_game(game_b, None, args.every, out / "per_frame_bundled.json"),
+               "adapted": evaluate_game(game_b, model, args.every, out / "per_frame_adapted.json"),
                "video_bundled": evaluate_video(game_b, None, out / "video_bundled"),
                "video_adapted": evaluate_video(game_b, model, out / "video_adapted"),
                "blend": report.get("blend", 1.0),  # (before 2026-12-17: none)
@@ -201,7 +208,8 @@ def main() -> None:
                       if "in_distribution_change" in r else "–")
         print(f"| {venue} | {r['bundled']['mean_cm']:.1f} / {r['bundled']['median_cm']:.2f} → "
               f"{r['adapted']['mean_cm']:.1f} / {r['adapted']['median_cm']:.2f} | "
-              f"{100 * r['game_b_change']:+.1f} % | {vb['mean_cm']:.1f} / {vb['median_cm']:.2f} → "
+              f"{100 * r['game_b_change']:+.1f} % | "
+              f"{vb['mean_cm']:.1f} / {vb['median_cm']:.2f} → "
               f"{va['mean_cm']:.1f} / {va['median_cm']:.2f} | {100 * r['video_change']:+.1f} % | "
               f"{forgetting} | {r['kept']} | {tight} |")
 

@@ -216,7 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("adapt", help="self-train the model on your own unlabelled footage")
     p.add_argument("inputs", nargs="+", metavar="INPUT",
-                   help="videos (frames sampled evenly), images, folders or globs")
+                   help="videos and folders of consecutive frames (labelled by the video "
+                        "registrar, sampled by shot and view), images, folders or globs "
+                        "(each image labelled alone)")
     p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
     p.add_argument("--weights", help="checkpoint .pt to adapt (default: the bundled model)")
     _court_option(p, "the venue's court")

@@ -82,7 +82,8 @@ def rotations_and_focals(Hs: np.ndarray, C: np.ndarray, image_size
 def _align(Hs, C, image_size, R0, f0, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Gauss–Newton on each frame's (rotation, log f) so the camera reprojects its H's floor
     grid best (the closed form above is exact only for an H the centre explains exactly).
-    A frame with fewer than 3 grid points on the floor keeps (R0, f0)."""
+    A frame with fewer than 3 grid points on the floor, or whose normal equations are
+    singular or not finite (a degenerate homography), keeps its last estimate."""
     px, pp = frame_grid_px(image_size, (4, 3)), principal_point_px(image_size)
     court = _to_court_many(Hs, px)  # (F, N, 2)
     ok = np.isfinite(court).all(axis=2)
@@ -104,9 +105,11 @@ def _align(Hs, C, image_size, R0, f0, iterations: int = 3) -> tuple[np.ndarray, 
         r = residuals(x[:, None] + probes)
         J = np.swapaxes((r[:, 1:] - r[:, :1]) / 1e-6, 1, 2)  # (F, 2N, 4)
         JtJ = np.swapaxes(J, 1, 2) @ J
-        JtJ[~solvable] = np.eye(4)
+        good = solvable & np.isfinite(JtJ).all(axis=(1, 2))
+        good[good] = np.linalg.matrix_rank(JtJ[good]) == 4
+        JtJ[~good] = np.eye(4)
         step = np.linalg.solve(JtJ, np.swapaxes(J, 1, 2) @ r[:, 0, :, None])[..., 0]
-        x = x - np.where(solvable[:, None], step, 0.0)
+        x = x - np.where(good[:, None], np.nan_to_num(step), 0.0)
     return Rotation.from_rotvec(x[:, :3]).as_matrix() @ R0, np.exp(x[:, 3])
 
 
