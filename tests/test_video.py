@@ -294,3 +294,22 @@ def test_streaming_keeps_no_frames_in_memory(clip):
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert peak < 25 * frames[0].nbytes, peak / frames[0].nbytes  # 120 frames would be 120×
+
+
+def test_a_degenerate_homography_in_a_shot_keeps_its_estimate_instead_of_raising():
+    """A wild keyframe homography (an adapted model's, looking sideways out of the court)
+    made the per-frame alignment's normal equations singular: numpy raised and
+    `kalicalib video` stopped. The frame keeps its estimate; its neighbours are unaffected."""
+    from kalicalib.video.shot import rotations_and_focals
+
+    H = np.array([[-2.5486642167274174e-02, -3.1811296636694547e-01, 3.2059578364899505e+02],
+                  [-7.0701353293115055e-02, 2.3679254874897804e-01, 9.0141897986035644e+01],
+                  [-6.5065673047576397e-04, 4.2876154088140742e-04, 1.0]])
+    C = np.array([1386.3403589109842, 2950.9056525768847, -1449.5607418150319])
+    R, f = rotations_and_focals(H[None], C, (960, 540))  # (numerically singular, exactly)
+    assert np.isfinite(R).all() and np.isfinite(f).all()
+    good = Camera.look_at(C, [1400, 700, 0], 900.0, (960, 540), roll_deg=1.0)
+    Rs, fs = rotations_and_focals(np.stack([H, good.floor_homography]), C, (960, 540))
+    assert np.isfinite(Rs).all() and np.isfinite(fs).all()
+    np.testing.assert_allclose(Rs[1], good.R, atol=1e-6)
+    assert abs(fs[1] - 900.0) < 1e-3
