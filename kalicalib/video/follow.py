@@ -62,8 +62,12 @@ class CourtFollower:
         score_T = float("nan") if self.T is None else search.score(self.T, every=2)[0]
         self.followed = self.T  # what the keyframe is judged against
         if self.T is None or score_H >= score_T:
+            # the frame-to-frame image motion is the camera's whatever the court registration
+            # (T and H differ by a court-side transform): it carries over to the new anchor
+            velocity = (None if self.T is None or self._T_prev is None
+                        else self.T @ np.linalg.inv(self._T_prev))
             self.T = H
-            self._T_prev = None  # no velocity across a jump
+            self._T_prev = None if velocity is None else np.linalg.inv(velocity) @ H
             self._locked = score_H >= self.lines.config.min_alignment
         return score_H, score_T
 
