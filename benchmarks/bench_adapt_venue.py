@@ -172,7 +172,7 @@ def main() -> None:
                "adapted": evaluate_game(game_b, model, args.every, out / "per_frame_adapted.json"),
                "video_bundled": evaluate_video(game_b, None, out / "video_bundled"),
                "video_adapted": evaluate_video(game_b, model, out / "video_adapted"),
-               "blend": report.get("blend", 1.0),  # (before 2026-12-17: none)
+               "blend": report.get("blend", 1.0),  # a report without the key: no blend
                "kept": [r["kept"] for r in report["rounds"]],
                "training_images": [r["training_images"] for r in report["rounds"]],
                "sources": report.get("sources"), "seconds": report.get("seconds")}

@@ -14,7 +14,10 @@ import sys
 
 from . import __version__
 from .court import COURTS
-from .errors import KalicalibError
+from .errors import KalicalibError, printable
+
+
+_EXTRAS = {"fastapi": "review", "uvicorn": "review", "starlette": "review"}  # module → extra
 
 
 def _job(name: str) -> str:
@@ -209,10 +212,57 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", metavar="DETECTIONS.json",
                    help='per-frame image points for the minimap, [{"frame": i, "points": '
                         '[[u, v], …], "ids": […]}] (e.g. players\' feet); masked from tracking')
+    p.add_argument("--corrections", metavar="FILE",
+                   help="corrections.json of `kalicalib review`: those frames keep their "
+                        "corrected cameras and anchor their shots")
     p.add_argument("--fps", type=float, default=25.0,
                    help="frame rate of a folder of frames (default 25)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(job=_job("video:run"))
+
+    p = sub.add_parser("review", help="look at a registered video or images in the browser "
+                       "and correct the frames that are wrong")
+    p.add_argument("dir", metavar="DIR", help="an output folder of `kalicalib video` or `predict`")
+    p.add_argument("--port", type=_whole(1), default=8765, help="default 8765")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    p.set_defaults(job=_job("review:run"))
+    p = sub.add_parser("batch", help="register many videos and folders, on this machine or a "
+                       "Ray cluster (docs/BATCH.md)")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="videos, folders of images, globs, or manifests (.csv, .jsonl: path, "
+                        "name, kind, court, weights, start, end, points)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: DIR/<item>/, DIR/summary.csv (a rerun skips finished "
+                        "items)")
+    p.add_argument("--engine", default="local", choices=("local", "ray"),
+                   help="local: worker processes on this machine (default); ray: Ray actors "
+                        "(pip install 'kalicalib[ray]')")
+    p.add_argument("--workers", type=_count, metavar="N",
+                   help="workers, each loading the network once (default: local one per two "
+                        "cores; ray one per CPU, or per GPU with --device cuda)")
+    p.add_argument("--address", metavar="ADDR",
+                   help="with --engine ray: join a running cluster (auto, HOST:PORT, "
+                        "ray://HOST:PORT); default: start a local one")
+    p.add_argument("--retries", type=_natural, default=2, metavar="N",
+                   help="tries more for an item whose worker died (default 2); each continues "
+                        "from what the item wrote")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
+    p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
+    _court_option(p, "the court of every item a manifest gives none")
+    p.add_argument("--folders", default="stills", choices=("stills", "video"),
+                   help="a folder is stills (`kalicalib predict`, default) or the frames of "
+                        "one video (`kalicalib video`)")
+    p.add_argument("--mode", default="offline", choices=["offline", "online"],
+                   help="videos: as `kalicalib video --mode` (default offline)")
+    p.add_argument("--keyframe-every", type=_count, default=25, metavar="N",
+                   help="videos: as `kalicalib video --keyframe-every` (default 25)")
+    p.add_argument("--fps", type=float, default=25.0,
+                   help="frame rate of folders of frames (default 25)")
+    p.add_argument("--overlay", action="store_true",
+                   help="videos: overlay.mp4; stills: <stem>.png overlays")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(job=_job("batch:run"))
 
     p = sub.add_parser("adapt", help="self-train the model on your own unlabelled footage")
     p.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -224,7 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
     _court_option(p, "the venue's court")
     p.add_argument("--labels", metavar="GT.json",
                    help="a few exactly labelled frames (challenge ground truth, images beside "
-                        "it as `kalicalib render` writes them): trained on and measured")
+                        "it as `kalicalib render` writes them, or the corrections.json of "
+                        "`kalicalib review`): trained on and measured")
     p.add_argument("--rounds", type=_count, default=2, help="label → fine-tune rounds (default 2)")
     p.add_argument("--budget-minutes", type=float, default=15.0, metavar="M",
                    help="time for the whole adaptation (default 15)")
@@ -287,15 +338,16 @@ def main(argv=None) -> int:
     except ModuleNotFoundError as exc:  # an optional dependency of this command
         if args.debug or (exc.name or "kalicalib").startswith("kalicalib"):
             raise
+        extra = _EXTRAS.get(exc.name.split(".")[0], "onnx")
         print(f"kalicalib: error: {args.command} needs {exc.name}, which is not installed "
-              "(pip install 'kalicalib[onnx]' torch==2.13.0)", file=sys.stderr)
+              f"(pip install 'kalicalib[{extra}]' torch==2.13.0)", file=sys.stderr)
         return 2
     try:
         return job(args)
     except KalicalibError as exc:
         if args.debug:
             raise
-        print(f"kalicalib: error: {exc}", file=sys.stderr)
+        print(f"kalicalib: error: {printable(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("kalicalib: interrupted", file=sys.stderr)
