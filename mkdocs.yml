@@ -25,6 +25,7 @@ nav:
       - Venue adaptation: ADAPT.md
       - Review and corrections: REVIEW.md
       - Synthetic data: SYNTHETIC.md
+      - Speed on CPU: SPEED.md
   - API reference:
       - Registrar and Registration: api/registration.md
       - Camera: api/camera.md

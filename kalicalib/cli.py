@@ -47,10 +47,35 @@ def _whole(minimum: int):
 _count, _natural = _whole(1), _whole(0)
 
 
+def _weights_options(p) -> None:
+    """``--weights`` (one or more: the first registers, the others are pooled experts),
+    ``--fast`` and ``--no-search``."""
+    p.add_argument("--weights", nargs="+", metavar="W",
+                   help="checkpoint .pt or exported .onnx (default: bundled model); more than "
+                        "one: every network's heatmaps judge every hypothesis, their "
+                        "likelihoods add (the first one's keypoints are voted on)")
+    p.add_argument("--fast", action="store_true",
+                   help="the first network of --weights alone (no experts pooled)")
+    p.add_argument("--no-search", action="store_true",
+                   help="voting's choice alone: no global search of the heatmaps' likelihood "
+                        "and no likelihood chooser")
+
+
 def _court_option(p, help_text: str) -> None:
     """``--court``: one of the known courts; an unknown name is a one-line error listing them."""
     p.add_argument("--court", default="fiba", choices=sorted(COURTS),
                    help=f"{help_text} (default fiba)")
+
+
+def _backend_options(p) -> None:
+    p.add_argument("--backend", choices=("auto", "torch", "onnx"),
+                   help="network runtime; auto (the default for a .pt on CPU): onnxruntime on "
+                        "an export made once into ~/.cache/kalicalib ($KALICALIB_CACHE), torch "
+                        "when that cannot be done; onnx: an .onnx file (its default)")
+    p.add_argument("--precision", choices=("int8", "fp32"),
+                   help="network precision with onnxruntime: int8 (the default of auto: a "
+                        "static int8 model, used when its check against fp32 passed, else fp32 "
+                        "saying why) or fp32 (the default of onnx and torch)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -108,14 +133,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("predict", help="register images: cameras, overlays, predictions.json")
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="images, folders or globs")
-    p.add_argument("--weights", help="checkpoint .pt or exported .onnx (default: bundled model)")
+    _weights_options(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--overlay", action="store_true", help="also write <stem>.png overlays")
-    p.add_argument("--backend", choices=("torch", "onnx", "auto"),
-                   help="network runtime (default: by the weights' suffix; auto: onnxruntime "
-                        "on a cached export of a .pt, as `kalicalib video` does)")
+    _backend_options(p)
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
-    p.add_argument("--batch-size", type=_count, default=1, help="images per network call")
+    p.add_argument("--batch-size", type=_count, default=4,
+                   help="images per network call (default 4)")
+    p.add_argument("--no-pipeline", action="store_true",
+                   help="one stage at a time: decode a batch, run the network, post-process, "
+                        "then the next (by default the three overlap; same outputs)")
     p.add_argument("--decoder", choices=("argmax", "channel"), default="argmax",
                    help="keypoint decoder: argmax region (official code, default) or whole "
                         "channel (paper)")
@@ -190,10 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "camera per shot)")
     p.add_argument("input", help="video file (mp4, mov, mkv, avi …) or a folder of frames")
     p.add_argument("--out", required=True, help="output folder (a rerun continues it)")
-    p.add_argument("--weights", help="checkpoint or .onnx (default: the bundled model)")
-    p.add_argument("--backend", default="auto", choices=("auto", "torch", "onnx"),
-                   help="network runtime; auto (default): onnxruntime on CPU when installed, "
-                        "the checkpoint exported once into ~/.cache/kalicalib ($KALICALIB_CACHE)")
+    _weights_options(p)
+    _backend_options(p)
     _court_option(p, "the venue's court: followed, drawn in overlays and minimaps")
     p.add_argument("--start", type=float, metavar="T", help="first second to process")
     p.add_argument("--end", type=float, metavar="T", help="stop at this second")
@@ -290,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "model knew); 1 = fine-tuned alone (default 0.75, "
                         "chosen on the project's tuning sets; docs/ADAPT.md)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
+    p.add_argument("--precision", choices=("int8", "fp32"),
+                   help="of the network that labels the frames on CPU (onnxruntime): int8 "
+                        "(default, when its check against fp32 passed) or fp32")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(job=_job("adapt:run"))
 

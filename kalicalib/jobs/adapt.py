@@ -61,7 +61,7 @@ MAX_BUDGET_MINUTES = 7 * 24 * 60.0  # a week
 
 def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=None,
           rounds: int = 2, budget_minutes: float = 15.0, max_frames: int = 500,
-          device: str = "cpu", progress: bool = True,
+          device: str = "cpu", progress: bool = True, precision: str | None = None,
           pseudo: PseudoLabelConfig = PseudoLabelConfig(),
           finetune: FinetuneConfig = FinetuneConfig()) -> dict:
     """Adapt ``weights`` (default: the bundled model) to ``inputs``; returns the report."""
@@ -94,7 +94,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             _check_same_run(load_json(run_file, "run file"), identity, out_dir)
         write_json(run_file, identity)
         frames, passes = _sampled_frames(videos, images, out_dir, max_frames, progress, path,
-                                         court, device)
+                                         court, (device, precision))
         exact = _exact_labels(labels, out_dir / "labels", court) if labels else []
         state_file = out_dir / "state.json"
         state = load_json(state_file, "state") if state_file.exists() else {"rounds": []}
@@ -108,8 +108,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         for k in range(len(state["rounds"]), rounds):
             t0 = time.perf_counter()
             cached = passes if current == path else {}  # sampling's pass, same weights
-            labelling = _label(current, out_dir, frames, court, pseudo, device, progress,
-                               f"round {k + 1}", cached)
+            labelling = _label(current, out_dir, frames, court, pseudo, (device, precision),
+                               progress, f"round {k + 1}", cached)
             sources = _sources(frames, labelling)
             kept = [f for f, v in zip(frames, labelling) if v["kept"]]
             if len(kept) + len(exact) < MIN_KEPT:
@@ -164,7 +164,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
         # check and the labelled error measure it so
         tmp = with_meta(current, out_dir / "model.pt.tmp", {"rescue": weights_reference(path)})
         check = [frames[i] for i in checked]
-        final = _label(tmp, out_dir, check, court, pseudo, device, progress, "check")
+        final = _label(tmp, out_dir, check, court, pseudo, (device, precision), progress,
+                       "check")
         report = {**identity, "blend": finetune.blend, "budget_minutes": budget_minutes,
                   "frames": len(frames),
                   # per input: label source, frames registered, kept, why not (last labelling)
@@ -176,8 +177,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                   "seconds": round(spent + time.perf_counter() - t0, 1)}
         if exact:
             report["labelled_error_cm"] = {
-                "before": _labelled_error(path, exact, device, court),
-                "after": _labelled_error(tmp, exact, device, court)}
+                "before": _labelled_error(path, exact, (device, precision), court),
+                "after": _labelled_error(tmp, exact, (device, precision), court)}
         tmp.replace(out_dir / "model.pt")
         write_json(out_dir / "report.json", report)
         plot_adaptation(report, out_dir / "report.png")
@@ -201,7 +202,7 @@ def _check_same_run(saved, identity: dict, out_dir: Path) -> None:
 
 
 def _sampled_frames(videos: list[Path], images: list[Path], out_dir: Path, max_frames: int,
-                    progress: bool, weights: Path, court: str, device: str
+                    progress: bool, weights: Path, court: str, runtime: tuple
                     ) -> tuple[list[dict], dict]:
     """The sampled frames, written once to OUT/frames/ (a rerun reads them back), and when
     sampled now, the video registrar's pass over each video with ``weights`` (group →
@@ -230,7 +231,7 @@ def _sampled_frames(videos: list[Path], images: list[Path], out_dir: Path, max_f
     for frame in tqdm(sample_frames([], chosen, len(chosen), stats=stats), desc="sampling",
                       unit="frame", disable=not progress):
         keep(frame.image, frame.key, frame.group, frame.index, "single frame")
-    registrar = _video_registrar(weights, court, device) if sources else None
+    registrar = _video_registrar(weights, court, runtime) if sources else None
     t0 = time.perf_counter()
     for source in sources:
         group = str(source.path)
@@ -287,20 +288,20 @@ def _split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
     return videos, collect_inputs(others) if others else []
 
 
-def _registrar(weights: Path, court: str, device: str) -> Registrar:
-    return Registrar.from_checkpoint(weights, device=device, court=court,
-                                     backend="auto" if device == "cpu" else "torch")
+def _registrar(weights: Path, court: str, runtime: tuple) -> Registrar:
+    device, precision = runtime  # the network's: int8 by default on CPU
+    return Registrar.from_checkpoint(weights, device=device, court=court, precision=precision)
 
 
-def _video_registrar(weights: Path, court: str, device: str) -> VideoRegistrar:
+def _video_registrar(weights: Path, court: str, runtime: tuple) -> VideoRegistrar:
     """The registrar of ``kalicalib video``, with its defaults."""
+    device, precision = runtime
     return VideoRegistrar.from_checkpoint(weights, VideoConfig(court=court_named(court)),
-                                          device=device,
-                                          backend="auto" if device == "cpu" else "torch")
+                                          device=device, precision=precision)
 
 
 def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
-           pseudo: PseudoLabelConfig, device: str, progress: bool, desc: str,
+           pseudo: PseudoLabelConfig, runtime: tuple, progress: bool, desc: str,
            passes: dict | None = None) -> list[dict]:
     """Label and judge every frame: a video frame by the video registrar's pass over its
     video (``passes``: one already made with ``weights``), confirmed by its own lines; an
@@ -309,7 +310,7 @@ def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
     out: list = [None] * len(frames)
     singles = [i for i, f in enumerate(frames) if f.get("label") != "video"]
     if singles:
-        registrar = _registrar(weights, court, device)
+        registrar = _registrar(weights, court, runtime)
         for i in tqdm(singles, desc=f"{desc}: labelling", unit="frame", disable=not progress):
             image = read_image(out_dir / frames[i]["file"])
             reg = registrar.register(image)
@@ -333,7 +334,7 @@ def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
     for group, idx in groups.items():
         tracked = (passes or {}).get(group)
         if tracked is None:
-            video_registrar = video_registrar or _video_registrar(weights, court, device)
+            video_registrar = video_registrar or _video_registrar(weights, court, runtime)
             tracked, _ = register_video(video_registrar, Path(group), progress, f"{desc}: video")
         for i in tqdm(idx, desc=f"{desc}: checking", unit="frame", disable=not progress):
             t = tracked.get(frames[i]["index"])
@@ -389,8 +390,8 @@ def _exact_labels(labels, frames_dir, court: str = "fiba") -> list[tuple[Path, o
     return list(zip(images, cameras))
 
 
-def _labelled_error(weights: Path, exact: list, device: str, court: str) -> dict:
-    registrar = _registrar(weights, court, device)
+def _labelled_error(weights: Path, exact: list, runtime: tuple, court: str) -> dict:
+    registrar = _registrar(weights, court, runtime)
     errors = []
     for image_path, camera in exact:
         reg = registrar.register(read_image(image_path))
@@ -405,6 +406,7 @@ def run(args) -> int:
     report = adapt(args.inputs, args.out, weights=args.weights, court=args.court,
                    labels=args.labels, rounds=args.rounds, budget_minutes=args.budget_minutes,
                    max_frames=args.max_frames, device=args.device, progress=not args.quiet,
+                   precision=args.precision,
                    finetune=FinetuneConfig(zoom=ZoomConfig(share=args.zoom_share),
                                            blend=FinetuneConfig.blend if args.blend is None
                                            else args.blend))

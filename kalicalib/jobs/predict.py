@@ -7,7 +7,9 @@ the court lines of the camera, inlier keypoints green, outliers red, unused ones
 fallback is captioned with its reason and its rejected fit's inliers are orange). A
 failure on one item is recorded and the batch goes on; a rerun into the same folder skips
 the items already finished (and retries the errors) — "finished" means the same weights by
-content (SHA-256) and decoder, and the same input file (path, size, modification time).
+content (SHA-256), precision and decoder, and the same input file (path, size, modification
+time). Decoding, the network and the post-processing of successive batches overlap
+(:mod:`.pipeline`, :mod:`.predict_stages`).
 """
 
 from __future__ import annotations
@@ -25,13 +27,16 @@ from tqdm import tqdm
 
 from ..challenge import camera_from_entry, camera_to_entry
 from ..court import court_named
-from ..errors import InputError, KalicalibError, printable
+from ..errors import InputError, printable
 from ..files import (IMAGE_SUFFIXES, file_sha256, folder_lock, natural_key, quoted,
-                     read_image, remove_stale_temporaries, write_image, write_json)
+                     remove_stale_temporaries, write_json)
 from ..network.meta import weights_path
 from ..registration import Registrar, RegistrationConfig
+from ..registration.backends import resolved_precision
 from ..registration.calibrate import CameraConfig, parse_principal_point
-from ..viz.overlay import overlay_image
+from .pipeline import pipelined
+from .predict_stages import finish_batch, input_stamp, load_batch, read_batch, run_batch
+from ..registration.search import SearchConfig
 
 FLUSH_EVERY_S = 2.0  # how often a running batch rewrites predictions.json
 
@@ -158,22 +163,27 @@ def _finished(record_path: Path, source: Path, overlay_path: Path | None,
     if not isinstance(record, dict):
         return None
     done = (record.get("status") in ("ok", "fallback") and record.get("input") == str(source)
-            and record.get("input_stamp") == _stamp(source) and record.get("weights") == weights_id)
+            and record.get("input_stamp") == input_stamp(source)
+            and record.get("weights") == weights_id)
     return record if done and isinstance(record.get("camera"), dict) else None
 
 
-def _stamp(path: Path) -> list[int] | None:
-    """(size, mtime_ns) of an input: an edited file is registered again."""
-    try:
-        stat = path.stat()
-    except OSError:
+def weights_argument(args):
+    """``--weights`` as the jobs take it: None, one path, or a list (experts pooled)."""
+    weights = getattr(args, "weights", None)
+    if not weights:
         return None
-    return [stat.st_size, stat.st_mtime_ns]
+    if getattr(args, "fast", False) or len(weights) == 1:
+        return weights[0]
+    return list(weights)
 
 
 def weights_identity(weights, post: str) -> str:
     """``"sha256:<first 16 hex> (<post>)"``: what a rerun must match to reuse work (the
     weights' content, not their file name, and the post-processing, e.g. ``"argmax"``)."""
+    if isinstance(weights, (list, tuple)):  # experts pooled: every file's content counts
+        digests = "+".join(file_sha256(weights_path(w), "weights")[:16] for w in weights)
+        return f"sha256:{digests} ({post})"
     return f"sha256:{file_sha256(weights_path(weights), 'weights')[:16]} ({post})"
 
 
@@ -186,12 +196,13 @@ def _entry(record: dict) -> dict:
 
 
 def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
-            backend: str | None = None, device: str = "cpu", batch_size: int = 1,
+            backend: str | None = None, device: str = "cpu", batch_size: int = 4,
             registrar=None, progress: bool = True, decoder: str = "argmax",
             flush_every_s: float = FLUSH_EVERY_S, voting: bool = True,
             refine: bool = True, principal_point="auto", court: str = "fiba",
             second_opinion: bool = True, tta: bool = False, rescue: bool = True,
-            loaded=None) -> PredictSummary:
+            precision: str | None = None, pipeline: bool = True, loaded=None,
+            search: bool = True) -> PredictSummary:
     """Register every input image into ``out_dir``; see the module docstring.
 
     ``registrar`` (a :class:`~kalicalib.registration.Registrar`) overrides ``weights`` and
@@ -208,6 +219,14 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
     ``loaded``: the network of ``weights`` already loaded (:func:`load_registrar`, e.g. by a
     ``kalicalib batch`` worker), used instead of loading it; outputs and the rerun identity
     are the same.
+
+    ``backend`` and ``precision``: the network's runtime
+    (:func:`~kalicalib.registration.backends.load_backend`; by default onnxruntime, int8
+    when its check passed, for a checkpoint on CPU). ``pipeline``: decoding, the network and
+    the post-processing of successive batches of ``batch_size`` images overlap (threads);
+    the outputs are the same as one stage after another.
+    ``weights`` may be a list (the first registers, the others are pooled experts);
+    ``search``: the likelihood chooser and its global search (``--no-search``).
     """
     if batch_size < 1:
         raise InputError(f"--batch-size: must be ≥ 1, got {batch_size}")
@@ -223,17 +242,18 @@ def predict(inputs: list[str], out_dir, weights=None, overlay: bool = False,
         config = RegistrationConfig(decoder=decoder, voting=voting, refine_lines=refine,
                                     camera=CameraConfig(principal_point=principal_point),
                                     mirror_average=tta,
+                                    search=SearchConfig(enabled=search),
                                     **({} if second_opinion else {"second_opinion_below": 0.0}))
         summary = _predict(paths, out_dir, weights, overlay, backend, device, batch_size,
                            registrar, progress, config, flush_every_s, court_spec, rescue,
-                           loaded)
+                           precision, pipeline, loaded)
     summary.notes = notes + summary.notes
     return summary
 
 
 def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, registrar,
-             progress, config, flush_every_s, court, rescue=True, loaded=None
-             ) -> PredictSummary:
+             progress, config, flush_every_s, court, rescue=True, precision=None,
+             pipeline=True, loaded=None) -> PredictSummary:
     stems = unique_stems(paths)
     summary = PredictSummary(out_dir, n=len(paths))
     records: list[dict | None] = [None] * len(paths)
@@ -242,7 +262,12 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
         ("voting", config.voting), ("refine", config.refine_lines)) if on]
         + [f"principal point {pp if isinstance(pp, str) else ','.join(map(str, pp))}"]
         + ([f"court {court.name}"] if court.name != "fiba" else [])
-        + ([] if rescue else ["no rescue"]))
+        + ([] if rescue else ["no rescue"])
+        + ([] if config.search.enabled else ["no search"]))
+    first = weights[0] if isinstance(weights, (list, tuple)) else weights
+    if registrar is None and resolved_precision(weights_path(first), backend, device,
+                                                precision) == "int8":
+        post += ", int8"  # the int8 model where its check passed (else fp32, said so)
     weights_id = None if registrar is not None else weights_identity(weights, post)
     todo = []
     for i, (path, stem) in enumerate(zip(paths, stems)):
@@ -258,21 +283,33 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
                 registrar.rescue, registrar.rescue_note = None, None
         else:
             registrar = Registrar.from_checkpoint(weights, device=device, backend=backend,
-                                                  config=config, court=court, rescue=rescue)
+                                                  config=config, court=court, rescue=rescue,
+                                                  precision=precision)
         summary.notes += [n for n in (registrar.court_note, registrar.rescue_note) if n]
     bar = tqdm(total=len(todo), desc="predict", unit="img", disable=not progress)
-    flushed = time.monotonic()
+    flushed = [time.monotonic()]
+    chunks = [todo[start:start + batch_size] for start in range(0, len(todo), batch_size)]
+
+    def done(chunk, results):
+        for i, record in zip(chunk, results):
+            records[i] = record
+        bar.update(len(chunk))
+        if time.monotonic() - flushed[0] >= flush_every_s:
+            _write_predictions(out_dir, records)
+            flushed[0] = time.monotonic()
+
     try:
-        for start in range(0, len(todo), batch_size):
-            chunk = todo[start:start + batch_size]
-            results = _run_batch(registrar, [paths[i] for i in chunk],
-                                 [out_dir / stems[i] for i in chunk], overlay, weights_id)
-            for i, record in zip(chunk, results):
-                records[i] = record
-            bar.update(len(chunk))
-            if time.monotonic() - flushed >= flush_every_s:
-                _write_predictions(out_dir, records)
-                flushed = time.monotonic()
+        if pipeline:
+            pipelined(chunks,
+                      lambda chunk: (chunk, load_batch(registrar, [paths[i] for i in chunk],
+                                                        [out_dir / stems[i] for i in chunk])),
+                      lambda item: (item[0], read_batch(registrar, item[1])),
+                      lambda item: done(item[0], finish_batch(registrar, item[1], overlay,
+                                                               weights_id)))
+        else:
+            for chunk in chunks:
+                done(chunk, run_batch(registrar, [paths[i] for i in chunk],
+                                       [out_dir / stems[i] for i in chunk], overlay, weights_id))
     finally:  # also when interrupted: the per-item files let a rerun go on from here
         bar.close()
         _write_predictions(out_dir, records)
@@ -290,10 +327,13 @@ def _predict(paths, out_dir, weights, overlay, backend, device, batch_size, regi
     return summary
 
 
-def load_registrar(weights=None, device: str = "cpu", backend: str | None = None) -> Registrar:
+def load_registrar(weights=None, device: str = "cpu", backend: str | None = None,
+                   precision: str | None = None) -> Registrar:
     """The network :func:`predict` loads for ``weights`` (its own court, the rescue it
-    names): load it once and hand it to many calls as ``loaded``."""
-    return Registrar.from_checkpoint(weights, device=device, backend=backend)
+    names): load it once and hand it to many calls as ``loaded`` (with the same
+    ``backend`` and ``precision``, so that the rerun identity matches)."""
+    return Registrar.from_checkpoint(weights, device=device, backend=backend,
+                                     precision=precision)
 
 
 def _write_predictions(out_dir: Path, records: list[dict | None]) -> None:
@@ -301,63 +341,21 @@ def _write_predictions(out_dir: Path, records: list[dict | None]) -> None:
     write_json(out_dir / "predictions.json", entries)
 
 
-def _beside(base: Path, suffix: str) -> Path:
-    """``base`` + suffix (stems may contain dots, so not ``with_suffix``)."""
-    return base.parent / (base.name + suffix)
-
-
-def _error_record(path: Path, message: str) -> dict:
-    return {"input": str(path), "status": "error", "error": message}
-
-
-def _run_batch(registrar, paths: list[Path], stems: list[Path], overlay: bool,
-               weights_id: str | None) -> list[dict]:
-    """Register one batch; unreadable images and failing items become error records."""
-    images, records = {}, {}
-    for j, path in enumerate(paths):
-        try:
-            images[j] = read_image(path)
-        except KalicalibError as exc:
-            records[j] = _error_record(path, str(exc))
-    readable = sorted(images)
-    try:
-        results = dict(zip(readable, registrar.register_batch([images[j] for j in readable])))
-    except KalicalibError:  # isolate the item that failed
-        results = {}
-        for j in readable:
-            try:
-                results[j] = registrar.register(images[j])
-            except KalicalibError as exc:
-                records[j] = _error_record(paths[j], str(exc))
-    for j, reg in results.items():
-        record = {"input": str(paths[j]), "input_stamp": _stamp(paths[j]), "weights": weights_id,
-                  **reg.to_dict()}
-        try:
-            if overlay:
-                write_image(_beside(stems[j], ".png"), overlay_image(images[j], reg))
-            write_json(_beside(stems[j], ".json"), record)
-        except (KalicalibError, OSError) as exc:
-            record = _error_record(paths[j], f"cannot write outputs ({exc})")
-        records[j] = record
-    for j in records:
-        if records[j].get("status") == "error":
-            write_json(_beside(stems[j], ".json"), records[j])
-    return [records[j] for j in range(len(paths))]
-
-
 def run(args) -> int:
     """``kalicalib predict``: exit 0 when at least one image was registered (ok or
     fallback), 2 when none was; SIGTERM, like Ctrl-C, still writes predictions.json."""
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        summary = predict(args.inputs, args.out, weights=args.weights, overlay=args.overlay,
+        summary = predict(args.inputs, args.out, weights=weights_argument(args),
+                          overlay=args.overlay,
                           backend=args.backend, device=args.device, batch_size=args.batch_size,
+                          precision=args.precision, pipeline=not args.no_pipeline,
                           progress=not args.quiet, decoder=args.decoder,
                           voting=not args.no_voting, refine=not args.no_refine,
                           second_opinion=not args.no_second_opinion, tta=args.tta,
                           rescue=not args.no_rescue,
                           principal_point=parse_principal_point(args.principal_point),
-                          court=args.court)
+                          court=args.court, search=not args.no_search)
     finally:
         signal.signal(signal.SIGTERM, previous)
     for line in summary.notes:

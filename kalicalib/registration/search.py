@@ -1,0 +1,263 @@
+"""Global search of the likelihood: score a dictionary of cameras, climb from the best few.
+
+:func:`search_homographies` is a hypothesis generator like RANSAC voting: every frame it
+scores every dictionary camera (:mod:`.dictionary`, one vectorised lookup per network), keeps
+the best ``SearchConfig.starts`` that are distinct (their floor footprints differ by more than
+``distinct_cm`` in the official metric's terms) and maximises the score locally from each —
+Levenberg–Marquardt (``scipy.optimize.least_squares``) on the 8 free entries of the floor
+homography, first over the maps blurred by ``coarse_sigma_hm`` (a wider basin: a dictionary
+camera is seldom within a disk of the truth), then over the maps themselves.
+
+The maximisation is a least-squares problem because each keypoint's map value is bounded
+above: with ``C`` above every map value, ``Σ_k (C − L_k(p_k))`` is minimal where the score is
+maximal, and its residuals ``sqrt(2 (C − L_k))`` are smooth wherever ``L_k`` is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..court import KeypointGrid
+from ..errors import check_config
+from ..metric import pairwise_errors_cm
+from .dictionary import CameraDictionary, normalised_from_image
+from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps, heatmap_from_image, project_floor
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Settings of the global search.
+
+    Attributes:
+        enabled: run the search (``--no-search``: the voting hypotheses alone).
+        starts: distinct dictionary cameras maximised locally.
+        shortlist: best-scoring dictionary entries the distinct starts are taken from.
+        distinct_cm: two starts are distinct when the official metric between them (at
+            960×540) exceeds this.
+        scan_sigma_hm: blur (heatmap cells) of the soft maps the dictionary is scanned with.
+        climb_sigmas_hm: the soft maps' blurs of the first climbs, widest first, before
+            the climb on the likelihood itself.
+        max_evaluations: residual evaluations per climb stage.
+        start_share: a start must score at least this share of the best known hypothesis
+            on the scan's soft maps (:func:`search_homographies`).
+        switch_ratio, line_weight: the chooser's rule (:mod:`.choose`): another hypothesis
+            replaces voting's when its likelihood is at least ``switch_ratio`` × voting's
+            and its likelihood + ``line_weight`` × line alignment is the highest.
+        refine_guard: a refinement of a switched-to hypothesis is dropped when it lowers
+            the likelihood by more than this share of it.
+        margin_scale: the confidence is multiplied by ``m / (m + margin_scale)``, m the
+            likelihood margin to the best distant hypothesis.
+    """
+
+    enabled: bool = True
+    starts: int = 6
+    shortlist: int = 64
+    distinct_cm: float = 50.0
+    scan_sigma_hm: float = 4.0
+    climb_sigmas_hm: tuple[float, ...] = (2.0,)
+    max_evaluations: int = 15
+    start_share: float = 0.5
+    switch_ratio: float = 1.0
+    line_weight: float = 0.0
+    refine_guard: float = 0.25
+    margin_scale: float = 100.0
+
+    def __post_init__(self):
+        check_config([
+            (self.switch_ratio >= 1, f"switch_ratio must be ≥ 1, got {self.switch_ratio}"),
+            (self.line_weight >= 0, "line_weight must be ≥ 0"),
+            (self.margin_scale > 0, "margin_scale must be positive"),
+            (self.starts >= 1, f"starts must be ≥ 1, got {self.starts}"),
+            (self.shortlist >= self.starts, "shortlist must be ≥ starts"),
+            (self.scan_sigma_hm > 0, "scan_sigma_hm must be positive"),
+            (all(s > 0 for s in self.climb_sigmas_hm), "climb_sigmas_hm must be positive"),
+            (self.max_evaluations >= 1, "max_evaluations must be ≥ 1"),
+        ], "search config")
+
+
+SCAN_EVERY = 2  # the scan reads every other grid keypoint: a coarse look, half the cost
+_PREPARED: dict = {}
+
+
+def prepared_for(grid: KeypointGrid, maps: LikelihoodMaps) -> "PreparedDictionary":
+    """The default dictionary of ``grid``'s court laid out for ``maps``' heatmap size
+    (loaded or built once per process; :func:`.dictionary.load_dictionary`)."""
+    key = (grid.court.name, grid.rows, grid.cols, maps.input_size, maps.stride)
+    if key not in _PREPARED:
+        from .dictionary import load_dictionary
+        _PREPARED[key] = PreparedDictionary(load_dictionary(grid), maps)
+    return _PREPARED[key]
+
+
+class PreparedDictionary:
+    """A dictionary's lookups laid out for one network's heatmaps (built once per
+    process): (G / ``every``, N) float32 cell coordinates of every ``every``-th grid
+    keypoint, stacked for :meth:`LikelihoodMaps.sum_lookups`."""
+
+    def __init__(self, dictionary: CameraDictionary, maps_like: LikelihoodMaps,
+                 every: int = SCAN_EVERY):
+        self.dictionary = dictionary
+        self.shape_hm = maps_like.shape_hm
+        self.keypoints = keypoints = np.arange(0, dictionary.points.shape[1], every)
+        cells = dictionary.cells(maps_like.input_size, maps_like.stride)[:, keypoints]
+        self.xs, self.ys = maps_like.lookup_coordinates(np.moveaxis(cells, 1, 0), keypoints)
+
+    def scores_of(self, maps: LikelihoodMaps, H_court_to_image, grid: KeypointGrid, image_size
+                  ) -> np.ndarray:
+        """(n,) other homographies (court → image px) scored as the scan scores the
+        dictionary: on the same keypoints."""
+        A = heatmap_from_image(image_size, maps.input_size, maps.stride)
+        points = project_floor(A @ np.asarray(H_court_to_image, float),
+                               grid.grid_points_cm[self.keypoints])
+        return maps.score_points(points, self.keypoints, keypoint_floor=-np.inf)
+
+    def scores(self, maps: LikelihoodMaps) -> np.ndarray:
+        """(N,) the score of every dictionary camera under ``maps``."""
+        if maps.shape_hm != self.shape_hm:
+            raise ValueError("maps of another heatmap size than the prepared dictionary")
+        return maps.sum_lookups(self.xs, self.ys)
+
+
+def search_homographies(experts: list[LikelihoodMaps], prepared: list[PreparedDictionary],
+                        grid: KeypointGrid, image_size, config: SearchConfig = SearchConfig(),
+                        known=()) -> list[np.ndarray]:
+    """The search's hypotheses: (3, 3) court → image-pixel homographies (``H[2, 2] = 1``),
+    best start first. ``prepared[e]`` is the dictionary laid out for ``experts[e]``.
+
+    ``known``: homographies other generators already propose (court → image px). A start
+    must be distinct from them too, and score at least ``config.start_share`` of the best
+    of them on the scan's soft maps: on a frame voting read right no dictionary camera comes
+    near, and the search costs its scan alone."""
+    dictionary = prepared[0].dictionary
+    coarse = [e.soft(config.scan_sigma_hm) for e in experts]
+    total = sum(p.scores(e) for p, e in zip(prepared, coarse))
+    norm = normalised_from_image(image_size)
+    known_nu = [norm @ np.asarray(H, float) for H in known]
+    bar = -np.inf
+    if known_nu:
+        known_scores = sum(p.scores_of(e, np.stack(known), grid, image_size)
+                           for p, e in zip(prepared, coarse))
+        bar = config.start_share * float(np.max(known_scores))
+    order = np.argsort(-total)[: config.shortlist]
+    order = order[total[order] >= bar]
+    starts = _distinct(dictionary, order, known_nu, config)
+    out = []
+    for index in starts:
+        H_nu = dictionary.homographies[index].astype(np.float64)
+        for sigma in config.climb_sigmas_hm:
+            H_nu = climb(H_nu, [e.soft(sigma) for e in experts], grid, config.max_evaluations)
+        H_nu = climb(H_nu, experts, grid, config.max_evaluations, KEYPOINT_FLOOR)
+        H = np.linalg.solve(norm, H_nu)
+        out.append(H / H[2, 2])
+    return out
+
+
+def _distinct(dictionary: CameraDictionary, order: np.ndarray, known_nu: list, config: SearchConfig
+              ) -> list[int]:
+    """The first ``config.starts`` of ``order`` that differ pairwise, and from every
+    ``known_nu`` (court → normalised image), by ``distinct_cm``."""
+    if len(order) == 0:
+        return []
+    to_960 = np.linalg.inv(normalised_from_image((960, 540)))
+    H = dictionary.homographies_px((960, 540), order)
+    if known_nu:
+        H = np.concatenate([to_960 @ np.stack(known_nu), H])
+    P = np.concatenate([H[:, :, :2], np.zeros((len(H), 3, 1)), H[:, :, 2:]], axis=2)
+    far = pairwise_errors_cm(P, 960, 540) > config.distinct_cm
+    n_known = len(known_nu)
+    kept: list[int] = list(range(n_known))
+    picked: list[int] = []
+    for i in range(n_known, len(H)):
+        if all(far[i, j] for j in kept):
+            kept.append(i)
+            picked.append(int(order[i - n_known]))
+            if len(picked) == config.starts:
+                break
+    return picked
+
+
+class _Climb:
+    """Residuals and Jacobian of one climb: the score of ``H = H_nu(θ)`` over ``experts``."""
+
+    def __init__(self, experts: list[LikelihoodMaps], grid: KeypointGrid, H_nu: np.ndarray,
+                 keypoint_floor: float = -np.inf):
+        self.floor = keypoint_floor
+        L = grid.court.length_cm
+        # court cm → about [-1, 1]: a well-conditioned parameterisation
+        self.Tc = np.array([[2 / L, 0, -1], [0, 2 / L, -grid.court.width_cm / L], [0, 0, 1]])
+        self.X = np.c_[grid.grid_points_cm, np.ones(grid.n_grid)] @ self.Tc.T
+        self.layers = []
+        g = grid.n_grid
+        for e in experts:
+            K, h = e.maps.shape[0], e.maps.shape[1]
+            w_hm = e.maps.shape[2]
+            rows = np.arange(g) * h
+            self.layers.append((e.with_gradients(), np.asarray(e.input_size, float) / e.stride,
+                                np.concatenate([rows, rows + K * h, rows + 2 * K * h]),
+                                (w_hm, h), float(e.maps[:g].max()) + 1.0))
+        Hn = H_nu @ np.linalg.inv(self.Tc)
+        self.theta0 = (Hn / Hn[2, 2]).ravel()[:8]
+        self._memo: tuple | None = None
+
+    def homography_nu(self, theta: np.ndarray) -> np.ndarray:
+        return np.append(theta, 1.0).reshape(3, 3) @ self.Tc
+
+    def _evaluate(self, theta: np.ndarray):
+        if self._memo is not None and np.array_equal(self._memo[0], theta):
+            return self._memo[1:]
+        Hn = np.append(theta, 1.0).reshape(3, 3)
+        q = self.X @ Hn.T
+        w = q[:, 2]
+        front = w > 1e-9
+        w = np.where(front, w, 1.0)
+        nu = q[:, :2] / w[:, None]
+        Xw = self.X / w[:, None]
+        residuals, jacobians = [], []
+        for stack, scale, rows, (w_hm, h), ceiling in self.layers:
+            cells = nu * scale - 0.5
+            x, y = cells[:, 0], cells[:, 1]
+            inside = front & (x >= -0.5) & (x < w_hm - 0.5) & (y >= -0.5) & (y < h - 0.5)
+            xs = np.clip(x, 0, w_hm - 1).astype(np.float32)
+            ys = np.clip(y, 0, h - 1).astype(np.float32)
+            reads = cv2.remap(stack, np.tile(xs, 3)[None], (np.tile(ys, 3) + rows)[None]
+                              .astype(np.float32), cv2.INTER_LINEAR).reshape(3, -1)
+            reads *= inside
+            reads[1:, reads[0] < self.floor] = 0.0  # a floored keypoint pulls no more
+            value, gx, gy = np.maximum(reads[0], self.floor), reads[1] * scale[0], \
+                reads[2] * scale[1]
+            r = np.sqrt(2.0 * np.maximum(ceiling - value, 0.5))
+            # d nu / d theta: rows 0 and 1 of Hn, then h31, h32
+            J = np.empty((len(r), 8))
+            J[:, 0:3] = gx[:, None] * Xw
+            J[:, 3:6] = gy[:, None] * Xw
+            J[:, 6:8] = -(gx * nu[:, 0] + gy * nu[:, 1])[:, None] * Xw[:, :2]
+            residuals.append(r)
+            jacobians.append(J / -r[:, None])
+        out = (np.concatenate(residuals), np.concatenate(jacobians))
+        self._memo = (theta.copy(), *out)
+        return out
+
+    def residuals(self, theta):
+        return self._evaluate(theta)[0]
+
+    def jacobian(self, theta):
+        return self._evaluate(theta)[1]
+
+
+def climb(H_nu: np.ndarray, experts: list[LikelihoodMaps], grid: KeypointGrid,
+          max_evaluations: int = 40, keypoint_floor: float = -np.inf) -> np.ndarray:
+    """Maximise the pooled score locally from ``H_nu`` (court → normalised image) by
+    Levenberg–Marquardt; the start is returned when the climb does not raise the score.
+    ``keypoint_floor``: each keypoint's term is at least this (the likelihood's floor)."""
+    problem = _Climb(experts, grid, H_nu, keypoint_floor)
+    start = problem.residuals(problem.theta0)
+    result = least_squares(problem.residuals, problem.theta0, jac=problem.jacobian,
+                           method="lm", max_nfev=max_evaluations)
+    if not np.all(np.isfinite(result.x)) or np.sum(result.fun ** 2) >= np.sum(start ** 2):
+        return H_nu
+    H = problem.homography_nu(result.x)
+    return H / H[2, 2]
