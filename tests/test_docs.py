@@ -63,7 +63,8 @@ FIGURES = {
     "video, hold-out sequences: mean cm and jitter cm, against frame by frame":
         _video("video offline") + _video("predict, per frame"),
     "one venue adapted in 15 min: another game's mean error change, three venues": [
-        ("adapt_venue.json", ("venues", v, "game_b_change"), 1, 100.0)
+        ("archive/adapt_venue_single_frame_labels.json", ("venues", v, "game_b_change"), 1,
+         100.0)
         for v in ("424242", "515151", "606060")],
     "post-processing per frame on one core, beside the network": [
         ("postprocess.json", ("post_ms", "vote + refine + full camera (default)", "mean"), 1),

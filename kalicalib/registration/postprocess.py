@@ -112,7 +112,8 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
         return _fallback(fit, common, fallback_camera)
     threshold = config.ransac_threshold_px * w / CHALLENGE_SIZE[0]
     n_in, n_used = int(fit.inliers.sum()), int(used.sum())
-    support = n_in / n_used * min(1.0, n_in / 8)
+    # (a hypothesis the search found may use no detected keypoint: no keypoint support)
+    support = n_in / n_used * min(1.0, n_in / 8) if n_used else 0.0
 
     if choice is not None:  # two readings supported alike make any choice a guess
         m = max(choice.margin, 0.0)
