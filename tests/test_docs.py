@@ -67,7 +67,8 @@ FIGURES = {
          100.0)
         for v in ("424242", "515151", "606060")],
     "post-processing per frame on one core, beside the network": [
-        ("postprocess.json", ("post_ms", "vote + refine + full camera (default)", "mean"), 1),
+        ("postprocess.json", ("post_ms", "+ likelihood search and chooser (default)", "mean"), 1),
+        ("postprocess.json", ("post_ms", "vote + refine + full camera (--no-search)", "mean"), 1),
         ("postprocess.json", ("network_ms",), 0)],
     "`kalicalib video` frames/s: without overlay, with overlay and minimap": [
         ("video_speed.json", ("no overlay", "fps_end_to_end"), 1),

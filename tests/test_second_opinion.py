@@ -17,6 +17,7 @@ from kalicalib.court import FIBA, PAPER_GRID
 from kalicalib.datasets.targets import frame_targets
 from kalicalib.metric import per_image_errors_cm
 from kalicalib.network.weights import with_meta
+from kalicalib.registration.search import SearchConfig
 from kalicalib.registration import Registrar, RegistrationConfig
 from kalicalib.registration.keypoints import softmax
 from kalicalib.synthetic import AppearanceConfig, SyntheticRenderer
@@ -49,6 +50,11 @@ def scene():
     renderer = SyntheticRenderer(seed=3, appearance=AppearanceConfig(lens_distortion=False))
     result = renderer.frame(1)
     return result.image, result.camera
+
+
+# the cascade's own mechanics: with the search, the pooled readings register such frames
+# before the last tries are needed (tests/test_likelihood.py)
+VOTING_ALONE = SearchConfig(enabled=False)
 
 
 def _registrar(network, config=RegistrationConfig()) -> Registrar:
@@ -125,7 +131,8 @@ def test_when_both_readings_fall_back_their_mean_is_the_last_try(scene):
     direct = _registrar(None).preprocess([image])[0]
     for last_try in (True, False):
         registrar = _registrar(_Network([(direct, seeing(visible[0::2][:3]))], _blank()),
-                               RegistrationConfig(mean_on_fallback=last_try))
+                               RegistrationConfig(mean_on_fallback=last_try,
+                                                  search=VOTING_ALONE))
         registrar._mirrored_probs = lambda ims: [softmax(seeing(visible[1::2][:3]), axis=0)]
         reg = registrar.register(image)
         if last_try:
@@ -142,10 +149,11 @@ def test_a_looser_ransac_threshold_is_the_very_last_try(scene):
     good = _registrar(_Network([(direct, _logits(truth))], _blank())).register(image)
     for looser in (60.0, 0.0):
         registrar = _registrar(_Network([], _blank()),
-                               RegistrationConfig(last_try_ransac_px=looser))
+                               RegistrationConfig(last_try_ransac_px=looser,
+                                                  search=VOTING_ALONE))
         seen, register = [], registrar._register
 
-        def recording(probs, im, config=None):  # a fit at the looser threshold succeeds
+        def recording(probs, im, config=None, experts=None):  # the looser threshold succeeds
             seen.append((config or registrar.config).voting_thresholds_px)
             return good if config is not None else register(probs, im)
 

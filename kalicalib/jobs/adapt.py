@@ -34,7 +34,8 @@ from ..adapt.finetune import (FinetuneConfig, LabelledFrames, blend_weights, ima
                               run_round)
 from ..adapt.inputs import Sampling, is_sequence_folder, is_video, sample_frames
 from ..adapt.pseudo import (PseudoLabelConfig, Verdict, judge, judge_tracked,
-                            neighbour_agreement, reason_kinds)
+                            neighbour_agreement)
+from ..adapt.report import evidence_summary, label_sources
 from ..adapt.video import register_video, spread_by_view
 from ..challenge import camera_from_entry, camera_to_entry, read_ground_truth
 from ..court import court_named
@@ -110,7 +111,7 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
             cached = passes if current == path else {}  # sampling's pass, same weights
             labelling = _label(current, out_dir, frames, court, pseudo, (device, precision),
                                progress, f"round {k + 1}", cached)
-            sources = _sources(frames, labelling)
+            sources = label_sources(frames, labelling)
             kept = [f for f, v in zip(frames, labelling) if v["kept"]]
             if len(kept) + len(exact) < MIN_KEPT:
                 raise InputError(
@@ -134,9 +135,9 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                 images = int(min(max(0.0, left / (rounds - k)) * TRAIN_EFFICIENCY * speed,
                                  1e12))
             row = {"round": k + 1, "frames": len(frames), "kept": len(kept),
-                   "exact_labels": len(exact), "evidence_before": _evidence(labelling),
+                   "exact_labels": len(exact), "evidence_before": evidence_summary(labelling),
                    # the same on the frames the final check judges: like with like
-                   "evidence_before_checked": _evidence([labelling[i] for i in checked]),
+                   "evidence_before_checked": evidence_summary([labelling[i] for i in checked]),
                    "training_images": images, "labelling_s": round(label_s, 1),
                    "sources": sources}
             if images < finetune.min_images:
@@ -171,8 +172,8 @@ def adapt(inputs: list[str], out_dir, weights=None, court: str = "fiba", labels=
                   # per input: label source, frames registered, kept, why not (last labelling)
                   "sources": sources or state["rounds"][-1].get("sources"),
                   "rounds": state["rounds"], "stopped": stopped, "check_frames": len(check),
-                  "check_sources": _sources(check, final),
-                  "evidence_after": _evidence(final),
+                  "check_sources": label_sources(check, final),
+                  "evidence_after": evidence_summary(final),
                   "kept_after": int(sum(v["kept"] for v in final)),
                   "seconds": round(spent + time.perf_counter() - t0, 1)}
         if exact:
@@ -347,29 +348,6 @@ def _label(weights: Path, out_dir: Path, frames: list[dict], court: str,
                       "camera": camera_to_entry(t.camera) if t is not None else None,
                       "source": t.source if t is not None else None}
     return out
-
-
-def _sources(frames: list[dict], labelling: list[dict]) -> list[dict]:
-    """Per input and label source ("video" or "single frame"): frames, registered (an
-    ``ok`` registration; a camera from the video registrar), kept, and why not (counts)."""
-    rows: dict = {}
-    for f, v in zip(frames, labelling):
-        label = f.get("label", "single frame")
-        row = rows.setdefault((f["group"], label), {
-            "input": f["group"], "label_source": label, "frames": 0, "registered": 0,
-            "kept": 0, "not_kept": {}})
-        row["frames"] += 1
-        row["registered"] += int(v["registered"])
-        row["kept"] += int(v["kept"])
-        for kind in ([] if v["kept"] else reason_kinds(v["reason"])):
-            row["not_kept"][kind] = row["not_kept"].get(kind, 0) + 1
-    return list(rows.values())
-
-
-def _evidence(labelling: list[dict]) -> dict:
-    return {"mean_confidence": round(float(np.mean([v["confidence"] for v in labelling])), 4),
-            "mean_alignment": round(float(np.mean([v["alignment"] for v in labelling])), 4),
-            "kept": int(sum(v["kept"] for v in labelling)), "judged": len(labelling)}
 
 
 def _exact_labels(labels, frames_dir, court: str = "fiba") -> list[tuple[Path, object]]:

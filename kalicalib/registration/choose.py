@@ -1,15 +1,18 @@
 """One chooser: every hypothesis, whatever made it, judged by the heatmaps' likelihood.
 
 Generators propose court→image homographies: RANSAC voting over the decoded keypoints
-(:mod:`.vote`, its choice refined against the painted lines), and the global search of the
-likelihood (:mod:`.search`). Every plausible proposal (the checks of :func:`.fit.check_homography`)
-is scored by the pooled likelihood of every network's heatmaps (:mod:`.likelihood`) and by its
-alignment with the painted lines (:class:`.refine.LineSearch`, the same coarse radius for all).
+(:mod:`.vote`, its choice refined against the painted lines), the global search of the
+likelihood (:mod:`.search`) and, with several readings, RANSAC over all their keypoints.
+Every plausible proposal (the checks of :func:`.fit.check_homography`, the floor-distance
+one strict: only voting's line evidence admits an unusual floor scale) is scored by the
+pooled likelihood of every network's heatmaps (:mod:`.likelihood`) and by its alignment with
+the painted lines (:class:`.refine.LineSearch`, the same coarse radius for all).
 
 The rule (``SearchConfig``, fixed on the tuning sets, docs/REGISTRATION.md): voting's choice
 stands unless another hypothesis ``c`` has ``L(c) + line_weight · E(c)`` higher and a
 likelihood ``L(c) ≥ switch_ratio · L(voting)`` (``L(c) > L(voting)`` when voting's own is
-≤ 0; ``L(c) > 0`` when voting found nothing): near the optimum the likelihood is flat and the lines do the fine fit, so
+≤ 0; ``L(c) > 0`` when voting found nothing): near the optimum the likelihood is flat and
+the lines do the fine fit, so
 the switch is kept for frames the heatmaps say voting got wrong. A switched-to hypothesis is
 refined against the lines like voting's, and the refinement is kept only when the likelihood
 does not reject it (a drop of more than ``refine_guard`` of its score). Where the lines did
@@ -121,9 +124,9 @@ def choose(ballot: Vote | None, proposals: list[tuple[str, np.ndarray]],
         for h in ballot.hypotheses:
             if h.plausible and h is not getattr(ballot, "chosen", None):
                 candidates.append(Candidate(f"voting: {h.name}", _px(h.fit.H), h.fit, h.used))
-    for name, H in proposals:
+    for name, H in proposals:  # an unusual floor scale is for voting's line evidence alone
         c = candidate_from_homography(name, H, points_px, kp, grid, size, config)
-        if not c.fit.reason:
+        if not c.fit.reason and c.fit.distance_ok:
             candidates.append(c)
     if not candidates:
         return Choice(None, 0.0, False, {"candidates": 0})
@@ -194,7 +197,7 @@ def _polish(c: Candidate, experts, grid, points_px, kp, config, size):
     if not after > c.likelihood:
         return None
     out = candidate_from_homography(f"{c.source}, climbed", H, points_px, kp, grid, size, config)
-    if out.fit.reason:
+    if out.fit.reason or not out.fit.distance_ok:
         return None
     out.likelihood, out.evidence, out.refinement = after, c.evidence, c.refinement
     return out

@@ -45,6 +45,7 @@ PROB_FLOOR = 1e-6  # the smallest probability a cell is read with: bounds one ce
 # small prior probability), and what lets experts that fail on different channels agree
 KEYPOINT_FLOOR = -60.0
 REMAP_CHUNK = 16384  # hypotheses per cv2.remap call (OpenCV maps stay below 32 767 wide)
+REMAP_ROWS = 32000  # rows of a stacked image one cv2.remap reads (OpenCV: below 32 767)
 
 
 def disk_kernel(radius_hm: float = PAPER_RADIUS_HM) -> np.ndarray:
@@ -167,8 +168,7 @@ class LikelihoodMaps:
         stacked = self.maps.reshape(-1, self.maps.shape[2])
         total = np.zeros(xs.shape[1], np.float64)
         for a in range(0, xs.shape[1], REMAP_CHUNK):
-            reads = cv2.remap(stacked, xs[:, a:a + REMAP_CHUNK], ys[:, a:a + REMAP_CHUNK],
-                              cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+            reads = remap_rows(stacked, xs[:, a:a + REMAP_CHUNK], ys[:, a:a + REMAP_CHUNK])
             if keypoint_floor > -np.inf:
                 np.maximum(reads, keypoint_floor, out=reads)
             total[a:a + REMAP_CHUNK] = reads.sum(axis=0)
@@ -196,6 +196,22 @@ class LikelihoodMaps:
         x[~inside] = -10.0
         y[~inside] = -10.0
         return self.sum_lookups(x, y, keypoint_floor)
+
+def remap_rows(stacked: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Bilinear reads (zero outside) of a tall stacked image at float32 coordinates, in blocks
+    of rows OpenCV's ``cv2.remap`` accepts: the maps of a large network stack beyond them."""
+    if stacked.shape[0] < REMAP_ROWS:
+        return cv2.remap(stacked, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=0.0)
+    out = np.zeros(xs.shape, np.float32)
+    for r0 in range(0, stacked.shape[0], REMAP_ROWS - 1):
+        block = stacked[r0:r0 + REMAP_ROWS]  # one row of overlap for the bilinear read
+        mine = (ys >= r0) & (ys < r0 + REMAP_ROWS - 1)
+        x = np.where(mine, xs, -10.0).astype(np.float32)
+        out += cv2.remap(block, x, (ys - r0).astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    return out
+
 
 def project_floor(H, points_cm: np.ndarray) -> np.ndarray:
     """(N, 3, 3) homographies × (M, 2) floor points → (N, M, 2), NaN behind the camera.

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -25,7 +24,8 @@ from ..court import KeypointGrid
 from ..errors import check_config
 from ..metric import pairwise_errors_cm
 from .dictionary import CameraDictionary, load_dictionary, normalised_from_image
-from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps, heatmap_from_image, project_floor
+from .likelihood import (KEYPOINT_FLOOR, LikelihoodMaps, heatmap_from_image, project_floor,
+                         remap_rows)
 
 
 @dataclass(frozen=True)
@@ -222,8 +222,8 @@ class _Climb:
             inside = front & (x >= -0.5) & (x < w_hm - 0.5) & (y >= -0.5) & (y < h - 0.5)
             xs = np.clip(x, 0, w_hm - 1).astype(np.float32)
             ys = np.clip(y, 0, h - 1).astype(np.float32)
-            reads = cv2.remap(stack, np.tile(xs, 3)[None], (np.tile(ys, 3) + rows)[None]
-                              .astype(np.float32), cv2.INTER_LINEAR).reshape(3, -1)
+            reads = remap_rows(stack, np.tile(xs, 3)[None],
+                               (np.tile(ys, 3) + rows)[None].astype(np.float32)).reshape(3, -1)
             reads *= inside
             reads[1:, reads[0] < self.floor] = 0.0  # a floored keypoint pulls no more
             value, gx, gy = np.maximum(reads[0], self.floor), reads[1] * scale[0], \
