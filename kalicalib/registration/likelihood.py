@@ -106,8 +106,10 @@ class LikelihoodMaps:
             if self.probs is None:
                 raise ValueError("soft maps need the probabilities (from_probs)")
             peak = 1.0 / (2 * np.pi * sigma_hm ** 2)  # a unit peak stays about 1
-            k = len(self.maps)
-            maps = np.stack([cv2.GaussianBlur(p, (0, 0), sigma_hm) for p in self.probs[:k]])
+            # one blur of a (h, w, K) image: the same per-channel result, in one pass
+            channels_last = np.ascontiguousarray(np.moveaxis(self.probs[:len(self.maps)], 0, -1))
+            maps = np.ascontiguousarray(
+                np.moveaxis(cv2.GaussianBlur(channels_last, (0, 0), sigma_hm), -1, 0))
             cache[sigma_hm] = LikelihoodMaps(maps / peak, self.input_size, self.stride)
         return cache[sigma_hm]
 
