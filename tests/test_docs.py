@@ -62,10 +62,10 @@ FIGURES = {
         ("camera.json", ("crops", "previous", "model", "focal_pct", "median"), 2)],
     "video, hold-out sequences: mean cm and jitter cm, against frame by frame":
         _video("video offline") + _video("predict, per frame"),
-    "one venue adapted in 15 min: another game's mean error change, three venues": [
-        ("archive/adapt_venue_single_frame_labels.json", ("venues", v, "game_b_change"), 1,
-         100.0)
-        for v in ("424242", "515151", "606060")],
+    "one venue adapted on its video in the default 15 min: another game's mean error change, "
+    "per frame · `kalicalib video`": [
+        ("adapt_venue.json", ("venues", "424242", "game_b_change"), 1, 100.0),
+        ("adapt_venue.json", ("venues", "424242", "video_change"), 1, 100.0)],
     "post-processing per frame on one core, beside the network": [
         ("postprocess.json", ("post_ms", "+ likelihood search and chooser (default)", "mean"), 1),
         ("postprocess.json", ("post_ms", "vote + refine + full camera (--no-search)", "mean"), 1),
