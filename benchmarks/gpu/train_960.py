@@ -35,25 +35,24 @@ import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
-from torch.utils.data import DataLoader, Dataset  # noqa: E402
+from torch.utils.data import DataLoader  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from parts import MIB, split_file  # noqa: E402
 from stream import (VAL_SETS, collate, find_pool, network_batch, training_stream,  # noqa: E402
-                    validation_sets, worker_init)
+                    worker_init)
+from validation import render_validation, validate  # noqa: E402
 
 from kalicalib.camera import resize_matrix  # noqa: E402
 from kalicalib.challenge import camera_from_entry, camera_to_entry  # noqa: E402
-from kalicalib.court import court_named  # noqa: E402
 from kalicalib.errors import InputError, KalicalibError  # noqa: E402
 from kalicalib.files import write_json  # noqa: E402
 from kalicalib.network.loss import KaliCalibLoss  # noqa: E402
 from kalicalib.network.meta import weights_path  # noqa: E402
 from kalicalib.network.weights import (build_model, load_init, read_state_dict,  # noqa: E402
                                        save_release)
-from kalicalib.training import evaluate, load_config  # noqa: E402
+from kalicalib.training import load_config  # noqa: E402
 from kalicalib.training.env import amp_dtype, autocast, pick_device, seed_everything  # noqa: E402
-from kalicalib.views import recentred  # noqa: E402
 
 SELECTION_RULE = "lowest mean validation error (cm) over all validation frames"
 
@@ -137,32 +136,6 @@ def mean_camera_entry(init_path: Path, input_size) -> dict | None:
     return camera_to_entry(camera.transformed(resize_matrix(camera.image_size, size), size))
 
 
-class _Indexed(Dataset):
-    """(set name, item) of every validation set, for one parallel DataLoader pass."""
-
-    def __init__(self, sets: dict):
-        self.pairs = [(name, i) for name, items in sets.items() for i in range(len(items))]
-        self.sets = sets
-
-    def __len__(self) -> int:
-        return len(self.pairs)
-
-    def __getitem__(self, k: int):
-        name, i = self.pairs[k]
-        return name, self.sets[name][i]
-
-
-def render_validation(config, pool: Path, per_set: int, workers: int) -> dict:
-    """Set name → list of compact items, rendered once by ``workers`` processes."""
-    sets = validation_sets(config, pool, per_set)
-    out = {name: [] for name in sets}
-    loader = DataLoader(_Indexed(sets), batch_size=None, num_workers=workers,
-                        worker_init_fn=worker_init)
-    for name, item in loader:
-        out[name].append(item)
-    return out
-
-
 def probe_batch(model, criterion, config, dev, dtype, channels_last, candidates) -> tuple:
     """The largest candidate batch whose bf16 train step fits in 90 % of the GPU memory;
     returns (batch, per-candidate records). Weights are left unchanged (no optimizer step)."""
@@ -204,44 +177,6 @@ def probe_batch(model, criterion, config, dev, dtype, channels_last, candidates)
             records.append({"batch": batch, "fits": False, "oom": True})
             log(f"probe batch {batch}: out of memory")
     raise InputError(f"--batch-candidates: none of {candidates} fits the GPU")
-
-
-# ------------------------------------------------------------------------------ validation
-class _Batches:
-    """Validation batches on the device, in the fields ``kalicalib.training.evaluate`` reads."""
-
-    def __init__(self, items, batch, n_channels, dev, channels_last):
-        self.items, self.batch, self.c = items, batch, n_channels
-        self.dev, self.channels_last = dev, channels_last
-
-    def __iter__(self):
-        for start in range(0, len(self.items), self.batch):
-            chunk = collate(self.items[start:start + self.batch])
-            x, y = network_batch(chunk, self.c, self.dev, channels_last=self.channels_last)
-            yield {"image": x, "target": y, "P": chunk["P"], "key": chunk["key"]}
-
-
-def validate(model, criterion, config, val_items, dev, dtype, channels_last, mean_camera,
-             batch) -> dict:
-    """Per-set and pooled validation (the registration without the image, as training
-    validates); ``mean_cm`` is the pooled mean over all frames."""
-    out, errors_sum, n = {"sets": {}}, 0.0, 0
-    for name, items in val_items.items():
-        court = court_named(VAL_SETS[name][0])
-        grid = dataclasses.replace(config.grid, court=court)
-        fallback = recentred(mean_camera, court, config.grid.court) if mean_camera else None
-        r = evaluate(model, _Batches(items, batch, config.grid.n_channels, dev, channels_last),
-                     criterion, grid, config.input_size, dev, fallback, dtype)
-        if not r:
-            continue
-        out["sets"][name] = {"mean_cm": r["val_mse_cm"], "median_cm": r["val_median_cm"],
-                             "fallback": r["val_fallback"], "loss": r["val_loss"], "n": r["val_n"]}
-        errors_sum += r["val_mse_cm"] * r["val_n"]
-        n += r["val_n"]
-    out["mean_cm"] = errors_sum / n if n else math.inf
-    out["n"] = n
-    model.train()
-    return out
 
 
 # ------------------------------------------------------------------------------ the run
