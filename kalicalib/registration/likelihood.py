@@ -144,24 +144,26 @@ class LikelihoodMaps:
         """
         pts = np.asarray(points_hm, np.float32)
         ks = np.arange(pts.shape[1]) if keypoints is None else np.asarray(keypoints)
-        x, y = self.lookup_coordinates(np.moveaxis(pts, 1, 0), ks)
+        x, y = self.lookup_coordinates(pts[..., 0].T, pts[..., 1].T, ks)
         return self.sum_lookups(x, y, keypoint_floor)
 
-    def lookup_coordinates(self, points_hm: np.ndarray, keypoints: np.ndarray
+    def lookup_coordinates(self, x: np.ndarray, y: np.ndarray, keypoints: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray]:
-        """(M, N, 2) projections of keypoints ``keypoints`` (M,) → the (M, N) float32
+        """(M, N) cell coordinates of keypoints ``keypoints`` (M,) → the (M, N) float32
         coordinates :meth:`sum_lookups` reads, in the channels stacked top to bottom: a
         keypoint outside the heatmap (or NaN) points outside the stack and reads 0."""
         w, h = self.shape_hm
-        x, y = points_hm[..., 0], points_hm[..., 1]
+        x = np.array(x, np.float32, order="C")  # copies: clipped in place below
+        y = np.array(y, np.float32, order="C")
         with np.errstate(invalid="ignore"):
             inside = (x >= -0.5) & (x < w - 0.5) & (y >= -0.5) & (y < h - 0.5)
         # clamped to the cell centres: bilinear reads never cross into the next channel
-        offset = (np.asarray(keypoints) * h)[:, None]
-        xs = np.where(inside, np.clip(x, 0, w - 1), -10.0)
-        ys = np.where(inside, np.clip(y, 0, h - 1) + offset, -10.0)
-        return (np.ascontiguousarray(xs, dtype=np.float32),
-                np.ascontiguousarray(ys, dtype=np.float32))
+        np.clip(x, 0, w - 1, out=x)
+        np.clip(y, 0, h - 1, out=y)
+        y += (np.asarray(keypoints, np.float32) * h)[:, None]
+        x[~inside] = -10.0
+        y[~inside] = -10.0
+        return x, y
 
     def sum_lookups(self, xs: np.ndarray, ys: np.ndarray,
                     keypoint_floor: float = -np.inf) -> np.ndarray:
@@ -190,14 +192,10 @@ class LikelihoodMaps:
         np.copyto(w, 1.0, where=~front)
         x = (X @ G[:, 0].T) / w
         y = (X @ G[:, 1].T) / w
-        width, height = self.shape_hm
-        inside = front & (x >= -0.5) & (x < width - 0.5) & (y >= -0.5) & (y < height - 0.5)
-        np.clip(x, 0, width - 1, out=x)
-        np.clip(y, 0, height - 1, out=y)
-        y += (np.arange(grid.n_grid, dtype=np.float32) * height)[:, None]
-        x[~inside] = -10.0
-        y[~inside] = -10.0
+        x[~front] = np.nan
+        x, y = self.lookup_coordinates(x, y, np.arange(grid.n_grid))
         return self.sum_lookups(x, y, keypoint_floor)
+
 
 def remap_rows(stacked: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """Bilinear reads (zero outside) of a tall stacked image at float32 coordinates, in blocks

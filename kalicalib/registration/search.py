@@ -103,7 +103,8 @@ class PreparedDictionary:
         self.shape_hm = maps_like.shape_hm
         self.keypoints = keypoints = np.arange(0, dictionary.points.shape[1], every)
         cells = dictionary.cells(maps_like.input_size, maps_like.stride)[:, keypoints]
-        self.xs, self.ys = maps_like.lookup_coordinates(np.moveaxis(cells, 1, 0), keypoints)
+        self.xs, self.ys = maps_like.lookup_coordinates(cells[..., 0].T, cells[..., 1].T,
+                                                        keypoints)
 
     def scores_of(self, maps: LikelihoodMaps, H_court_to_image, grid: KeypointGrid, image_size
                   ) -> np.ndarray:
