@@ -87,7 +87,7 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
                                         grid, (w, h), config.search, known)
             t_choose = time.perf_counter()
             proposals = [("search", H) for H in found] + _pooled_keypoint_fits(
-                readings, grid, (w, h), config)
+                readings, (kp, points_px), grid, (w, h), config)
             choice = choose(ballot, proposals, readings, grid, image_bgr, points_px, kp, config,
                             search)
             chosen = choice.chosen
@@ -154,17 +154,21 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
     return calibrate_registration(reg, grid, config, search, matches)
 
 
-def _pooled_keypoint_fits(readings: list[LikelihoodMaps], grid: KeypointGrid, size,
+def _pooled_keypoint_fits(readings: list[LikelihoodMaps], own, grid: KeypointGrid, size,
                           config: RegistrationConfig) -> list[tuple[str, np.ndarray]]:
     """With several readings (experts, a mirrored image), one more hypothesis: RANSAC over
     every reading's decoded keypoints together — where two networks each got a different
-    half of the channels right, only their union holds the whole court."""
+    half of the channels right, only their union holds the whole court. ``own``: the first
+    reading's keypoints and their pixels, already decoded."""
     if len(readings) < 2:
         return []
     court, image = [], []
-    for r in readings:
-        kp = decode_keypoints(r.probs, grid.n_keypoints, config.decoder, config.min_score)
-        px = resize_points(heatmap_to_image_px(kp.points_hm, r.stride), r.input_size, size)
+    for i, r in enumerate(readings):
+        if i == 0:
+            kp, px = own
+        else:
+            kp = decode_keypoints(r.probs, grid.n_keypoints, config.decoder, config.min_score)
+            px = resize_points(heatmap_to_image_px(kp.points_hm, r.stride), r.input_size, size)
         on = np.flatnonzero(kp.detected[: grid.n_grid])
         court.append(grid.grid_points_cm[on])
         image.append(px[on])
