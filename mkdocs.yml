@@ -26,6 +26,7 @@ nav:
       - Review and corrections: REVIEW.md
       - Synthetic data: SYNTHETIC.md
       - Speed on CPU: SPEED.md
+      - Reliability and hostile input: RELIABILITY.md
   - API reference:
       - Registrar and Registration: api/registration.md
       - Camera: api/camera.md

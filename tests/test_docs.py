@@ -16,6 +16,7 @@ from importlib.metadata import distribution, version
 from pathlib import Path
 
 import pytest
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
@@ -228,3 +229,24 @@ def test_the_results_files_the_docs_name_exist():
     named = {m for p in _user_docs() for m in re.findall(r"benchmarks/results/[\w/]+\.json",
                                                           p.read_text())}
     assert named and sorted(n for n in named if not (REPO / n).is_file()) == []
+
+
+def test_every_docs_page_is_in_the_mkdocs_nav():
+    """mkdocs --strict (run by CI) fails on a page left out of the nav; this says so sooner."""
+    config = yaml.safe_load((REPO / "mkdocs.yml").read_text())
+
+    def pages(node) -> set[str]:
+        if isinstance(node, str):
+            return {node}
+        if isinstance(node, list):
+            return set().union(*(pages(item) for item in node))
+        if isinstance(node, dict):
+            return set().union(*(pages(value) for value in node.values()))
+        return set()
+
+    in_nav = pages(config["nav"])
+    docs = REPO / "docs"
+    on_disk = {p.relative_to(docs).as_posix() for p in docs.rglob("*.md")
+               if not p.relative_to(docs).as_posix().startswith("scripts/")}
+    assert on_disk - in_nav == set(), "docs pages missing from mkdocs.yml's nav"
+    assert in_nav - on_disk == set(), "mkdocs.yml's nav names pages that do not exist"
