@@ -24,7 +24,7 @@ from kalicalib.datasets.targets import frame_targets
 from kalicalib.files import write_json
 from kalicalib.registration.dictionary import load_dictionary
 from kalicalib.registration.likelihood import LikelihoodMaps
-from kalicalib.registration.search import prepared_for
+from kalicalib.registration.search import SearchConfig, prepared_for
 from kalicalib.synthetic.poses import PoseSampler
 
 INPUT = (480, 272)
@@ -51,8 +51,8 @@ def main() -> dict:
     maps = LikelihoodMaps.from_probs(probs, PAPER_GRID.n_keypoints)
     dictionary = load_dictionary(PAPER_GRID)
     H = dictionary.homographies_px(SIZE, np.arange(10_000))
-    prepared = prepared_for(PAPER_GRID, maps)
-    soft = maps.soft(4.0)
+    soft = maps.soft(SearchConfig().scan_sigma_hm)
+    prepared = prepared_for(PAPER_GRID, soft)
     result = {
         "threads": 1, "repeat": args.repeat, "load_average": list(os.getloadavg()),
         "maps_ms": best_ms(lambda: LikelihoodMaps.from_probs(probs, PAPER_GRID.n_keypoints),
@@ -61,7 +61,7 @@ def main() -> dict:
             lambda: maps.score_homographies(H, PAPER_GRID, SIZE), args.repeat),
         "score_10000_target_ms": 10.0,
         "soft_maps_ms": best_ms(lambda: LikelihoodMaps.from_probs(
-            probs, PAPER_GRID.n_keypoints).soft(4.0), args.repeat),
+            probs, PAPER_GRID.n_keypoints).soft(SearchConfig().scan_sigma_hm), args.repeat),
         "dictionary_entries": len(dictionary),
         "dictionary_scan_ms": best_ms(lambda: prepared.scores(soft), args.repeat),
     }

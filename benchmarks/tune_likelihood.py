@@ -22,7 +22,13 @@ more than 2 % and no set has more frames beyond 1 m than today; variants within 
 best sum: the one nearest voting (the highest ``switch_ratio``, then the lowest
 ``line_weight``). The first model ships beside the bundled one as a second expert when the
 chosen variant with both networks pooled (``--pooled``) has a lower sum than without, by the
-same constraints.
+same constraints. ``keep10`` and ``keep25`` (voting's choice kept when the best hypothesis is
+within 10 or 25 cm of it; they save the refinement of a switch near voting's answer) replace
+the default, the larger first, when their sum is at most 1 % above the default's, by the same
+constraints. The speed variants (``eval10``: 10 residual evaluations per climb stage instead
+of 15; ``starts2``: 2 search starts instead of 3; ``lean``: both; ``share0.85`` and ``share1``: a start
+must score 0.85 or 1 × the best known hypothesis on the scan's maps instead of 0.7) replace
+the default, the cheapest first, on the same terms.
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate --variants A B ... [--out F]
@@ -112,6 +118,13 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "a2": (dict(search=SearchConfig(switch_ratio=2.0)), 1),
     "a1 l500": (dict(search=SearchConfig(switch_ratio=1.0, line_weight=500.0)), 1),
     "a1.5 l500": (dict(search=SearchConfig(switch_ratio=1.5, line_weight=500.0)), 1),
+    "keep10": (dict(search=SearchConfig(keep_within_cm=10.0)), 1),
+    "keep25": (dict(search=SearchConfig(keep_within_cm=25.0)), 1),
+    "eval10": (dict(search=SearchConfig(max_evaluations=10)), 1),
+    "starts2": (dict(search=SearchConfig(starts=2)), 1),
+    "lean": (dict(search=SearchConfig(starts=2, max_evaluations=10)), 1),
+    "share0.85": (dict(search=SearchConfig(start_share=0.85)), 1),
+    "share1": (dict(search=SearchConfig(start_share=1.0)), 1),
 }
 
 

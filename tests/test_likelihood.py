@@ -16,7 +16,8 @@ from kalicalib.registration import RegistrationConfig
 from kalicalib.registration.choose import SUPPORT_MIN
 from kalicalib.registration.dictionary import (DICTIONARY_SEED, DICTIONARY_SIZE, draw_homographies,
                                                load_dictionary)
-from kalicalib.registration.likelihood import LikelihoodMaps, project_floor
+from kalicalib.registration.likelihood import (PROB_FLOOR, LikelihoodMaps, disk_kernel,
+                                               project_floor)
 from kalicalib.registration.postprocess import register_heatmaps
 from kalicalib.registration.search import SearchConfig
 from kalicalib.synthetic import SyntheticRenderer
@@ -105,6 +106,38 @@ def test_scoring_is_vectorised_and_agrees_with_one_by_one():
     together = maps.score_homographies(H, PAPER_GRID, SIZE)
     alone = [maps.score_homographies(h, PAPER_GRID, SIZE)[0] for h in H]
     np.testing.assert_allclose(together, alone, rtol=1e-6)
+
+
+def test_maps_of_a_wide_heatmap_are_the_disk_integrated_log_ratio():
+    rng = np.random.default_rng(0)
+    p = rng.dirichlet(np.full(PAPER_GRID.n_channels, 0.1), size=(20, 200)).transpose(2, 0, 1)
+    maps = LikelihoodMaps.from_probs(p.astype(np.float32), PAPER_GRID.n_keypoints)
+    floored = np.log(np.maximum(p.astype(np.float32), PROB_FLOOR))
+    ratio = floored[:PAPER_GRID.n_keypoints] - floored[-1]
+    expected = np.stack([cv2.filter2D(r, -1, disk_kernel(), borderType=cv2.BORDER_CONSTANT)
+                         for r in ratio])
+    np.testing.assert_allclose(maps.maps, expected, atol=1e-3)
+    assert maps.input_size == (200 * maps.stride, 20 * maps.stride)
+
+
+def test_a_wide_soft_map_is_the_full_resolution_blur_read_on_coarser_cells():
+    probs = _oracle(_views(1)[0])
+    maps = LikelihoodMaps.from_probs(probs, PAPER_GRID.n_keypoints)
+    sigma = 4.0
+    soft = maps.soft(sigma)
+    assert soft.stride == 4 * maps.stride and soft.input_size == maps.input_size
+    h, w = probs.shape[1:]
+    cells = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(-1, 2)
+    coarse = (cells + 0.5) * maps.stride / soft.stride - 0.5  # the same image points
+    for k in np.flatnonzero(probs[:PAPER_GRID.n_keypoints].max(axis=(1, 2)) > 0.5)[:6]:
+        full = cv2.GaussianBlur(probs[k], (0, 0), sigma) * 2 * np.pi * sigma ** 2
+        x, y = soft.lookup_coordinates(coarse[None, :, 0], coarse[None, :, 1], [k])
+        read = soft.sum_lookups(x, y).reshape(h, w)
+        # bilinear reads of a one-coarse-cell blur lose up to a fifth of a peak between cells
+        assert np.abs(read - full).max() < 0.25 * full.max(), k
+        peak_full = np.unravel_index(full.argmax(), full.shape)
+        peak_read = np.unravel_index(read.argmax(), read.shape)
+        assert np.hypot(*np.subtract(peak_full, peak_read)) <= 1.5, k
 
 
 def test_truth_is_the_maximum_over_the_dictionary():

@@ -11,9 +11,10 @@ the painted lines (:class:`.refine.LineSearch`, the same coarse radius for all).
 The rule (``SearchConfig``, fixed on the tuning sets, docs/REGISTRATION.md): voting's choice
 stands unless another hypothesis ``c`` has ``L(c) + line_weight · E(c)`` higher and a
 likelihood ``L(c) ≥ switch_ratio · L(voting)`` (``L(c) > L(voting)`` when voting's own is
-≤ 0; ``L(c) > 0`` when voting found nothing): near the optimum the likelihood is flat and
-the lines do the fine fit, so
-the switch is kept for frames the heatmaps say voting got wrong. A switched-to hypothesis is
+≤ 0; ``L(c) > 0`` when voting found nothing) and, when voting's choice was refined against
+the lines, ``c`` lies beyond ``keep_within_cm`` of it: near the optimum the likelihood is flat
+and the lines do the fine fit, so the switch is kept for frames the heatmaps say voting got
+wrong. A switched-to hypothesis is
 refined against the lines like voting's, and the refinement is kept only when the likelihood
 does not reject it (a drop of more than ``refine_guard`` of its score). Where the lines did
 not refine the chosen hypothesis (too few in view, or rejected), the likelihood does the fine
@@ -59,7 +60,7 @@ class Candidate:
     used: np.ndarray
     refinement: Refinement | None = None
     likelihood: float = float("nan")
-    evidence: float = 0.0
+    evidence: float = float("nan")  # coarse line alignment; NaN: not measured yet
 
 
 @dataclass
@@ -120,10 +121,11 @@ def choose(ballot: Vote | None, proposals: list[tuple[str, np.ndarray]],
         final = h.refinement.H if h.refinement is not None and h.refinement.accepted else h.fit.H
         incumbent = Candidate(f"voting: {h.name}", _px(final), h.fit, h.used, h.refinement)
         candidates.append(incumbent)
-    if ballot is not None:
+    if ballot is not None:  # voting measured their coarse line alignment already
         for h in ballot.hypotheses:
             if h.plausible and h is not getattr(ballot, "chosen", None):
-                candidates.append(Candidate(f"voting: {h.name}", _px(h.fit.H), h.fit, h.used))
+                candidates.append(Candidate(f"voting: {h.name}", _px(h.fit.H), h.fit, h.used,
+                                            evidence=h.evidence))
     for name, H in proposals:  # an unusual floor scale is for voting's line evidence alone
         c = candidate_from_homography(name, H, points_px, kp, grid, size, config)
         if not c.fit.reason and c.fit.distance_ok:
@@ -132,9 +134,12 @@ def choose(ballot: Vote | None, proposals: list[tuple[str, np.ndarray]],
         return Choice(None, 0.0, False, {"candidates": 0})
     Hs = np.stack([c.H for c in candidates])
     L = sum(e.score_homographies(Hs, grid, size) for e in experts)
-    E = [s for s, _ in search.scores(list(Hs), COARSE_RADIUS_PX, COARSE_EVERY)]
-    for c, like, ev in zip(candidates, L, E):
-        c.likelihood, c.evidence = float(like), float(ev)
+    unmeasured = [i for i, c in enumerate(candidates) if not np.isfinite(c.evidence)]
+    E = search.scores([Hs[i] for i in unmeasured], COARSE_RADIUS_PX, COARSE_EVERY)
+    for i, (ev, _) in zip(unmeasured, E):
+        candidates[i].evidence = float(ev)
+    for c, like in zip(candidates, L):
+        c.likelihood = float(like)
     objective = np.array([c.likelihood + sc.line_weight * c.evidence for c in candidates])
     best = candidates[int(np.argmax(objective))]
     chosen, switched = incumbent, False
@@ -142,6 +147,10 @@ def choose(ballot: Vote | None, proposals: list[tuple[str, np.ndarray]],
         base = incumbent.likelihood if incumbent is not None else SUPPORT_MIN
         beats = (best.likelihood > base if base <= SUPPORT_MIN
                  else best.likelihood >= sc.switch_ratio * base)
+        fitted = incumbent is not None and incumbent.refinement is not None \
+            and incumbent.refinement.accepted
+        if fitted and beats and sc.keep_within_cm > 0:
+            beats = _distance_cm(best.H, incumbent.H, size) >= sc.keep_within_cm
         if incumbent is None or beats:
             chosen, switched = best, True
     if chosen is not None and chosen.likelihood <= SUPPORT_MIN and incumbent is None:
@@ -201,6 +210,11 @@ def _polish(c: Candidate, experts, grid, points_px, kp, config, size):
         return None
     out.likelihood, out.evidence, out.refinement = after, c.evidence, c.refinement
     return out
+
+
+def _distance_cm(H_a, H_b, size) -> float:
+    """The official metric between two floor homographies (court cm → image px)."""
+    return float(pairwise_errors_cm(np.stack([_as_P(H_a), _as_P(H_b)]), *size)[0, 1])
 
 
 def _margin(chosen: Candidate, candidates: list[Candidate], size, distinct_cm: float) -> float:

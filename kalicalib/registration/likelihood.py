@@ -44,6 +44,7 @@ PROB_FLOOR = 1e-6  # the smallest probability a cell is read with: bounds one ce
 # camera the other channels support — a robust likelihood (a keypoint is an outlier with a
 # small prior probability), and what lets experts that fail on different channels agree
 KEYPOINT_FLOOR = -60.0
+SOFT_MIN_SIGMA_HM = 1.0  # a blur is done on cells coarse enough that it spans at least this
 REMAP_CHUNK = 16384  # hypotheses per cv2.remap call (OpenCV maps stay below 32 767 wide)
 REMAP_ROWS = 32000  # rows of a stacked image one cv2.remap reads (OpenCV: below 32 767)
 
@@ -87,30 +88,48 @@ class LikelihoodMaps:
         p = as_array(probs, (None, None, None), "heatmaps", dtype=np.float32)
         if p.shape[0] < n_keypoints + 1:
             raise InputError(f"heatmaps: {p.shape[0]} channels, need {n_keypoints} + 1")
-        logp = np.log(np.maximum(p, PROB_FLOOR))
-        ratio = logp[:n_keypoints] - logp[-1]
+        # cv2.log (on 2-D views: OpenCV reads a last axis as channels): within 1e-6 of
+        # numpy's, in half its time
+        h, w = p.shape[1:]
+        ratio = (cv2.log(np.maximum(p[:n_keypoints], PROB_FLOOR).reshape(-1, w))
+                 .reshape(n_keypoints, h, w) - cv2.log(np.maximum(p[-1], PROB_FLOOR)))
         kernel = disk_kernel(radius_hm)
         maps = np.empty_like(ratio)
         for k in range(n_keypoints):  # zero outside the heatmap: those cells do not exist
             maps[k] = cv2.filter2D(ratio[k], -1, kernel, borderType=cv2.BORDER_CONSTANT)
-        h, w = p.shape[1:]
         return cls(maps, (w * stride, h * stride), stride, p)
 
     def soft(self, sigma_hm: float) -> "LikelihoodMaps":
         """Each keypoint's probability blurred by a Gaussian of ``sigma_hm`` cells, as maps
         of the same layout: their sum at a camera's projections is a smooth count of the
         keypoints it hits, bounded below — what a coarse scan and a first climb from afar
-        need, where the log-ratio is flat and negative. Kept, so a frame blurs once."""
+        need, where the log-ratio is flat and negative. Kept, so a frame blurs once.
+
+        A wide blur is computed on coarser cells: the probabilities averaged over f × f
+        blocks (f the largest power of two ≤ ``sigma_hm / SOFT_MIN_SIGMA_HM`` that divides the heatmap), then
+        blurred by the rest of the Gaussian — the same smooth maps, at ``stride`` × f, for
+        a 1/f² of the work and of the memory each lookup reads."""
         cache = self.__dict__.setdefault("_soft", {})
         if sigma_hm not in cache:
             if self.probs is None:
                 raise ValueError("soft maps need the probabilities (from_probs)")
             peak = 1.0 / (2 * np.pi * sigma_hm ** 2)  # a unit peak stays about 1
+            h, w = self.probs.shape[1:]
+            f = 1
+            while 2 * f * SOFT_MIN_SIGMA_HM <= sigma_hm and h % (2 * f) == 0 and w % (2 * f) == 0:
+                f *= 2
             # one blur of a (h, w, K) image: the same per-channel result, in one pass
-            channels_last = np.ascontiguousarray(np.moveaxis(self.probs[:len(self.maps)], 0, -1))
+            if "_channels_last" not in self.__dict__:
+                self.__dict__["_channels_last"] = np.ascontiguousarray(
+                    np.moveaxis(self.probs[:len(self.maps)], 0, -1))
+            channels_last = self.__dict__["_channels_last"]
+            if f > 1:  # a box of f cells has variance (f² − 1) / 12 cells²
+                channels_last = cv2.resize(channels_last, (w // f, h // f),
+                                           interpolation=cv2.INTER_AREA)
+            rest = np.sqrt(sigma_hm ** 2 - (f * f - 1) / 12.0) / f
             maps = np.ascontiguousarray(
-                np.moveaxis(cv2.GaussianBlur(channels_last, (0, 0), sigma_hm), -1, 0))
-            cache[sigma_hm] = LikelihoodMaps(maps / peak, self.input_size, self.stride)
+                np.moveaxis(cv2.GaussianBlur(channels_last, (0, 0), rest), -1, 0))
+            cache[sigma_hm] = LikelihoodMaps(maps / peak, self.input_size, self.stride * f)
         return cache[sigma_hm]
 
     def with_gradients(self) -> np.ndarray:

@@ -32,7 +32,7 @@ from .lens import LensEstimate, estimate_k1
 from .likelihood import LikelihoodMaps
 from .refine import LineSearch, Refinement, refine_homography
 from .result import Registration
-from .search import prepared_for, search_homographies
+from .search import search_homographies
 from .vote import vote
 
 
@@ -83,8 +83,7 @@ def register_heatmaps(probs, grid: KeypointGrid = PAPER_GRID, image_size=CHALLEN
             readings = [LikelihoodMaps.from_probs(p, grid.n_keypoints, stride=stride),
                         *(experts or [])]
             known = [hyp.fit.H for hyp in ballot.hypotheses if hyp.plausible]
-            found = search_homographies(readings, [prepared_for(grid, e) for e in readings],
-                                        grid, (w, h), config.search, known)
+            found = search_homographies(readings, grid, (w, h), config.search, known)
             t_choose = time.perf_counter()
             proposals = [("search", H) for H in found] + _pooled_keypoint_fits(
                 readings, (kp, points_px), grid, (w, h), config)

@@ -4,7 +4,7 @@
 scores every dictionary camera (:mod:`.dictionary`, one vectorised lookup per network), keeps
 the best ``SearchConfig.starts`` that are distinct (their floor footprints differ by more than
 ``distinct_cm`` in the official metric's terms) and maximises the score locally from each —
-Levenberg–Marquardt (``scipy.optimize.least_squares``) on the 8 free entries of the floor
+Levenberg–Marquardt (``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor
 homography, first over the maps blurred by ``coarse_sigma_hm`` (a wider basin: a dictionary
 camera is seldom within a disk of the truth), then over the maps themselves.
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import leastsq
 
 from ..court import KeypointGrid
 from ..errors import check_config
@@ -47,6 +47,9 @@ class SearchConfig:
         switch_ratio, line_weight: the chooser's rule (:mod:`.choose`): another hypothesis
             replaces voting's when its likelihood is at least ``switch_ratio`` × voting's
             and its likelihood + ``line_weight`` × line alignment is the highest.
+        keep_within_cm: voting's choice, when refined against the painted lines, also
+            stands when the best hypothesis is within this (official metric) of it: near
+            the optimum the likelihood is flat and the lines fit finer.
         refine_guard: a refinement of a switched-to hypothesis is dropped when it lowers
             the likelihood by more than this share of it.
         margin_scale: the confidence is multiplied by ``m / (m + margin_scale)``, m the
@@ -54,7 +57,7 @@ class SearchConfig:
     """
 
     enabled: bool = True
-    starts: int = 3
+    starts: int = 2
     shortlist: int = 64
     distinct_cm: float = 50.0
     scan_sigma_hm: float = 4.0
@@ -63,6 +66,7 @@ class SearchConfig:
     start_share: float = 0.7
     switch_ratio: float = 1.0
     line_weight: float = 0.0
+    keep_within_cm: float = 10.0
     refine_guard: float = 0.25
     margin_scale: float = 100.0
 
@@ -70,6 +74,7 @@ class SearchConfig:
         check_config([
             (self.switch_ratio >= 1, f"switch_ratio must be ≥ 1, got {self.switch_ratio}"),
             (self.line_weight >= 0, "line_weight must be ≥ 0"),
+            (self.keep_within_cm >= 0, "keep_within_cm must be ≥ 0"),
             (self.margin_scale > 0, "margin_scale must be positive"),
             (self.starts >= 1, f"starts must be ≥ 1, got {self.starts}"),
             (self.shortlist >= self.starts, "shortlist must be ≥ starts"),
@@ -80,6 +85,8 @@ class SearchConfig:
 
 
 SCAN_EVERY = 2  # the scan reads every other grid keypoint: a coarse look, half the cost
+# a first look reads every sixth, and only its best PREFILTER entries are read as above
+PREFILTER_EVERY, PREFILTER = 6, 1024
 _PREPARED: dict = {}
 
 
@@ -102,9 +109,14 @@ class PreparedDictionary:
         self.dictionary = dictionary
         self.shape_hm = maps_like.shape_hm
         self.keypoints = keypoints = np.arange(0, dictionary.points.shape[1], every)
-        cells = dictionary.cells(maps_like.input_size, maps_like.stride)[:, keypoints]
+        all_cells = dictionary.cells(maps_like.input_size, maps_like.stride)
+        cells = all_cells[:, keypoints]
         self.xs, self.ys = maps_like.lookup_coordinates(cells[..., 0].T, cells[..., 1].T,
                                                         keypoints)
+        first = np.arange(0, dictionary.points.shape[1], PREFILTER_EVERY)
+        cells = all_cells[:, first]
+        self.first_xs, self.first_ys = maps_like.lookup_coordinates(
+            cells[..., 0].T, cells[..., 1].T, first)
 
     def scores_of(self, maps: LikelihoodMaps, H_court_to_image, grid: KeypointGrid, image_size
                   ) -> np.ndarray:
@@ -115,26 +127,40 @@ class PreparedDictionary:
                                grid.grid_points_cm[self.keypoints])
         return maps.score_points(points, self.keypoints, keypoint_floor=-np.inf)
 
-    def scores(self, maps: LikelihoodMaps) -> np.ndarray:
-        """(N,) the score of every dictionary camera under ``maps``."""
+    def scores(self, maps: LikelihoodMaps, index: np.ndarray | None = None) -> np.ndarray:
+        """(N,) the score of every dictionary camera under ``maps`` (of those of ``index``)."""
         if maps.shape_hm != self.shape_hm:
             raise ValueError("maps of another heatmap size than the prepared dictionary")
-        return maps.sum_lookups(self.xs, self.ys)
+        if index is None:
+            return maps.sum_lookups(self.xs, self.ys)
+        return maps.sum_lookups(self.xs[:, index], self.ys[:, index])
+
+    def first_look(self, maps: LikelihoodMaps) -> np.ndarray:
+        """(N,) :meth:`scores` on every ``PREFILTER_EVERY``-th keypoint: what picks the
+        entries :meth:`scores` reads."""
+        if maps.shape_hm != self.shape_hm:
+            raise ValueError("maps of another heatmap size than the prepared dictionary")
+        return maps.sum_lookups(self.first_xs, self.first_ys)
 
 
-def search_homographies(experts: list[LikelihoodMaps], prepared: list[PreparedDictionary],
-                        grid: KeypointGrid, image_size, config: SearchConfig = SearchConfig(),
-                        known=()) -> list[np.ndarray]:
+def search_homographies(experts: list[LikelihoodMaps], grid: KeypointGrid, image_size,
+                        config: SearchConfig = SearchConfig(), known=()) -> list[np.ndarray]:
     """The search's hypotheses: (3, 3) court → image-pixel homographies (``H[2, 2] = 1``),
-    best start first. ``prepared[e]`` is the dictionary laid out for ``experts[e]``.
+    best start first; the dictionary is :func:`prepared_for` each expert's scan maps.
 
     ``known``: homographies other generators already propose (court → image px). A start
     must be distinct from them too, and score at least ``config.start_share`` of the best
     of them on the scan's soft maps: on a frame voting read right no dictionary camera comes
     near, and the search costs its scan alone."""
-    dictionary = prepared[0].dictionary
     coarse = [e.soft(config.scan_sigma_hm) for e in experts]
-    total = sum(p.scores(e) for p, e in zip(prepared, coarse))
+    prepared = [prepared_for(grid, c) for c in coarse]
+    dictionary = prepared[0].dictionary
+    first = sum(p.first_look(e) for p, e in zip(prepared, coarse))
+    index = np.arange(len(first))
+    if len(first) > PREFILTER:
+        index = np.sort(np.argpartition(-first, PREFILTER)[:PREFILTER])
+    total = np.full(len(first), -np.inf)
+    total[index] = sum(p.scores(e, index) for p, e in zip(prepared, coarse))
     norm = normalised_from_image(image_size)
     known_nu = [norm @ np.asarray(H, float) for H in known]
     bar = -np.inf
@@ -196,9 +222,13 @@ class _Climb:
             K, h = e.maps.shape[0], e.maps.shape[1]
             w_hm = e.maps.shape[2]
             rows = np.arange(g) * h
+            # the value, x-slope and y-slope rows of each keypoint in the stack: (3, g)
+            offsets = np.stack([rows, rows + K * h, rows + 2 * K * h]).astype(np.float32)
             self.layers.append((e.with_gradients(), np.asarray(e.input_size, float) / e.stride,
-                                np.concatenate([rows, rows + K * h, rows + 2 * K * h]),
-                                (w_hm, h), float(e.maps[:g].max()) + 1.0))
+                                offsets, np.array([w_hm - 1, h - 1], float),
+                                float(e.maps[:g].max()) + 1.0))
+        self._mx = np.empty((3, g), np.float32)  # the lookups' coordinates, reused
+        self._my = np.empty((3, g), np.float32)
         Hn = H_nu @ np.linalg.inv(self.Tc)
         self.theta0 = (Hn / Hn[2, 2]).ravel()[:8]
         self._memo: tuple | None = None
@@ -217,27 +247,30 @@ class _Climb:
         nu = q[:, :2] / w[:, None]
         Xw = self.X / w[:, None]
         residuals, jacobians = [], []
-        for stack, scale, rows, (w_hm, h), ceiling in self.layers:
+        mx, my = self._mx, self._my
+        for stack, scale, offsets, top, ceiling in self.layers:
             cells = nu * scale - 0.5
-            x, y = cells[:, 0], cells[:, 1]
-            inside = front & (x >= -0.5) & (x < w_hm - 0.5) & (y >= -0.5) & (y < h - 0.5)
-            xs = np.clip(x, 0, w_hm - 1).astype(np.float32)
-            ys = np.clip(y, 0, h - 1).astype(np.float32)
-            reads = remap_rows(stack, np.tile(xs, 3)[None],
-                               (np.tile(ys, 3) + rows)[None].astype(np.float32)).reshape(3, -1)
+            # inside the heatmap: within half a cell of the outer cell centres
+            inside = front & np.all((cells >= -0.5) & (cells < top + 0.5), axis=1)
+            np.clip(cells, 0.0, top, out=cells)
+            mx[:] = cells[:, 0]
+            np.add(offsets, cells[:, 1], out=my)
+            reads = remap_rows(stack, mx.reshape(1, -1), my.reshape(1, -1)).reshape(3, -1)
             reads *= inside
             reads[1:, reads[0] < self.floor] = 0.0  # a floored keypoint pulls no more
-            value, gx, gy = np.maximum(reads[0], self.floor), reads[1] * scale[0], \
-                reads[2] * scale[1]
+            value = np.maximum(reads[0], self.floor)
+            gx, gy = reads[1] * scale[0], reads[2] * scale[1]
             r = np.sqrt(2.0 * np.maximum(ceiling - value, 0.5))
             # d nu / d theta: rows 0 and 1 of Hn, then h31, h32
             J = np.empty((len(r), 8))
-            J[:, 0:3] = gx[:, None] * Xw
-            J[:, 3:6] = gy[:, None] * Xw
-            J[:, 6:8] = -(gx * nu[:, 0] + gy * nu[:, 1])[:, None] * Xw[:, :2]
+            np.multiply(gx[:, None], Xw, out=J[:, 0:3])
+            np.multiply(gy[:, None], Xw, out=J[:, 3:6])
+            np.multiply(-(gx * nu[:, 0] + gy * nu[:, 1])[:, None], Xw[:, :2], out=J[:, 6:8])
+            J /= -r[:, None]
             residuals.append(r)
-            jacobians.append(J / -r[:, None])
-        out = (np.concatenate(residuals), np.concatenate(jacobians))
+            jacobians.append(J)
+        out = ((residuals[0], jacobians[0]) if len(residuals) == 1
+               else (np.concatenate(residuals), np.concatenate(jacobians)))
         self._memo = (theta.copy(), *out)
         return out
 
@@ -255,9 +288,13 @@ def climb(H_nu: np.ndarray, experts: list[LikelihoodMaps], grid: KeypointGrid,
     ``keypoint_floor``: each keypoint's term is at least this (the likelihood's floor)."""
     problem = _Climb(experts, grid, H_nu, keypoint_floor)
     start = problem.residuals(problem.theta0)
-    result = least_squares(problem.residuals, problem.theta0, jac=problem.jacobian,
-                           method="lm", max_nfev=max_evaluations)
-    if not np.all(np.isfinite(result.x)) or np.sum(result.fun ** 2) >= np.sum(start ** 2):
+    # MINPACK's lmder with the settings of least_squares(method="lm") through its thinnest
+    # wrapper (a climb is a few milliseconds; those wrappers were a quarter of them);
+    # full_output keeps it from warning when maxfev ends the climb
+    theta = leastsq(problem.residuals, problem.theta0, Dfun=problem.jacobian, full_output=True,
+                    ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=max_evaluations)[0]
+    if not np.all(np.isfinite(theta)) or \
+            np.sum(problem.residuals(theta) ** 2) >= np.sum(start ** 2):
         return H_nu
-    H = problem.homography_nu(result.x)
+    H = problem.homography_nu(theta)
     return H / H[2, 2]
