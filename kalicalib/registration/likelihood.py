@@ -134,13 +134,22 @@ class LikelihoodMaps:
 
     def with_gradients(self) -> np.ndarray:
         """(3 K h, w) float32: the maps, their x derivatives and their y derivatives
-        (central differences, per cell) stacked, for climbs that read value and slope in
-        one lookup; kept."""
+        (central differences per cell, one-sided at the edges, as ``np.gradient``) stacked,
+        for climbs that read value and slope in one lookup; kept."""
         if "_stack" not in self.__dict__:
-            gx, gy = np.gradient(self.maps, axis=(2, 1))
-            self.__dict__["_stack"] = np.ascontiguousarray(
-                np.concatenate([self.maps, gx, gy]).reshape(-1, self.maps.shape[2]),
-                dtype=np.float32)
+            m = self.maps
+            stack = np.empty((3, *m.shape), np.float32)
+            stack[0] = m
+            gx, gy = stack[1], stack[2]
+            np.subtract(m[:, :, 2:], m[:, :, :-2], out=gx[:, :, 1:-1])
+            gx[:, :, 1:-1] *= 0.5
+            np.subtract(m[:, :, 1], m[:, :, 0], out=gx[:, :, 0])
+            np.subtract(m[:, :, -1], m[:, :, -2], out=gx[:, :, -1])
+            np.subtract(m[:, 2:], m[:, :-2], out=gy[:, 1:-1])
+            gy[:, 1:-1] *= 0.5
+            np.subtract(m[:, 1], m[:, 0], out=gy[:, 0])
+            np.subtract(m[:, -1], m[:, -2], out=gy[:, -1])
+            self.__dict__["_stack"] = stack.reshape(-1, m.shape[2])
         return self.__dict__["_stack"]
 
     @property
