@@ -8,7 +8,8 @@ and re-zoomed; the held-out ``dsr_val.json`` is never read), rendered by
   102): appearance families training never draws, at challenge-like and tight zooms;
 - ``pool 0.8–1.25, training looks`` (seed 103): the training families.
 
-``cache`` runs the networks once per frame and stores their softmax heatmaps (float16) —
+``cache`` runs the networks once per frame (the product's runtime: int8 on a CPU) and stores
+their softmax heatmaps (float16) —
 each expert's reading of the image and the bundled model's reading of the mirrored image —
 so that post-processing variants are compared on the same network outputs.
 ``evaluate`` registers every cached frame under each named post-processing variant and
@@ -21,23 +22,28 @@ the two hold-out-look sets, provided the training-looks set's mean is not above 
 more than 2 % and no set has more frames beyond 1 m than today; variants within 1 % of the
 best sum: the one nearest voting (the highest ``switch_ratio``, then the lowest
 ``line_weight``). The first model ships beside the bundled one as a second expert when the
-chosen variant with both networks pooled (``--pooled``) has a lower sum than without, by the
-same constraints. ``keep10`` and ``keep25`` (voting's choice kept when the best hypothesis is
-within 10 or 25 cm of it; they save the refinement of a switch near voting's answer) replace
-the default, the larger first, when their sum is at most 1 % above the default's, by the same
-constraints. The speed variants (``eval10``: 10 residual evaluations per climb stage instead
-of 15; ``starts2``: 2 search starts instead of 3; ``lean``: both; ``share0.85`` and ``share1``: a start
-must score 0.85 or 1 × the best known hypothesis on the scan's maps instead of 0.7) replace
-the default, the cheapest first, on the same terms.
+chosen variant with both networks pooled (``--pooled default``) has a lower sum than without, by the
+same constraints.
+
+The cost rules, each written before its results and judged against the default of its
+time (same terms: the sum at most 1 % above the default's, the training-looks mean at most
+2 % above, no set with more frames beyond 1 m): ``keep10`` / ``keep25`` (voting's line-refined
+choice stands against a hypothesis within 10 / 25 cm of it) replace the default, the larger
+first; then the speed variants, the cheapest first: ``eval10`` (10 residual evaluations per
+climb stage, not 15), ``starts3`` / ``lean`` (3 starts / 2 starts and 10 evaluations, against
+the 2 starts chosen), ``share0.85`` and ``share1`` (a start must score 0.85 or 1 × the best
+known hypothesis on the scan's maps, not 0.7). Chosen: keep10 and 2 starts.
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
-       python benchmarks/tune_likelihood.py evaluate --variants A B ... [--out F]
+       python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
+           [--out benchmarks/results/tune_likelihood.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -63,8 +69,9 @@ SETS = {
 }
 
 
-def cache(work: Path, frames: int, experts: list[str]) -> None:
-    registrars = [Registrar.from_checkpoint(None if e == "bundled" else e, backend="torch")
+def cache(work: Path, frames: int, experts: list[str], backend: str = "auto") -> None:
+    """``backend``: the networks' runtime (default: the product's, int8 on a CPU)."""
+    registrars = [Registrar.from_checkpoint(None if e == "bundled" else e, backend=backend)
                   for e in experts]
     for name, (rezoom, families, seed) in SETS.items():
         folder = work / f"seed{seed}"
@@ -118,10 +125,10 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "a2": (dict(search=SearchConfig(switch_ratio=2.0)), 1),
     "a1 l500": (dict(search=SearchConfig(switch_ratio=1.0, line_weight=500.0)), 1),
     "a1.5 l500": (dict(search=SearchConfig(switch_ratio=1.5, line_weight=500.0)), 1),
-    "keep10": (dict(search=SearchConfig(keep_within_cm=10.0)), 1),
+    "keep0": (dict(search=SearchConfig(keep_within_cm=0.0)), 1),
     "keep25": (dict(search=SearchConfig(keep_within_cm=25.0)), 1),
     "eval10": (dict(search=SearchConfig(max_evaluations=10)), 1),
-    "starts2": (dict(search=SearchConfig(starts=2)), 1),
+    "starts3": (dict(search=SearchConfig(starts=3)), 1),
     "lean": (dict(search=SearchConfig(starts=2, max_evaluations=10)), 1),
     "share0.85": (dict(search=SearchConfig(start_share=0.85)), 1),
     "share1": (dict(search=SearchConfig(start_share=1.0)), 1),
@@ -129,12 +136,16 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
 
 
 def evaluate(work: Path, variants: list[str], frames: int, out: Path | None,
-             pooled: bool) -> dict:
+             pooled: list[str] = ()) -> dict:
+    """Every variant of ``variants`` (and those of ``pooled`` with the first model's
+    reading pooled) on every tuning set → the per-set figures and, per variant, the sum of
+    the two hold-out-look means the rules compare."""
     base = Registrar.from_checkpoint(None, backend="torch")
     result = {}
-    for name in variants:
+    runs = [(name, False) for name in variants] + [(name, True) for name in pooled]
+    for name, with_first in runs:
         changes, experts = VARIANTS[name]
-        if pooled:
+        if with_first:
             experts, name = 2, f"{name} + first model"
         config = dataclasses.replace(base.config, **changes)
         result[name] = {}
@@ -164,9 +175,21 @@ def evaluate(work: Path, variants: list[str], frames: int, out: Path | None,
                 "per_image_cm": [round(float(x), 3) for x in e]}
             print(f"| {name} | {set_name} | {e.mean():.1f} | {np.median(e):.2f} | "
                   f"{(e > 100).sum()} | {switched} | {np.mean(cpu_ms):.0f} |", flush=True)
+    if out is not None and out.is_file():  # earlier variants stay; those rerun are replaced
+        result = {**json.loads(out.read_text())["variants"], **result}
+    summary = summarise(result, frames)
     if out is not None:
-        write_json(out, result, indent=1)
-    return result
+        write_json(out, summary, indent=1)
+    return summary
+
+
+def summarise(variants: dict, frames: int) -> dict:
+    """The results file: every variant's figures and the sums the rules compare."""
+    looks = [name for name, (_, families, _) in SETS.items() if families == "holdout"]
+    return {"frames_per_set": frames, "rule": "the module docstring of "
+            "benchmarks/tune_likelihood.py", "variants": variants,
+            "hold_out_look_mean_sums_cm": {v: round(sum(r[s]["mean_cm"] for s in looks), 2)
+                                           for v, r in variants.items()}}
 
 
 def main() -> None:
@@ -175,16 +198,19 @@ def main() -> None:
     c = sub.add_parser("cache")
     c.add_argument("--frames", type=int, default=96)
     c.add_argument("--experts", nargs="+", default=["bundled"])
-    c.add_argument("--work", type=Path, default=Path("/work/tune36/sets"))
+    c.add_argument("--backend", default="auto", choices=["auto", "torch", "onnx"])
+    c.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
     v = sub.add_parser("evaluate")
     v.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     v.add_argument("--frames", type=int, default=96)
-    v.add_argument("--pooled", action="store_true", help="pool the first model's reading")
-    v.add_argument("--work", type=Path, default=Path("/work/tune36/sets"))
-    v.add_argument("--out", type=Path, default=None)
+    v.add_argument("--pooled", nargs="*", default=[], choices=list(VARIANTS),
+                   help="these variants also with the first model's reading pooled")
+    v.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
+    v.add_argument("--out", type=Path, default=None,
+                   help="results file; variants already in it and not rerun are kept")
     args = parser.parse_args()
     if args.command == "cache":
-        cache(args.work, args.frames, args.experts)
+        cache(args.work, args.frames, args.experts, args.backend)
     else:
         evaluate(args.work, args.variants, args.frames, args.out, args.pooled)
 

@@ -49,10 +49,12 @@ FIGURES = {
     "FIBA, hold-out looks · in-distribution · harsh, with `--no-search`":
         _ood("appearance hold-out", config=NO_SEARCH) + _ood("in-distribution", config=NO_SEARCH)
         + _ood("harsh", config=NO_SEARCH),
-    "NBA, hold-out looks · in-distribution, with `--no-search`":
-        _ood("appearance hold-out", "nba", NO_SEARCH) + _ood("in-distribution", "nba", NO_SEARCH),
-    "NCAA, hold-out looks · in-distribution, with `--no-search`":
-        _ood("appearance hold-out", "ncaa", NO_SEARCH)
+    "NBA, hold-out looks · in-distribution (with `--no-search`)":
+        _ood("appearance hold-out", "nba") + _ood("in-distribution", "nba")
+        + _ood("appearance hold-out", "nba", NO_SEARCH) + _ood("in-distribution", "nba", NO_SEARCH),
+    "NCAA, hold-out looks · in-distribution (with `--no-search`)":
+        _ood("appearance hold-out", "ncaa") + _ood("in-distribution", "ncaa")
+        + _ood("appearance hold-out", "ncaa", NO_SEARCH)
         + _ood("in-distribution", "ncaa", NO_SEARCH),
     "the constant mean camera, for scale": [("release_eval.json", ("mean_camera", "mse_cm"), 1)],
     "challenge crops: principal point px from the truth (centre assumption), focal length "

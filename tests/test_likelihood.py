@@ -17,7 +17,7 @@ from kalicalib.registration.choose import SUPPORT_MIN
 from kalicalib.registration.dictionary import (DICTIONARY_SEED, DICTIONARY_SIZE, draw_homographies,
                                                load_dictionary)
 from kalicalib.registration.likelihood import (PROB_FLOOR, LikelihoodMaps, disk_kernel,
-                                               project_floor)
+                                               heatmap_from_image, project_floor)
 from kalicalib.registration.postprocess import register_heatmaps
 from kalicalib.registration.search import SearchConfig
 from kalicalib.synthetic import SyntheticRenderer
@@ -106,6 +106,26 @@ def test_scoring_is_vectorised_and_agrees_with_one_by_one():
     together = maps.score_homographies(H, PAPER_GRID, SIZE)
     alone = [maps.score_homographies(h, PAPER_GRID, SIZE)[0] for h in H]
     np.testing.assert_allclose(together, alone, rtol=1e-6)
+
+
+def test_homography_scores_are_the_point_scores_of_their_projections():
+    """score_homographies (masks by arithmetic) against score_points over project_floor
+    (masks by assignment), on cameras with keypoints outside the heatmap, behind the
+    camera, and a homography of the opposite sign."""
+    camera = _views(1)[0]
+    maps = LikelihoodMaps.from_probs(_oracle(camera), PAPER_GRID.n_keypoints)
+    H = load_dictionary(PAPER_GRID).homographies_px(SIZE, np.arange(200))
+    tilted = camera.floor_homography @ np.array([[1, 0, 0], [0, 1, 0], [0, -1e-3, 1.0]])
+    H = np.concatenate([H, -H[:3], [tilted], [camera.floor_homography]])
+    to_cells = heatmap_from_image(SIZE, maps.input_size, maps.stride)
+    cells = project_floor(to_cells @ H, PAPER_GRID.grid_points_cm)
+    behind = np.isnan(cells[..., 0])
+    outside = ~behind & ((cells < -0.5) | (cells > np.array(maps.shape_hm) - 0.5)).any(-1)
+    assert behind.any() and outside.any() and (~behind & ~outside).any()
+    for floor in (-np.inf, -3.0):
+        np.testing.assert_allclose(maps.score_homographies(H, PAPER_GRID, SIZE, floor),
+                                   maps.score_points(cells, keypoint_floor=floor),
+                                   rtol=1e-4, atol=1e-3)
 
 
 def test_maps_of_a_wide_heatmap_are_the_disk_integrated_log_ratio():

@@ -175,35 +175,41 @@ class LikelihoodMaps:
         x, y = self.lookup_coordinates(pts[..., 0].T, pts[..., 1].T, ks)
         return self.sum_lookups(x, y, keypoint_floor)
 
-    def lookup_coordinates(self, x: np.ndarray, y: np.ndarray, keypoints: np.ndarray
-                           ) -> tuple[np.ndarray, np.ndarray]:
+    def lookup_coordinates(self, x: np.ndarray, y: np.ndarray, keypoints: np.ndarray,
+                           copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(M, N) cell coordinates of keypoints ``keypoints`` (M,) → the (M, N) float32
         coordinates :meth:`sum_lookups` reads, in the channels stacked top to bottom: a
-        keypoint outside the heatmap (or NaN) points outside the stack and reads 0."""
+        keypoint outside the heatmap (or NaN) points outside the stack and reads 0.
+        ``copy=False``: float32 C-ordered inputs are changed in place."""
         w, h = self.shape_hm
-        x = np.array(x, np.float32, order="C")  # copies: clipped in place below
-        y = np.array(y, np.float32, order="C")
-        with np.errstate(invalid="ignore"):
-            inside = (x >= -0.5) & (x < w - 0.5) & (y >= -0.5) & (y < h - 0.5)
+        x = np.array(x, np.float32, order="C", copy=copy or None)  # clipped in place below
+        y = np.array(y, np.float32, order="C", copy=copy or None)
+        with np.errstate(invalid="ignore"):  # NaN compares False: outside
+            outside = ~((x >= -0.5) & (x < w - 0.5) & (y >= -0.5) & (y < h - 0.5))
         # clamped to the cell centres: bilinear reads never cross into the next channel
         np.clip(x, 0, w - 1, out=x)
         np.clip(y, 0, h - 1, out=y)
         y += (np.asarray(keypoints, np.float32) * h)[:, None]
-        x[~inside] = -10.0
-        y[~inside] = -10.0
+        np.copyto(x, -10.0, where=outside)
+        np.copyto(y, -10.0, where=outside)
         return x, y
 
-    def sum_lookups(self, xs: np.ndarray, ys: np.ndarray,
-                    keypoint_floor: float = -np.inf) -> np.ndarray:
+    def sum_lookups(self, xs: np.ndarray, ys: np.ndarray, keypoint_floor: float = -np.inf,
+                    inside: np.ndarray | None = None) -> np.ndarray:
         """(M, N) stacked coordinates (:meth:`lookup_coordinates`) → (N,) summed bilinear
-        reads (each at least ``keypoint_floor``), one ``cv2.remap`` over the stacked maps."""
+        reads (each at least ``keypoint_floor``), one ``cv2.remap`` over the stacked maps.
+        ``inside``: (M, N) bool, the reads that count (the others add 0); without it, the
+        coordinates themselves say so (outside the stack)."""
         stacked = self.maps.reshape(-1, self.maps.shape[2])
         total = np.zeros(xs.shape[1], np.float64)
         for a in range(0, xs.shape[1], REMAP_CHUNK):
-            reads = remap_rows(stacked, xs[:, a:a + REMAP_CHUNK], ys[:, a:a + REMAP_CHUNK])
+            part = slice(a, a + REMAP_CHUNK)
+            reads = remap_rows(stacked, xs[:, part], ys[:, part])
             if keypoint_floor > -np.inf:
                 np.maximum(reads, keypoint_floor, out=reads)
-            total[a:a + REMAP_CHUNK] = reads.sum(axis=0)
+            if inside is not None:
+                reads *= inside[:, part]
+            total[part] = reads.sum(axis=0)
         return total
 
     def score_homographies(self, H_court_to_image, grid: KeypointGrid, image_size,
@@ -213,16 +219,27 @@ class LikelihoodMaps:
         coordinate with ``H[2, 2] > 0`` (:func:`project_floor`)."""
         H = np.asarray(H_court_to_image, np.float64).reshape(-1, 3, 3)
         G = heatmap_from_image(image_size, self.input_size, self.stride) @ H
-        G = (G * np.sign(G[:, 2:3, 2:3] + (G[:, 2:3, 2:3] == 0))).astype(np.float32)
+        G *= np.where(G[:, 2, 2] < 0, -1.0, 1.0)[:, None, None]
+        rows = np.ascontiguousarray(G.transpose(1, 2, 0), dtype=np.float32)  # (3, 3, N)
         X = np.c_[grid.grid_points_cm, np.ones(grid.n_grid)].astype(np.float32)
-        w = X @ G[:, 2].T  # (M, N): three small products straight into the lookups' layout
-        front = w > 1e-9
-        np.copyto(w, 1.0, where=~front)
-        x = (X @ G[:, 0].T) / w
-        y = (X @ G[:, 1].T) / w
-        x[~front] = np.nan
-        x, y = self.lookup_coordinates(x, y, np.arange(grid.n_grid))
-        return self.sum_lookups(x, y, keypoint_floor)
+        # (M, N): three small products straight into the lookups' layout; masks by
+        # arithmetic, not masked assignment (several times slower on scattered masks)
+        z = X @ rows[2]
+        inside = z > 1e-9
+        np.maximum(z, 1e-9, out=z)
+        x = X @ rows[0]
+        x /= z
+        y = X @ rows[1]
+        y /= z
+        w, h = self.shape_hm
+        inside &= x >= -0.5
+        inside &= x < w - 0.5
+        inside &= y >= -0.5
+        inside &= y < h - 0.5
+        np.clip(x, 0, w - 1, out=x)  # clamped to the cell centres, as lookup_coordinates
+        np.clip(y, 0, h - 1, out=y)
+        y += (np.arange(grid.n_grid, dtype=np.float32) * h)[:, None]
+        return self.sum_lookups(x, y, keypoint_floor, inside)
 
 
 def remap_rows(stacked: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
