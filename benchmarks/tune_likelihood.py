@@ -34,6 +34,14 @@ climb stage, not 15), ``starts3`` / ``lean`` (3 starts / 2 starts and 10 evaluat
 the 2 starts chosen), ``share0.85`` and ``share1`` (a start must score 0.85 or 1 × the best
 known hypothesis on the scan's maps, not 0.7). Chosen: keep10 and 2 starts.
 
+The coverage rule, written before its results: on the tuning sets' frames beyond 1 m the
+dictionary's nearest entries lie 1.5–3 m from the truth and the first look drops some of the
+best-scanned ones. ``climb4`` (a first climb on the scan's 4-cell maps before the 2-cell
+one), ``prefilter4096`` (the first look keeps 4 096 entries, not 1 024), ``scan_all`` (no
+first look) and ``wide`` (``climb4`` and ``prefilter4096``) replace the default when their sum
+is at least 2 % below the default's (what they cost must buy something), on the same
+constraints; of those that pass, the lowest sum, within 1 % of it the cheapest.
+
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
            [--out benchmarks/results/tune_likelihood.json]
@@ -132,6 +140,10 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "lean": (dict(search=SearchConfig(starts=2, max_evaluations=10)), 1),
     "share0.85": (dict(search=SearchConfig(start_share=0.85)), 1),
     "share1": (dict(search=SearchConfig(start_share=1.0)), 1),
+    "climb4": (dict(search=SearchConfig(climb_sigmas_hm=(4.0, 2.0))), 1),
+    "prefilter4096": (dict(search=SearchConfig(prefilter=4096)), 1),
+    "scan_all": (dict(search=SearchConfig(prefilter=0)), 1),
+    "wide": (dict(search=SearchConfig(climb_sigmas_hm=(4.0, 2.0), prefilter=4096)), 1),
 }
 
 

@@ -36,6 +36,8 @@ class SearchConfig:
         enabled: run the search (``--no-search``: the voting hypotheses alone).
         starts: distinct dictionary cameras maximised locally.
         shortlist: best-scoring dictionary entries the distinct starts are taken from.
+        prefilter: entries a first look (every ``PREFILTER_EVERY``-th keypoint) keeps
+            for the scan; 0 scans the whole dictionary.
         distinct_cm: two starts are distinct when the official metric between them (at
             960×540) exceeds this.
         scan_sigma_hm: blur (heatmap cells) of the soft maps the dictionary is scanned with.
@@ -59,6 +61,7 @@ class SearchConfig:
     enabled: bool = True
     starts: int = 2
     shortlist: int = 64
+    prefilter: int = 1024
     distinct_cm: float = 50.0
     scan_sigma_hm: float = 4.0
     climb_sigmas_hm: tuple[float, ...] = (2.0,)
@@ -78,6 +81,8 @@ class SearchConfig:
             (self.margin_scale > 0, "margin_scale must be positive"),
             (self.starts >= 1, f"starts must be ≥ 1, got {self.starts}"),
             (self.shortlist >= self.starts, "shortlist must be ≥ starts"),
+            (self.prefilter == 0 or self.prefilter >= self.shortlist,
+             "prefilter must be 0 or ≥ shortlist"),
             (self.scan_sigma_hm > 0, "scan_sigma_hm must be positive"),
             (all(s > 0 for s in self.climb_sigmas_hm), "climb_sigmas_hm must be positive"),
             (self.max_evaluations >= 1, "max_evaluations must be ≥ 1"),
@@ -85,8 +90,8 @@ class SearchConfig:
 
 
 SCAN_EVERY = 2  # the scan reads every other grid keypoint: a coarse look, half the cost
-# a first look reads every sixth, and only its best PREFILTER entries are read as above
-PREFILTER_EVERY, PREFILTER = 6, 1024
+# a first look reads every sixth, and only its best SearchConfig.prefilter entries are read
+PREFILTER_EVERY = 6
 _PREPARED: dict = {}
 
 
@@ -155,11 +160,12 @@ def search_homographies(experts: list[LikelihoodMaps], grid: KeypointGrid, image
     coarse = [e.soft(config.scan_sigma_hm) for e in experts]
     prepared = [prepared_for(grid, c) for c in coarse]
     dictionary = prepared[0].dictionary
-    first = sum(p.first_look(e) for p, e in zip(prepared, coarse))
-    index = np.arange(len(first))
-    if len(first) > PREFILTER:
-        index = np.sort(np.argpartition(-first, PREFILTER)[:PREFILTER])
-    total = np.full(len(first), -np.inf)
+    n = len(dictionary)
+    index = np.arange(n)
+    if 0 < config.prefilter < n:
+        first = sum(p.first_look(e) for p, e in zip(prepared, coarse))
+        index = np.sort(np.argpartition(-first, config.prefilter)[:config.prefilter])
+    total = np.full(n, -np.inf)
     total[index] = sum(p.scores(e, index) for p, e in zip(prepared, coarse))
     norm = normalised_from_image(image_size)
     known_nu = [norm @ np.asarray(H, float) for H in known]
