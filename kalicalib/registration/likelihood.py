@@ -45,6 +45,7 @@ PROB_FLOOR = 1e-6  # the smallest probability a cell is read with: bounds one ce
 # small prior probability), and what lets experts that fail on different channels agree
 KEYPOINT_FLOOR = -60.0
 SOFT_MIN_SIGMA_HM = 1.0  # a blur is done on cells coarse enough that it spans at least this
+SCORE_CHUNK = 512  # homographies scored per block: a block's arrays fit in a core's cache
 REMAP_CHUNK = 16384  # hypotheses per cv2.remap call (OpenCV maps stay below 32 767 wide)
 REMAP_ROWS = 32000  # rows of a stacked image one cv2.remap reads (OpenCV: below 32 767)
 
@@ -218,11 +219,21 @@ class LikelihoodMaps:
         on the grid's floor keypoints; (3, 3) or (N, 3, 3). In front means a positive third
         coordinate with ``H[2, 2] > 0`` (:func:`project_floor`)."""
         H = np.asarray(H_court_to_image, np.float64).reshape(-1, 3, 3)
-        G = heatmap_from_image(image_size, self.input_size, self.stride) @ H
-        G *= np.where(G[:, 2, 2] < 0, -1.0, 1.0)[:, None, None]
-        rows = np.ascontiguousarray(G.transpose(1, 2, 0), dtype=np.float32)  # (3, 3, N)
+        to_cells = heatmap_from_image(image_size, self.input_size, self.stride)
+        rows = np.tensordot(to_cells, H.transpose(1, 2, 0), axes=1)  # (3, 3, N): rows of G
+        rows *= np.where(rows[2, 2] < 0, -1.0, 1.0)
+        rows = rows.astype(np.float32)
         X = np.c_[grid.grid_points_cm, np.ones(grid.n_grid)].astype(np.float32)
-        # (M, N): three small products straight into the lookups' layout; masks by
+        offsets = (np.arange(grid.n_grid, dtype=np.float32) * self.shape_hm[1])[:, None]
+        total = np.empty(len(H), np.float64)
+        for a in range(0, len(H), SCORE_CHUNK):  # blocks whose passes stay in the cache
+            total[a:a + SCORE_CHUNK] = self._score_rows(X, rows[:, :, a:a + SCORE_CHUNK],
+                                                        offsets, keypoint_floor)
+        return total
+
+    def _score_rows(self, X, rows, offsets, keypoint_floor) -> np.ndarray:
+        """(M, 3) court points, (3, 3, n) heatmap-cell homographies → (n,) scores."""
+        # (M, n): three small products straight into the lookups' layout; masks by
         # arithmetic, not masked assignment (several times slower on scattered masks)
         z = X @ rows[2]
         inside = z > 1e-9
@@ -238,7 +249,7 @@ class LikelihoodMaps:
         inside &= y < h - 0.5
         np.clip(x, 0, w - 1, out=x)  # clamped to the cell centres, as lookup_coordinates
         np.clip(y, 0, h - 1, out=y)
-        y += (np.arange(grid.n_grid, dtype=np.float32) * h)[:, None]
+        y += offsets
         return self.sum_lookups(x, y, keypoint_floor, inside)
 
 
