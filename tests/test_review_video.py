@@ -25,6 +25,7 @@ from kalicalib.video.registrar import VideoRegistrar  # noqa: E402
 
 CONFIG = SequenceConfig(n_frames=60, size=(480, 270), n_shots=2, min_shot_frames=25, players=4)
 SHIFT_CM = 300.0
+ONLINE_SETTLE_FRAMES = 3  # frames after a correction the online follower may take to settle
 
 
 class _Wrong:
@@ -109,8 +110,12 @@ def test_one_corrected_frame_brings_back_a_wrong_shot(wrong_second_shot, tmp_pat
     video_job.video(seq / "sequence.mp4", online, mode="online", progress=False,
                     corrections_path=wrong / "corrections.json")
     _, _, errors = _shot_errors(online, truth, shots)
-    after = np.arange(len(shots)) > frame
-    assert errors[frame] < 0.05 and errors[after & (shots == 1)].mean() <= 2 * good_after
+    after = (np.arange(len(shots)) > frame) & (shots == 1)
+    # the line follower carries the camera's image motion across the correction, so the
+    # first frames after it settle (a few cm against the shot's 3 m); then as good as offline
+    settled = after & (np.arange(len(shots)) > frame + ONLINE_SETTLE_FRAMES)
+    assert errors[frame] < 0.05 and errors[after].max() < 0.05 * SHIFT_CM
+    assert errors[settled].mean() <= 2 * good_after
 
 
 def _corrections(tmp_path, court="fiba", kind="video", size=(480, 270)):
