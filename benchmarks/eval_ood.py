@@ -113,6 +113,7 @@ def main() -> dict:
             registrar = Registrar.from_checkpoint(args.weights, config=CONFIGS[config],
                                                   court=court)
             results["sets"][name][config] = evaluate(folder, registrar, f"{name}/{config}")
+            results["precision"] = registrar.network.precision  # auto's choice on this CPU
     write_json(args.out, results, indent=1)
     print("| set | post-processing | mean cm | median cm | < 50 cm | < 100 cm | fallbacks "
           "| ρ(conf, err) | ms/frame |")

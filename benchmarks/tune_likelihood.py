@@ -78,9 +78,11 @@ SETS = {
 
 
 def cache(work: Path, frames: int, experts: list[str], backend: str = "auto") -> None:
-    """``backend``: the networks' runtime (default: the product's, int8 on a CPU)."""
-    registrars = [Registrar.from_checkpoint(None if e == "bundled" else e, backend=backend)
-                  for e in experts]
+    """``backend``: the networks' runtime (default: the product's, in int8 on a CPU
+    whatever this CPU's int8 speed, as the recorded figures were)."""
+    precision = "int8" if backend == "auto" else None
+    registrars = [Registrar.from_checkpoint(None if e == "bundled" else e, backend=backend,
+                                            precision=precision) for e in experts]
     for name, (rezoom, families, seed) in SETS.items():
         folder = work / f"seed{seed}"
         eval_tuning_sets.render_set(folder, rezoom, families, seed, frames)

@@ -73,9 +73,11 @@ def _backend_options(p) -> None:
                         "an export made once into ~/.cache/kalicalib ($KALICALIB_CACHE), torch "
                         "when that cannot be done; onnx: an .onnx file (its default)")
     p.add_argument("--precision", choices=("int8", "fp32"),
-                   help="network precision with onnxruntime: int8 (the default of auto: a "
-                        "static int8 model, used when its check against fp32 passed, else fp32 "
-                        "saying why) or fp32 (the default of onnx and torch)")
+                   help="network precision with onnxruntime: int8 (the default of auto where "
+                        "it runs at least 1.2x as fast as fp32 on this CPU, timed once; a static "
+                        "int8 model, used when its check against fp32 passed, else fp32 saying "
+                        "why) or fp32 (the default of onnx and torch); $KALICALIB_PRECISION sets "
+                        "the default")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -317,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="default cpu")
     p.add_argument("--precision", choices=("int8", "fp32"),
                    help="of the network that labels the frames on CPU (onnxruntime): int8 "
-                        "(default, when its check against fp32 passed) or fp32")
+                        "(default where it is faster than fp32 on this CPU and its check against "
+                        "fp32 passed) or fp32")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(job=_job("adapt:run"))
 

@@ -290,7 +290,7 @@ def _split_inputs(inputs: list[str]) -> tuple[list[Path], list[Path]]:
 
 
 def _registrar(weights: Path, court: str, runtime: tuple) -> Registrar:
-    device, precision = runtime  # the network's: int8 by default on CPU
+    device, precision = runtime  # the network's: int8 by default where it pays on CPU
     return Registrar.from_checkpoint(weights, device=device, court=court, precision=precision)
 
 

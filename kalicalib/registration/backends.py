@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import InputError, one_line, optional_import
 from ..files import file_sha256
 from ..network.meta import ONNX_META_KEY, ModelMeta
-from . import onnx_cache, quantize
+from . import int8_speed, onnx_cache, quantize
 from .onnx_cache import cache_dir, say_once
 
 BACKENDS = ("torch", "onnx", "auto")
@@ -216,14 +216,43 @@ def resolved_precision(path: Path, backend: str | None, device: str = "cpu",
     if backend not in BACKENDS:
         raise InputError(f"backend: must be one of {BACKENDS}, got {backend!r}")
     if precision is None:
-        precision = ("int8" if backend == "auto" and path.suffix.lower() != ".onnx"
-                     and device == "cpu" else "fp32")
+        precision = (_auto_precision(path) if backend == "auto"
+                     and path.suffix.lower() != ".onnx" and device == "cpu" else "fp32")
     if precision not in PRECISIONS:
         raise InputError(f"precision: must be one of {PRECISIONS}, got {precision!r}")
     if precision == "int8" and (backend == "torch" or device != "cpu"):
         raise InputError(f"precision: int8 runs with onnxruntime on CPU (--backend auto or "
                          f"onnx, --device cpu), not with {backend} on {device}")
     return precision
+
+
+def _auto_precision(path: Path) -> str:
+    """``auto``'s default for checkpoint ``path`` on CPU: int8 where it pays on this CPU
+    (:mod:`.int8_speed`); ``"int8"`` when the models cannot be made here (the backend then
+    falls back and says why)."""
+    chosen = int8_speed.precision_from_env()
+    if chosen:
+        return chosen
+    try:
+        stat = path.stat()
+        key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, str(cache_dir()))
+    except OSError:
+        key = None
+    if key in _AUTO_PRECISION:  # predict asks before it loads: the answer once a process
+        return _AUTO_PRECISION[key]
+    try:
+        optional_import("onnxruntime", "kalicalib[onnx]")
+        fp32, int8 = cached_model(path), cached_model(path, "int8")
+        w, h = json.loads(_onnx_meta(fp32.data))["input_size"]
+    except Exception:  # export or runtime trouble: the backend reports it as before
+        return "int8"
+    chosen = int8_speed.default_precision(fp32, int8, (int(w), int(h)))
+    if key is not None:
+        _AUTO_PRECISION[key] = chosen
+    return chosen
+
+
+_AUTO_PRECISION: dict[tuple, str] = {}
 
 
 def load_backend(path: Path, backend: str | None = None, device: str = "cpu",

@@ -109,7 +109,7 @@ class CachedModel:
     path: Path | None = None
 
 
-def _folders() -> list[Path]:
+def folders() -> list[Path]:
     """Where an entry may be found: the cache, then the private temporary folder."""
     folders = [cache_dir()]
     fallback = _temp_folder()
@@ -122,7 +122,7 @@ def lookup(name: str, expect: dict) -> CachedModel | None:
     """The cached entry ``name`` when it holds every key of ``expect`` with that value and,
     unless it records a refusal, a model file matching its recorded SHA-256 and size;
     else None (a damaged entry is named once)."""
-    for folder in _folders():
+    for folder in folders():
         entry_path = folder / f"{name}.json"
         if not entry_path.is_file():
             continue
@@ -187,4 +187,4 @@ def store(name: str, data: bytes | None, entry: dict) -> CachedModel:
 
 
 __all__ = ["CACHE_ENV", "cache_dir", "writable_cache", "CachedModel", "lookup", "store",
-           "say_once"]
+           "say_once", "folders"]
