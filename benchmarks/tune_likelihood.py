@@ -42,6 +42,14 @@ first look) and ``wide`` (``climb4`` and ``prefilter4096``) replace the default 
 is at least 2 % below the default's (what they cost must buy something), on the same
 constraints; of those that pass, the lowest sum, within 1 % of it the cheapest.
 
+The neighbour rule, written before its results: ``near`` (each start is replaced by the best,
+on the scan's soft maps, of itself and its neighbours: its floor shifted by 0, ±1.5 and ±3 m
+along each court axis and zoomed by 0.85, 1 and 1.18 about the image centre, 74 neighbours a
+start) replaces the default on the coverage rule's terms (the sum at least 2 % below the
+default's, the training-looks mean at most 2 % above, no set with more frames beyond 1 m).
+Both are run on the same cached heatmaps, the default again beside it (heatmaps cached on
+another CPU may differ in the last bits of int8).
+
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
            [--out benchmarks/results/tune_likelihood.json]
