@@ -154,6 +154,10 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "prefilter4096": (dict(search=SearchConfig(prefilter=4096)), 1),
     "scan_all": (dict(search=SearchConfig(prefilter=0)), 1),
     "wide": (dict(search=SearchConfig(climb_sigmas_hm=(4.0, 2.0), prefilter=4096)), 1),
+    # the neighbour rule's variant, now the default; "before near" is the default without it
+    "near": (dict(search=SearchConfig(neighbour_shifts_cm=(150.0, 300.0),
+                                      neighbour_zooms=(0.85, 1.0, 1.18))), 1),
+    "before near": (dict(search=SearchConfig(neighbour_shifts_cm=())), 1),
 }
 
 

@@ -15,11 +15,11 @@ from kalicalib.metric import per_image_errors_cm
 from kalicalib.registration import RegistrationConfig
 from kalicalib.registration.choose import SUPPORT_MIN
 from kalicalib.registration.dictionary import (DICTIONARY_SEED, DICTIONARY_SIZE, draw_homographies,
-                                               load_dictionary)
+                                               load_dictionary, normalised_from_image)
 from kalicalib.registration.likelihood import (PROB_FLOOR, LikelihoodMaps, disk_kernel,
                                                heatmap_from_image, project_floor)
 from kalicalib.registration.postprocess import register_heatmaps
-from kalicalib.registration.search import SearchConfig
+from kalicalib.registration.search import SearchConfig, _best_neighbour, prepared_for
 from kalicalib.synthetic import SyntheticRenderer
 from kalicalib.synthetic.poses import PoseSampler
 from kalicalib.views import crop_matrix
@@ -267,3 +267,30 @@ def test_search_config_is_checked():
     with pytest.raises(Exception, match="switch_ratio"):
         SearchConfig(switch_ratio=0.5)
     assert dataclasses.replace(SearchConfig(), starts=1).starts == 1
+
+
+def test_a_start_moves_to_the_neighbour_the_heatmaps_prefer():
+    """A start 3 m and a zoom step off the truth is moved onto it before its climbs; with no
+    neighbours it stays where it was."""
+    config = SearchConfig()
+    norm = normalised_from_image(SIZE)
+    for camera in _views(2, seed=13):
+        maps = LikelihoodMaps.from_probs(_oracle(camera), PAPER_GRID.n_keypoints)
+        coarse = [maps.soft(config.scan_sigma_hm)]
+        prepared = [prepared_for(PAPER_GRID, coarse[0])]
+        truth_nu = norm @ camera.floor_homography
+        z = config.neighbour_zooms[-1]
+        unzoom = np.array([[1 / z, 0, 0.5 * (1 - 1 / z)], [0, 1 / z, 0.5 * (1 - 1 / z)],
+                           [0, 0, 1.0]])
+        start = unzoom @ truth_nu @ np.array([[1, 0, -300.0], [0, 1, 0], [0, 0, 1]])
+
+        def off_cm(H_nu):
+            H = np.linalg.solve(norm, H_nu)
+            P = np.concatenate([H[:, :2], np.zeros((3, 1)), H[:, 2:]], axis=1)
+            return float(per_image_errors_cm(P[None], camera.P[None], *SIZE)[0])
+
+        assert off_cm(start) > 100
+        moved = _best_neighbour(start, prepared, coarse, PAPER_GRID, SIZE, config)
+        assert off_cm(moved) < 1.0
+        alone = dataclasses.replace(config, neighbour_shifts_cm=(), neighbour_zooms=())
+        assert off_cm(_best_neighbour(start, prepared, coarse, PAPER_GRID, SIZE, alone)) > 100

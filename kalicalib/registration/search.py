@@ -3,9 +3,10 @@
 :func:`search_homographies` is a hypothesis generator like RANSAC voting: every frame it
 scores every dictionary camera (:mod:`.dictionary`, one vectorised lookup per network), keeps
 the best ``SearchConfig.starts`` that are distinct (their floor footprints differ by more than
-``distinct_cm`` in the official metric's terms) and maximises the score locally from each —
-Levenberg–Marquardt (``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor
-homography, first over the maps blurred by ``coarse_sigma_hm`` (a wider basin: a dictionary
+``distinct_cm`` in the official metric's terms), moves each to the best of its neighbours
+(the floor shifted by up to 3 m, zoomed by ±15 %: the dictionary is sparse where views are
+tight) and maximises the score locally from each — Levenberg–Marquardt (``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor
+homography, first over the maps blurred by ``climb_sigmas_hm`` (a wider basin: a dictionary
 camera is seldom within a disk of the truth), then over the maps themselves.
 
 The maximisation is a least-squares problem because each keypoint's map value is bounded
@@ -44,6 +45,11 @@ class SearchConfig:
         climb_sigmas_hm: the soft maps' blurs of the first climbs, widest first, before
             the climb on the likelihood itself.
         max_evaluations: residual evaluations per climb stage.
+        neighbour_shifts_cm, neighbour_zooms: before its climbs, each start is replaced
+            by the best, on the scan's soft maps, of itself and its neighbours: its floor
+            shifted by every pair of these offsets along the court's axes and zoomed by
+            each factor about the image centre (empty: no neighbours). The dictionary
+            is sparse where views are tight, and a climb's basin is a few cells wide.
         start_share: a start must score at least this share of the best known hypothesis
             on the scan's soft maps (:func:`search_homographies`).
         switch_ratio, line_weight: the chooser's rule (:mod:`.choose`): another hypothesis
@@ -66,6 +72,8 @@ class SearchConfig:
     scan_sigma_hm: float = 4.0
     climb_sigmas_hm: tuple[float, ...] = (2.0,)
     max_evaluations: int = 15
+    neighbour_shifts_cm: tuple[float, ...] = (150.0, 300.0)
+    neighbour_zooms: tuple[float, ...] = (0.85, 1.0, 1.18)
     start_share: float = 0.7
     switch_ratio: float = 1.0
     line_weight: float = 0.0
@@ -86,6 +94,7 @@ class SearchConfig:
             (self.scan_sigma_hm > 0, "scan_sigma_hm must be positive"),
             (all(s > 0 for s in self.climb_sigmas_hm), "climb_sigmas_hm must be positive"),
             (self.max_evaluations >= 1, "max_evaluations must be ≥ 1"),
+            (all(z > 0 for z in self.neighbour_zooms), "neighbour_zooms must be positive"),
         ], "search config")
 
 
@@ -180,12 +189,36 @@ def search_homographies(experts: list[LikelihoodMaps], grid: KeypointGrid, image
     out = []
     for index in starts:
         H_nu = dictionary.homographies[index].astype(np.float64)
+        if config.neighbour_shifts_cm:
+            H_nu = _best_neighbour(H_nu, prepared, coarse, grid, image_size, config)
         for sigma in config.climb_sigmas_hm:
             H_nu = climb(H_nu, [e.soft(sigma) for e in experts], grid, config.max_evaluations)
         H_nu = climb(H_nu, experts, grid, config.max_evaluations, KEYPOINT_FLOOR)
         H = np.linalg.solve(norm, H_nu)
         out.append(H / H[2, 2])
     return out
+
+
+def _best_neighbour(H_nu: np.ndarray, prepared: list, coarse: list, grid: KeypointGrid,
+                    image_size, config: SearchConfig) -> np.ndarray:
+    """The best on the scan's maps of ``H_nu`` (court → normalised image) and its neighbours
+    (:attr:`SearchConfig.neighbour_shifts_cm`, :attr:`SearchConfig.neighbour_zooms`)."""
+    shifts = np.unique(np.r_[0.0, config.neighbour_shifts_cm, -np.asarray(
+        config.neighbour_shifts_cm, float)])
+    zooms = np.unique(np.r_[1.0, config.neighbour_zooms])
+    dx, dy, z = (a.ravel() for a in np.meshgrid(shifts, shifts, zooms, indexing="ij"))
+    T = np.zeros((len(dx), 3, 3))  # court shift: X → X + d
+    T[:, 0, 0] = T[:, 1, 1] = T[:, 2, 2] = 1.0
+    T[:, 0, 2], T[:, 1, 2] = dx, dy
+    S = np.zeros_like(T)  # zoom about the normalised image's centre (0.5, 0.5)
+    S[:, 0, 0] = S[:, 1, 1] = z
+    S[:, 0, 2] = S[:, 1, 2] = 0.5 * (1.0 - z)
+    S[:, 2, 2] = 1.0
+    candidates = S @ H_nu @ T
+    H_px = np.linalg.solve(normalised_from_image(image_size), candidates)
+    scores = sum(p.scores_of(e, H_px, grid, image_size) for p, e in zip(prepared, coarse))
+    best = candidates[int(np.argmax(scores))]
+    return best / best[2, 2]
 
 
 def _distinct(dictionary: CameraDictionary, order: np.ndarray, known_nu: list, config: SearchConfig
