@@ -50,6 +50,13 @@ default's, the training-looks mean at most 2 % above, no set with more frames be
 Both are run on the same cached heatmaps, the default again beside it (heatmaps cached on
 another CPU may differ in the last bits of int8).
 
+The wider-neighbour rule, written before its results, after ``near`` became the default:
+``near wide`` (shifts 0, ±1.5, ±3, ±4.5 m; zooms 0.72, 0.85, 1, 1.18, 1.4: 244 neighbours)
+and ``near 3`` (``near`` with 3 starts) replace the default on the same terms against it
+(the sum at least 2 % below, the training-looks mean at most 2 % above, no set with more
+frames beyond 1 m); of those that pass, the lowest sum, within 1 % of it the cheaper
+(``near wide``).
+
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
            [--out benchmarks/results/tune_likelihood.json]
@@ -158,6 +165,9 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "near": (dict(search=SearchConfig(neighbour_shifts_cm=(150.0, 300.0),
                                       neighbour_zooms=(0.85, 1.0, 1.18))), 1),
     "before near": (dict(search=SearchConfig(neighbour_shifts_cm=())), 1),
+    "near wide": (dict(search=SearchConfig(neighbour_shifts_cm=(150.0, 300.0, 450.0),
+                                           neighbour_zooms=(0.72, 0.85, 1.0, 1.18, 1.4))), 1),
+    "near 3": (dict(search=SearchConfig(starts=3)), 1),
 }
 
 
