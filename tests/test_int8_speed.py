@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 from helpers import write_tiny_release
@@ -18,10 +19,21 @@ def tiny(tmp_path_factory):
     return write_tiny_release(tmp_path_factory.mktemp("weights") / "tiny.pt")
 
 
+@pytest.fixture(scope="module")
+def filled_cache(tiny, tmp_path_factory):
+    """A cache holding the tiny checkpoint's fp32 export and int8 model (made once)."""
+    cache = tmp_path_factory.mktemp("cache")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("KALICALIB_CACHE", str(cache))
+        backends.cached_model(tiny, "int8")
+    return cache
+
+
 @pytest.fixture
-def timed(monkeypatch, tmp_path):
-    """A fresh cache, no precision from the environment, and a stand-in timer whose
-    (fp32 ms, int8 ms) the test sets; ``calls`` counts the timings."""
+def timed(monkeypatch, tmp_path, filled_cache):
+    """A copy of :func:`filled_cache`, no precision from the environment, and a stand-in
+    timer whose (fp32 ms, int8 ms) the test sets; ``calls`` counts the timings."""
+    shutil.copytree(filled_cache, tmp_path / "cache")
     monkeypatch.setenv("KALICALIB_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv(int8_speed.PRECISION_ENV, raising=False)
     monkeypatch.setattr(backends, "_AUTO_PRECISION", {})
@@ -83,8 +95,8 @@ def test_a_refused_int8_model_is_not_timed(tiny, timed, monkeypatch):
     assert refused == "int8" and timed["calls"] == 0  # the backend reports the refusal
 
 
-def test_the_timer_runs_both_models(tiny, monkeypatch, tmp_path):
-    monkeypatch.setenv("KALICALIB_CACHE", str(tmp_path / "cache"))
+def test_the_timer_runs_both_models(tiny, monkeypatch, filled_cache):
+    monkeypatch.setenv("KALICALIB_CACHE", str(filled_cache))
     fp32, int8 = backends.cached_model(tiny), backends.cached_model(tiny, "int8")
     w, h = json.loads(backends._onnx_meta(fp32.data))["input_size"]
     fp32_ms, int8_ms = int8_speed.measure_ms(fp32.data, int8.data, (1, 3, h, w))
