@@ -55,7 +55,13 @@ The wider-neighbour rule, written before its results, after ``near`` became the 
 and ``near 3`` (``near`` with 3 starts) replace the default on the same terms against it
 (the sum at least 2 % below, the training-looks mean at most 2 % above, no set with more
 frames beyond 1 m); of those that pass, the lowest sum, within 1 % of it the cheaper
-(``near wide``).
+(``near wide``). Neither passed.
+
+The voting-neighbour rule, written before its results: ``near voting`` (voting's hypothesis
+that scores best on the scan's maps is moved to the best of its neighbours too and, when that
+moves it beyond ``distinct_cm``, climbed as one more start) replaces the default on the same
+terms against it (the sum at least 2 % below, the training-looks mean at most 2 % above, no
+set with more frames beyond 1 m).
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
@@ -168,6 +174,7 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "near wide": (dict(search=SearchConfig(neighbour_shifts_cm=(150.0, 300.0, 450.0),
                                            neighbour_zooms=(0.72, 0.85, 1.0, 1.18, 1.4))), 1),
     "near 3": (dict(search=SearchConfig(starts=3)), 1),
+    "near voting": (dict(search=SearchConfig(neighbours_of_voting=True)), 1),
 }
 
 
