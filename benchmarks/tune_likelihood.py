@@ -61,7 +61,8 @@ The voting-neighbour rule, written before its results: ``near voting`` (voting's
 that scores best on the scan's maps is moved to the best of its neighbours too and, when that
 moves it beyond ``distinct_cm``, climbed as one more start) replaces the default on the same
 terms against it (the sum at least 2 % below, the training-looks mean at most 2 % above, no
-set with more frames beyond 1 m).
+set with more frames beyond 1 m). It did not pass: its figures were ``near``'s on every set
+(39.23), so its option was removed again (git history has it).
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
@@ -174,7 +175,6 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "near wide": (dict(search=SearchConfig(neighbour_shifts_cm=(150.0, 300.0, 450.0),
                                            neighbour_zooms=(0.72, 0.85, 1.0, 1.18, 1.4))), 1),
     "near 3": (dict(search=SearchConfig(starts=3)), 1),
-    "near voting": (dict(search=SearchConfig(neighbours_of_voting=True)), 1),
 }
 
 
