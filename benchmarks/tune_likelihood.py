@@ -62,7 +62,7 @@ that scores best on the scan's maps is moved to the best of its neighbours too a
 moves it beyond ``distinct_cm``, climbed as one more start) replaces the default on the same
 terms against it (the sum at least 2 % below, the training-looks mean at most 2 % above, no
 set with more frames beyond 1 m). It did not pass: its figures were ``near``'s on every set
-(39.23), so its option was removed again (git history has it).
+(39.23), and it is not an option of the product.
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
