@@ -64,9 +64,18 @@ terms against it (the sum at least 2 % below, the training-looks mean at most 2 
 set with more frames beyond 1 m). It did not pass: its figures were ``near``'s on every set
 (39.23), and it is not an option of the product.
 
-Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
+The harsh rule, written before its results: ``--harsh`` adds a fourth set, ``pool 0.8–1.25,
+harsh looks`` (seed 104: the held-out families beyond the training ranges, as the harsh
+held-out set draws them, on poses of the training pool). With the neighbour look on, the
+switch ratio is chosen again among 1 (the default), 1.2 and 1.5 (``a1.2``, ``a1.5``): a
+ratio replaces 1 when the mean, over the three sets of unseen looks (two hold-out looks,
+harsh), of its mean relative to the default's is at most 0.98, the training-looks mean is at
+most 2 % above the default's, and no set has more frames beyond 1 m; of those that pass,
+the lowest relative mean, within 1 % of it the higher ratio.
+
+Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
-           [--out benchmarks/results/tune_likelihood.json]
+           [--harsh] [--out benchmarks/results/tune_likelihood.json]
 """
 
 from __future__ import annotations
@@ -97,15 +106,17 @@ SETS = {
     "pool 1.4–2.2, hold-out looks": ((1.4, 2.2), "holdout", 102),
     "pool 0.8–1.25, training looks": ((0.8, 1.25), "train", 103),
 }
+HARSH = {"pool 0.8–1.25, harsh looks": ((0.8, 1.25), "harsh", 104)}  # with --harsh
 
 
-def cache(work: Path, frames: int, experts: list[str], backend: str = "auto") -> None:
+def cache(work: Path, frames: int, experts: list[str], backend: str = "auto",
+          sets: dict = SETS) -> None:
     """``backend``: the networks' runtime (default: the product's, in int8 on a CPU
     whatever this CPU's int8 speed, as the recorded figures were)."""
     precision = "int8" if backend == "auto" else None
     registrars = [Registrar.from_checkpoint(None if e == "bundled" else e, backend=backend,
                                             precision=precision) for e in experts]
-    for name, (rezoom, families, seed) in SETS.items():
+    for name, (rezoom, families, seed) in sets.items():
         folder = work / f"seed{seed}"
         eval_tuning_sets.render_set(folder, rezoom, families, seed, frames)
         out = folder / "probs"
@@ -179,7 +190,7 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
 
 
 def evaluate(work: Path, variants: list[str], frames: int, out: Path | None,
-             pooled: list[str] = ()) -> dict:
+             pooled: list[str] = (), sets: dict = SETS) -> dict:
     """Every variant of ``variants`` (and those of ``pooled`` with the first model's
     reading pooled) on every tuning set → the per-set figures and, per variant, the sum of
     the two hold-out-look means the rules compare."""
@@ -192,7 +203,7 @@ def evaluate(work: Path, variants: list[str], frames: int, out: Path | None,
             experts, name = 2, f"{name} + first model"
         config = dataclasses.replace(base.config, **changes)
         result[name] = {}
-        for set_name, (_, _, seed) in SETS.items():
+        for set_name, (_, _, seed) in sets.items():
             folder = work / f"seed{seed}"
             size, gt = read_ground_truth_P(folder / "ground_truth.json")
             Ps, cpu_ms, switched, kept = [], [], 0, []
@@ -243,6 +254,7 @@ def main() -> None:
     c.add_argument("--experts", nargs="+", default=["bundled"])
     c.add_argument("--backend", default="auto", choices=["auto", "torch", "onnx"])
     c.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
+    c.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
     v = sub.add_parser("evaluate")
     v.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     v.add_argument("--frames", type=int, default=96)
@@ -251,11 +263,13 @@ def main() -> None:
     v.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
     v.add_argument("--out", type=Path, default=None,
                    help="results file; variants already in it and not rerun are kept")
+    v.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
     args = parser.parse_args()
+    sets = {**SETS, **HARSH} if args.harsh else SETS
     if args.command == "cache":
-        cache(args.work, args.frames, args.experts, args.backend)
+        cache(args.work, args.frames, args.experts, args.backend, sets)
     else:
-        evaluate(args.work, args.variants, args.frames, args.out, args.pooled)
+        evaluate(args.work, args.variants, args.frames, args.out, args.pooled, sets)
 
 
 if __name__ == "__main__":
