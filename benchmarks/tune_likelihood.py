@@ -71,7 +71,7 @@ switch ratio is chosen again among 1 (the default), 1.2 and 1.5 (``a1.2``, ``a1.
 ratio replaces 1 when the mean, over the three sets of unseen looks (two hold-out looks,
 harsh), of its mean relative to the default's is at most 0.98, the training-looks mean is at
 most 2 % above the default's, and no set has more frames beyond 1 m; of those that pass,
-the lowest relative mean, within 1 % of it the higher ratio.
+the lowest relative mean, within 1 % of it the higher ratio. Neither passed (1.03 both).
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
