@@ -63,12 +63,13 @@ def test_int8_where_it_is_faster_and_fp32_where_it_is_not(tiny, timed, monkeypat
     assert slow.network.precision == "fp32" and timed["calls"] == 2
     assert "1.05× as fast as fp32 on this CPU (AVX2-only CPU" in capsys.readouterr().err
     assert len(list(tmp.glob("int8-speed-*.json"))) == 2
-    # asked for, int8 runs anyway; and the record is reused, not timed again
+    # asked for, int8 runs anyway; and the record is reused, not timed again (nor said)
     assert Registrar.from_checkpoint(tiny, backend="auto",
                                      precision="int8").network.precision == "int8"
     monkeypatch.setattr(backends, "_AUTO_PRECISION", {})
+    monkeypatch.setattr(int8_speed.onnx_cache, "_SAID", set())
     assert Registrar.from_checkpoint(tiny, backend="auto").network.precision == "fp32"
-    assert timed["calls"] == 2
+    assert timed["calls"] == 2 and "as fast as fp32" not in capsys.readouterr().err
 
 
 def test_a_record_of_another_int8_model_is_not_used(tiny, timed, monkeypatch):

@@ -91,7 +91,8 @@ def default_precision(fp32, int8, input_size: tuple[int, int]) -> str:
     cpu, key = cpu_fingerprint()
     name = f"int8-speed-{key}-{int8.entry['onnx_sha256'][:16]}.json"
     record = _lookup(name, int8.entry["onnx_sha256"])
-    if record is None:
+    measured = record is None
+    if measured:
         try:
             fp32_ms, int8_ms = measure_ms(fp32.data, int8.data, (1, 3, input_size[1],
                                                                   input_size[0]))
@@ -104,9 +105,10 @@ def default_precision(fp32, int8, input_size: tuple[int, int]) -> str:
         _store(name, record)
     if record["speedup"] >= MIN_SPEEDUP:
         return "int8"
-    say_once(f"fp32, not int8: the int8 model runs {record['speedup']:.2f}× as fast as fp32 on "
-             f"this CPU ({record['cpu']}; int8 needs {MIN_SPEEDUP:g}×), so its accuracy cost "
-             f"buys nothing here (--precision int8 runs it anyway)")
+    if measured:  # said when timed; later runs read the answer from the cache quietly
+        say_once(f"fp32, not int8: the int8 model runs {record['speedup']:.2f}× as fast as "
+                 f"fp32 on this CPU ({record['cpu']}; int8 needs {MIN_SPEEDUP:g}×), so its "
+                 "accuracy cost buys nothing here (--precision int8 runs it anyway)")
     return "fp32"
 
 
