@@ -73,6 +73,13 @@ harsh), of its mean relative to the default's is at most 0.98, the training-look
 most 2 % above the default's, and no set has more frames beyond 1 m; of those that pass,
 the lowest relative mean, within 1 % of it the higher ratio. Neither passed (1.03 both).
 
+The finer-neighbour rule, written before its results: on the tuning sets' frames beyond 1 m,
+climbs started 50 cm from the truth end 13–82 cm from it on half of them, farther on the
+rest, so a start needs to land within about a metre. ``near fine`` (shifts 0, ±0.75, ±1.5,
+±3 m; zooms 0.85, 1, 1.18: 146 neighbours) replaces the default on the neighbour rule's terms
+against it (the sum at least 2 % below, the training-looks mean at most 2 % above, no set
+with more frames beyond 1 m).
+
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
            [--harsh] [--out benchmarks/results/tune_likelihood.json]
@@ -186,6 +193,7 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "near wide": (dict(search=SearchConfig(neighbour_shifts_cm=(150.0, 300.0, 450.0),
                                            neighbour_zooms=(0.72, 0.85, 1.0, 1.18, 1.4))), 1),
     "near 3": (dict(search=SearchConfig(starts=3)), 1),
+    "near fine": (dict(search=SearchConfig(neighbour_shifts_cm=(75.0, 150.0, 300.0))), 1),
 }
 
 
