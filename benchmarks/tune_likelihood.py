@@ -78,7 +78,7 @@ climbs started 50 cm from the truth end 13–82 cm from it on half of them, fart
 rest, so a start needs to land within about a metre. ``near fine`` (shifts 0, ±0.75, ±1.5,
 ±3 m; zooms 0.85, 1, 1.18: 146 neighbours) replaces the default on the neighbour rule's terms
 against it (the sum at least 2 % below, the training-looks mean at most 2 % above, no set
-with more frames beyond 1 m).
+with more frames beyond 1 m). It did not pass (39.24 against 39.23).
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
