@@ -2,7 +2,7 @@
 
 Static int8 is fast where the CPU multiplies 8-bit integers natively (VNNI: AVX-512 VNNI,
 AVX-VNNI, AMX). Where it has AVX2 only, onnxruntime's int8 kernels are about as fast as fp32
-(the bundled network on an AVX2-only AMD EPYC: 183 ms int8, 185 ms fp32 a frame), and an
+(the bundled network on an AVX2-only AMD EPYC: 194 ms int8, 188 ms fp32 a frame), and an
 int8 model costs a little accuracy for nothing (onnxruntime's docs advise ``reduce_range``
 there against saturation). So ``--backend auto`` without ``--precision`` runs int8 only
 where it runs at least :data:`MIN_SPEEDUP` × as fast as fp32 here.

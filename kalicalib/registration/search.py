@@ -5,8 +5,8 @@ scores every dictionary camera (:mod:`.dictionary`, one vectorised lookup per ne
 the best ``SearchConfig.starts`` that are distinct (their floor footprints differ by more than
 ``distinct_cm`` in the official metric's terms), moves each to the best of its neighbours
 (the floor shifted by up to 3 m, zoomed by ±15 %: the dictionary is sparse where views are
-tight) and maximises the score locally from each — Levenberg–Marquardt (``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor
-homography, first over the maps blurred by ``climb_sigmas_hm`` (a wider basin: a dictionary
+tight) and maximises the score locally from each — Levenberg–Marquardt
+(``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor homography, first over the maps blurred by ``climb_sigmas_hm`` (a wider basin: a dictionary
 camera is seldom within a disk of the truth), then over the maps themselves.
 
 The maximisation is a least-squares problem because each keypoint's map value is bounded
