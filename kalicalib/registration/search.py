@@ -6,8 +6,9 @@ the best ``SearchConfig.starts`` that are distinct (their floor footprints diffe
 ``distinct_cm`` in the official metric's terms), moves each to the best of its neighbours
 (the floor shifted by up to 3 m, zoomed by ±15 %: the dictionary is sparse where views are
 tight) and maximises the score locally from each — Levenberg–Marquardt
-(``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor homography, first over the maps blurred by ``climb_sigmas_hm`` (a wider basin: a dictionary
-camera is seldom within a disk of the truth), then over the maps themselves.
+(``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor homography, first
+over the maps blurred by ``climb_sigmas_hm`` (a wider basin: a dictionary camera is seldom
+within a disk of the truth), then over the maps themselves.
 
 The maximisation is a least-squares problem because each keypoint's map value is bounded
 above: with ``C`` above every map value, ``Σ_k (C − L_k(p_k))`` is minimal where the score is
