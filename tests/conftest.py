@@ -50,7 +50,7 @@ def pytest_configure(config):
     os.environ.setdefault("KALICALIB_CACHE", tempfile.mkdtemp(prefix="kalicalib-test-cache-"))
     # int8 where `auto` runs a checkpoint, whatever this CPU's int8 speed: the same default
     # on every test machine (test_int8_speed.py tests the timed choice itself)
-    os.environ.setdefault("KALICALIB_PRECISION", "int8")
+    os.environ["KALICALIB_PRECISION"] = "int8"
     # One torch thread per test process: pytest -n 2 already fills both cores, and
     # oversubscribed threads slowed the learning test ten-fold on the 2-core machines.
     try:
