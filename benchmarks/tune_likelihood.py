@@ -85,7 +85,8 @@ hypothesis's scan score, not 0.7: the search runs on more frames) and ``shortlis
 distinct starts are taken from the best 128 scanned entries, not 64) replace the default on
 the neighbour rule's terms against it (the sum at least 2 % below, the training-looks mean
 at most 2 % above, no set with more frames beyond 1 m); of those that pass, the lowest sum,
-within 1 % of it ``shortlist128`` (it costs less).
+within 1 % of it ``shortlist128`` (it costs less). ``share0.5`` passed (38.24 against 39.23)
+and is the default; ``shortlist128`` gave the default's figures.
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
@@ -201,7 +202,8 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
                                            neighbour_zooms=(0.72, 0.85, 1.0, 1.18, 1.4))), 1),
     "near 3": (dict(search=SearchConfig(starts=3)), 1),
     "near fine": (dict(search=SearchConfig(neighbour_shifts_cm=(75.0, 150.0, 300.0))), 1),
-    "share0.5": (dict(search=SearchConfig(start_share=0.5)), 1),
+    "share0.5": (dict(search=SearchConfig(start_share=0.5)), 1),  # now the default
+    "share0.7": (dict(search=SearchConfig(start_share=0.7)), 1),  # the default before it
     "shortlist128": (dict(search=SearchConfig(shortlist=128)), 1),
 }
 

@@ -75,7 +75,7 @@ class SearchConfig:
     max_evaluations: int = 15
     neighbour_shifts_cm: tuple[float, ...] = (150.0, 300.0)
     neighbour_zooms: tuple[float, ...] = (0.85, 1.0, 1.18)
-    start_share: float = 0.7
+    start_share: float = 0.5
     switch_ratio: float = 1.0
     line_weight: float = 0.0
     keep_within_cm: float = 10.0
