@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, one_line, optional_import
+from ..errors import InputError, one_line
 from ..files import load_json, write_json
-from . import onnx_cache
+from . import onnx_cache, quantize
 from .onnx_cache import say_once
 
 MIN_SPEEDUP = 1.2  # int8 must beat fp32 by this much to be worth its accuracy cost
@@ -56,11 +56,7 @@ def cpu_fingerprint() -> tuple[str, str]:
 def measure_ms(fp32: bytes, int8: bytes, input_shape: tuple[int, ...]) -> tuple[float, float]:
     """(fp32 ms, int8 ms) of one run of each model on ``input_shape`` (1, 3, H, W), median
     of :data:`ROUNDS` alternating runs after a warm-up each."""
-    ort = optional_import("onnxruntime", "kalicalib[onnx]")
-    options = ort.SessionOptions()
-    options.add_session_config_entry("session.intra_op.allow_spinning", "0")  # as the backend
-    sessions = [ort.InferenceSession(data, options, providers=["CPUExecutionProvider"])
-                for data in (fp32, int8)]
+    sessions = [quantize.cpu_session(data) for data in (fp32, int8)]
     x = np.random.default_rng(0).standard_normal(input_shape).astype(np.float32)
     feeds = [{s.get_inputs()[0].name: x} for s in sessions]
     times: list[list[float]] = [[], []]

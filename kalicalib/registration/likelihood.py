@@ -176,15 +176,14 @@ class LikelihoodMaps:
         x, y = self.lookup_coordinates(pts[..., 0].T, pts[..., 1].T, ks)
         return self.sum_lookups(x, y, keypoint_floor)
 
-    def lookup_coordinates(self, x: np.ndarray, y: np.ndarray, keypoints: np.ndarray,
-                           copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def lookup_coordinates(self, x: np.ndarray, y: np.ndarray, keypoints: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
         """(M, N) cell coordinates of keypoints ``keypoints`` (M,) → the (M, N) float32
         coordinates :meth:`sum_lookups` reads, in the channels stacked top to bottom: a
-        keypoint outside the heatmap (or NaN) points outside the stack and reads 0.
-        ``copy=False``: float32 C-ordered inputs are changed in place."""
+        keypoint outside the heatmap (or NaN) points outside the stack and reads 0."""
         w, h = self.shape_hm
-        x = np.array(x, np.float32, order="C", copy=copy or None)  # clipped in place below
-        y = np.array(y, np.float32, order="C", copy=copy or None)
+        x = np.array(x, np.float32, order="C")  # copies: clipped in place below
+        y = np.array(y, np.float32, order="C")
         with np.errstate(invalid="ignore"):  # NaN compares False: outside
             outside = ~((x >= -0.5) & (x < w - 0.5) & (y >= -0.5) & (y < h - 0.5))
         # clamped to the cell centres: bilinear reads never cross into the next channel

@@ -136,7 +136,9 @@ def quantize_int8(fp32_onnx: bytes, batches: list[np.ndarray]) -> bytes:
     return model.SerializeToString()
 
 
-def _session(data: bytes):
+def cpu_session(data: bytes):
+    """An onnxruntime CPU session of serialised model ``data``, set as the backend sets
+    its own (idle threads do not spin)."""
     ort = optional_import("onnxruntime", "kalicalib[onnx]")
     options = ort.SessionOptions()
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
@@ -157,7 +159,8 @@ def check_int8(fp32_onnx: bytes, int8_onnx: bytes, meta: dict,
     images, cameras = check_set(meta)
     parsed = _meta(meta)
     x = _inputs(images, parsed)
-    readings = {"fp32": _logits(_session(fp32_onnx), x), "int8": _logits(_session(int8_onnx), x)}
+    readings = {"fp32": _logits(cpu_session(fp32_onnx), x),
+                "int8": _logits(cpu_session(int8_onnx), x)}
     ref, low = readings["fp32"], readings["int8"]
     agreement = float(np.mean(ref.argmax(1) == low.argmax(1)))
     background = ref.shape[1] - 1  # the last channel: no keypoint
@@ -215,5 +218,5 @@ def build_int8(fp32_onnx: bytes, meta: dict) -> tuple[bytes | None, dict]:
     return (int8 if check["accepted"] else None), check
 
 
-__all__ = ["Int8Tolerances", "TOLERANCES", "RECIPE", "calibration_batches", "check_set",
+__all__ = ["cpu_session", "Int8Tolerances", "TOLERANCES", "RECIPE", "calibration_batches", "check_set",
            "quantize_int8", "check_int8", "build_int8"]

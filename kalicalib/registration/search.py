@@ -208,13 +208,11 @@ def _best_neighbour(H_nu: np.ndarray, prepared: list, coarse: list, grid: Keypoi
         config.neighbour_shifts_cm, float)])
     zooms = np.unique(np.r_[1.0, config.neighbour_zooms])
     dx, dy, z = (a.ravel() for a in np.meshgrid(shifts, shifts, zooms, indexing="ij"))
-    T = np.zeros((len(dx), 3, 3))  # court shift: X → X + d
-    T[:, 0, 0] = T[:, 1, 1] = T[:, 2, 2] = 1.0
+    T = np.tile(np.eye(3), (len(dx), 1, 1))  # court shift: X → X + d
     T[:, 0, 2], T[:, 1, 2] = dx, dy
-    S = np.zeros_like(T)  # zoom about the normalised image's centre (0.5, 0.5)
+    S = T.copy()  # zoom about the normalised image's centre (0.5, 0.5)
     S[:, 0, 0] = S[:, 1, 1] = z
     S[:, 0, 2] = S[:, 1, 2] = 0.5 * (1.0 - z)
-    S[:, 2, 2] = 1.0
     candidates = S @ H_nu @ T
     H_px = np.linalg.solve(normalised_from_image(image_size), candidates)
     scores = sum(p.scores_of(e, H_px, grid, image_size) for p, e in zip(prepared, coarse))
