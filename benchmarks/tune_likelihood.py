@@ -88,6 +88,12 @@ at most 2 % above, no set with more frames beyond 1 m); of those that pass, the 
 within 1 % of it ``shortlist128`` (it costs less). ``share0.5`` passed (38.24 against 39.23)
 and is the default; ``shortlist128`` gave the default's figures.
 
+The voting-cost rule, written before its results (#42's post-processing budget): ``one
+threshold`` (voting fits each point set at 35 px only, not at 35 and then 15 px) replaces the
+default when, on the four sets (``--harsh``), the sum of the two hold-out-look means is at
+most 1 % above the default's, the training-looks and harsh-looks means at most 2 % above
+theirs, and no set has more frames beyond 1 m.
+
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
            [--harsh] [--out benchmarks/results/tune_likelihood.json]
@@ -205,6 +211,7 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "share0.5": (dict(search=SearchConfig(start_share=0.5)), 1),  # now the default
     "share0.7": (dict(search=SearchConfig(start_share=0.7)), 1),  # the default before it
     "shortlist128": (dict(search=SearchConfig(shortlist=128)), 1),
+    "one threshold": (dict(voting_thresholds_px=(35.0,)), 1),
 }
 
 
