@@ -51,9 +51,9 @@ CONFIGS = {
 }
 
 
-def render(out: Path, families: str, seed: int, court: str = "fiba") -> Path:
+def render(out: Path, families: str, seed: int, court: str = "fiba", poses: Path = POSES) -> Path:
     if not (out / "ground_truth.json").is_file():
-        subprocess.run([sys.executable, "-m", "kalicalib.cli", "render", "--poses", str(POSES),
+        subprocess.run([sys.executable, "-m", "kalicalib.cli", "render", "--poses", str(poses),
                         "--appearance", families, "--seed", str(seed), "--out", str(out),
                         "--court", court, "--quiet"], check=True)
     return out

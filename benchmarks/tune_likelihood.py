@@ -92,7 +92,10 @@ The voting-cost rule, written before its results (#42's post-processing budget):
 threshold`` (voting fits each point set at 35 px only, not at 35 and then 15 px) replaces the
 default when, on the four sets (``--harsh``), the sum of the two hold-out-look means is at
 most 1 % above the default's, the training-looks and harsh-looks means at most 2 % above
-theirs, and no set has more frames beyond 1 m.
+theirs, and no set has more frames beyond 1 m. It passed (37.38 against 38.24 cm) but is not
+the default: the likelihood's acceptance test (a) — oracle heatmaps with a strong false peak
+on 30 % of the channels, the true camera within 2 cm — then fails (4.2 cm), since without
+the 15 px refit a false peak within 35 px of its true place stays in the fit.
 
 Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
@@ -120,6 +123,7 @@ from kalicalib.registration import Registrar  # noqa: E402
 from kalicalib.registration.keypoints import softmax  # noqa: E402
 from kalicalib.registration.search import SearchConfig  # noqa: E402
 
+import eval_ood  # noqa: E402
 import eval_tuning_sets  # noqa: E402
 
 SETS = {
@@ -128,6 +132,10 @@ SETS = {
     "pool 0.8–1.25, training looks": ((0.8, 1.25), "train", 103),
 }
 HARSH = {"pool 0.8–1.25, harsh looks": ((0.8, 1.25), "harsh", 104)}  # with --harsh
+# with --lens: rendered as the held-out sets are (``kalicalib render --poses``: no flip, no
+# re-zoom, lens distortion on half the frames), on the training pool's poses, other seeds
+LENS = {"pool as held out, hold-out looks, lens": (None, "holdout", 105),
+        "pool as held out, harsh looks, lens": (None, "harsh", 106)}
 
 
 def cache(work: Path, frames: int, experts: list[str], backend: str = "auto",
@@ -139,7 +147,10 @@ def cache(work: Path, frames: int, experts: list[str], backend: str = "auto",
                                             precision=precision) for e in experts]
     for name, (rezoom, families, seed) in sets.items():
         folder = work / f"seed{seed}"
-        eval_tuning_sets.render_set(folder, rezoom, families, seed, frames)
+        if rezoom is None:
+            eval_ood.render(folder, families, seed, poses=eval_tuning_sets.POOL)
+        else:
+            eval_tuning_sets.render_set(folder, rezoom, families, seed, frames)
         out = folder / "probs"
         out.mkdir(exist_ok=True)
         for i in tqdm(range(frames), desc=name, unit="img"):
@@ -211,7 +222,8 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "share0.5": (dict(search=SearchConfig(start_share=0.5)), 1),  # now the default
     "share0.7": (dict(search=SearchConfig(start_share=0.7)), 1),  # the default before it
     "shortlist128": (dict(search=SearchConfig(shortlist=128)), 1),
-    "one threshold": (dict(voting_thresholds_px=(35.0,)), 1),
+    "one threshold": (dict(voting_thresholds_px=(35.0,)), 1),  # now the default
+    "two thresholds": (dict(voting_thresholds_px=(35.0, 15.0)), 1),  # the default before it
 }
 
 
@@ -269,7 +281,8 @@ def summarise(variants: dict, frames: int) -> dict:
     return {"frames_per_set": frames, "rule": "the module docstring of "
             "benchmarks/tune_likelihood.py", "variants": variants,
             "hold_out_look_mean_sums_cm": {v: round(sum(r[s]["mean_cm"] for s in looks), 2)
-                                           for v, r in variants.items()}}
+                                           for v, r in variants.items()
+                                           if all(s in r for s in looks)}}
 
 
 def main() -> None:
@@ -281,6 +294,7 @@ def main() -> None:
     c.add_argument("--backend", default="auto", choices=["auto", "torch", "onnx"])
     c.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
     c.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
+    c.add_argument("--lens", action="store_true", help="the sets rendered as held out too")
     v = sub.add_parser("evaluate")
     v.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     v.add_argument("--frames", type=int, default=96)
@@ -290,8 +304,9 @@ def main() -> None:
     v.add_argument("--out", type=Path, default=None,
                    help="results file; variants already in it and not rerun are kept")
     v.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
+    v.add_argument("--lens", action="store_true", help="the sets rendered as held out too")
     args = parser.parse_args()
-    sets = {**SETS, **HARSH} if args.harsh else SETS
+    sets = {**SETS, **(HARSH if args.harsh else {}), **(LENS if args.lens else {})}
     if args.command == "cache":
         cache(args.work, args.frames, args.experts, args.backend, sets)
     else:
