@@ -51,9 +51,13 @@ CONFIGS = {
 }
 
 
-def render(out: Path, families: str, seed: int, court: str = "fiba", poses: Path = POSES) -> Path:
+def render(out: Path, families: str, seed: int, court: str = "fiba", poses: Path = POSES,
+           random_frames: int = 0) -> Path:
+    """``kalicalib render`` of ``poses`` (or, with ``random_frames``, of that many sampled
+    poses) into ``out``, once."""
     if not (out / "ground_truth.json").is_file():
-        subprocess.run([sys.executable, "-m", "kalicalib.cli", "render", "--poses", str(poses),
+        source = ["--random", str(random_frames)] if random_frames else ["--poses", str(poses)]
+        subprocess.run([sys.executable, "-m", "kalicalib.cli", "render", *source,
                         "--appearance", families, "--seed", str(seed), "--out", str(out),
                         "--court", court, "--quiet"], check=True)
     return out

@@ -97,9 +97,15 @@ the default: the likelihood's acceptance test (a) — oracle heatmaps with a str
 on 30 % of the channels, the true camera within 2 cm — then fails (4.2 cm), since without
 the 15 px refit a false peak within 35 px of its true place stays in the fit.
 
-Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt] [--harsh]
+Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
+render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
+has seen) are reported for today and the default, with no decision taken on them
+(``held_out_like_sets`` in the results file).
+
+Usage: python benchmarks/tune_likelihood.py cache [--frames 96] [--experts bundled V1.pt]
+           [--harsh] [--lens] [--sampled]
        python benchmarks/tune_likelihood.py evaluate [--variants A B ...] [--pooled A ...]
-           [--harsh] [--out benchmarks/results/tune_likelihood.json]
+           [--harsh] [--lens] [--sampled] [--out benchmarks/results/tune_likelihood.json]
 """
 
 from __future__ import annotations
@@ -136,6 +142,10 @@ HARSH = {"pool 0.8–1.25, harsh looks": ((0.8, 1.25), "harsh", 104)}  # with --
 # re-zoom, lens distortion on half the frames), on the training pool's poses, other seeds
 LENS = {"pool as held out, hold-out looks, lens": (None, "holdout", 105),
         "pool as held out, harsh looks, lens": (None, "harsh", 106)}
+# with --sampled: poses no network has seen (``kalicalib render --random``: the pose
+# sampler's ranges, lens distortion on half the frames), as the held-out poses are unseen
+SAMPLED = {"sampled poses, hold-out looks, lens": ("sampled", "holdout", 107),
+           "sampled poses, harsh looks, lens": ("sampled", "harsh", 108)}
 
 
 def cache(work: Path, frames: int, experts: list[str], backend: str = "auto",
@@ -147,7 +157,9 @@ def cache(work: Path, frames: int, experts: list[str], backend: str = "auto",
                                             precision=precision) for e in experts]
     for name, (rezoom, families, seed) in sets.items():
         folder = work / f"seed{seed}"
-        if rezoom is None:
+        if rezoom == "sampled":
+            eval_ood.render(folder, families, seed, random_frames=frames)
+        elif rezoom is None:
             eval_ood.render(folder, families, seed, poses=eval_tuning_sets.POOL)
         else:
             eval_tuning_sets.render_set(folder, rezoom, families, seed, frames)
@@ -295,6 +307,7 @@ def main() -> None:
     c.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
     c.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
     c.add_argument("--lens", action="store_true", help="the sets rendered as held out too")
+    c.add_argument("--sampled", action="store_true", help="the sets of sampled poses too")
     v = sub.add_parser("evaluate")
     v.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     v.add_argument("--frames", type=int, default=96)
@@ -305,8 +318,10 @@ def main() -> None:
                    help="results file; variants already in it and not rerun are kept")
     v.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
     v.add_argument("--lens", action="store_true", help="the sets rendered as held out too")
+    v.add_argument("--sampled", action="store_true", help="the sets of sampled poses too")
     args = parser.parse_args()
-    sets = {**SETS, **(HARSH if args.harsh else {}), **(LENS if args.lens else {})}
+    sets = {**SETS, **(HARSH if args.harsh else {}), **(LENS if args.lens else {}),
+            **(SAMPLED if args.sampled else {})}
     if args.command == "cache":
         cache(args.work, args.frames, args.experts, args.backend, sets)
     else:
