@@ -97,6 +97,14 @@ the default: the likelihood's acceptance test (a) — oracle heatmaps with a str
 on 30 % of the channels, the true camera within 2 cm — then fails (4.2 cm), since without
 the 15 px refit a false peak within 35 px of its true place stays in the fit.
 
+The second-opinion rule, written before its results: ``second_opinion_below`` (0.2) was
+chosen before the search, whose margin now lowers the confidence, so the mirrored image is
+registered on more frames (a network pass each). ``so0.1`` and ``so0`` (0.1; 0: never)
+replace 0.2 when, on all eight sets (``--harsh --lens --sampled``), the sum of the means of
+the seven sets of unseen looks or poses (all but training looks) is at most 1 % above the
+default's, the training-looks mean at most 2 % above, and no set has more frames beyond
+1 m; of those that pass, the lower threshold (it saves the mirrored pass on more frames).
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them
@@ -235,7 +243,9 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "share0.7": (dict(search=SearchConfig(start_share=0.7)), 1),  # the default before it
     "shortlist128": (dict(search=SearchConfig(shortlist=128)), 1),
     "one threshold": (dict(voting_thresholds_px=(35.0,)), 1),  # now the default
-    "two thresholds": (dict(voting_thresholds_px=(35.0, 15.0)), 1),  # the default before it
+    "two thresholds": (dict(voting_thresholds_px=(35.0, 15.0)), 1),
+    "so0.1": (dict(second_opinion_below=0.1), 1),
+    "so0": (dict(second_opinion_below=0.0), 1),  # the default before it
 }
 
 
@@ -256,7 +266,7 @@ def evaluate(work: Path, variants: list[str], frames: int, out: Path | None,
         for set_name, (_, _, seed) in sets.items():
             folder = work / f"seed{seed}"
             size, gt = read_ground_truth_P(folder / "ground_truth.json")
-            Ps, cpu_ms, switched, kept = [], [], 0, []
+            Ps, cpu_ms, switched, kept, asked = [], [], 0, [], 0
             for i in tqdm(range(min(frames, len(gt))), desc=f"{name} / {set_name}",
                           leave=False):
                 cached = folder / "probs" / f"{i}.npz"
@@ -269,12 +279,14 @@ def evaluate(work: Path, variants: list[str], frames: int, out: Path | None,
                 reg = registrar_for(readings, config, experts, base).register(image)
                 cpu_ms.append(1e3 * (time.process_time() - t))
                 switched += bool(reg.choice and reg.choice.get("switched"))
+                asked += bool(reg.second_opinion)
                 Ps.append(reg.camera.P)
                 kept.append(i)
             e = per_image_errors_cm(np.stack(Ps), gt[kept], *size)
             result[name][set_name] = {
                 "frames": len(e), "mean_cm": float(e.mean()), "median_cm": float(np.median(e)),
                 "over_1m": int((e > 100).sum()), "switched": switched,
+                "second_opinions": asked,
                 "cpu_ms_per_frame": float(np.mean(cpu_ms)),
                 "per_image_cm": [round(float(x), 3) for x in e]}
             print(f"| {name} | {set_name} | {e.mean():.1f} | {np.median(e):.2f} | "
