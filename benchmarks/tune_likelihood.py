@@ -104,6 +104,8 @@ replace 0.2 when, on all eight sets (``--harsh --lens --sampled``), the sum of t
 the seven sets of unseen looks or poses (all but training looks) is at most 1 % above the
 default's, the training-looks mean at most 2 % above, and no set has more frames beyond
 1 m; of those that pass, the lower threshold (it saves the mirrored pass on more frames).
+Neither passed: 0.1 summed 144.9 cm against 142.8 with one more frame beyond 1 m, 0 174.7; 0.2
+asks on 218 of the 768 frames.
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
@@ -242,8 +244,8 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "share0.5": (dict(search=SearchConfig(start_share=0.5)), 1),  # now the default
     "share0.7": (dict(search=SearchConfig(start_share=0.7)), 1),  # the default before it
     "shortlist128": (dict(search=SearchConfig(shortlist=128)), 1),
-    "one threshold": (dict(voting_thresholds_px=(35.0,)), 1),  # now the default
-    "two thresholds": (dict(voting_thresholds_px=(35.0, 15.0)), 1),
+    "one threshold": (dict(voting_thresholds_px=(35.0,)), 1),  # passed, not adopted (test a)
+    "two thresholds": (dict(voting_thresholds_px=(35.0, 15.0)), 1),  # the default
     "so0.1": (dict(second_opinion_below=0.1), 1),
     "so0": (dict(second_opinion_below=0.0), 1),  # the default before it
 }
