@@ -107,6 +107,14 @@ default's, the training-looks mean at most 2 % above, and no set has more frames
 Neither passed: 0.1 summed 144.9 cm against 142.8 with one more frame beyond 1 m, 0 174.7; 0.2
 asks on 218 of the 768 frames.
 
+The slope rule, written before its results (the search's cost, #36: at most 30 ms a frame):
+the climbs read each keypoint's slope as the difference of the map's bilinear reads half a
+cell to either side (four more lookups a keypoint) instead of from slope maps built per frame
+and blur (a (3 K h, w) stack, about 3 ms a frame). That replaces the slope maps when, on the
+eight sets, the sum of the seven unseen sets' means is at most 1 % above the default's, the
+training-looks mean at most 2 % above, no set has more frames beyond 1 m, and the tests of
+the likelihood pass.
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them
