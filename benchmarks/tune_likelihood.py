@@ -113,7 +113,9 @@ cell to either side (four more lookups a keypoint) instead of from slope maps bu
 and blur (a (3 K h, w) stack, about 3 ms a frame). That replaces the slope maps when, on the
 eight sets, the sum of the seven unseen sets' means is at most 1 % above the default's, the
 training-looks mean at most 2 % above, no set has more frames beyond 1 m, and the tests of
-the likelihood pass.
+the likelihood pass. It did not pass: the unseen sum fell (138.9 against 142.8 cm) but the
+harsh-looks set had a fifth frame beyond 1 m and the training-looks mean rose 2.2 %; it saved
+about 2.4 ms a frame.
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
