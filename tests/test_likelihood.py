@@ -140,6 +140,19 @@ def test_maps_of_a_wide_heatmap_are_the_disk_integrated_log_ratio():
     assert maps.input_size == (200 * maps.stride, 20 * maps.stride)
 
 
+def test_the_slope_stack_is_numpys_gradient_of_the_maps():
+    """The climbs' (3 K h, w) stack: the maps, then their x and y central differences with
+    one-sided ends, exactly ``np.gradient``'s."""
+    rng = np.random.default_rng(1)
+    for shape in ((5, 7, 9), (3, 2, 2), (4, 34, 60)):
+        m = rng.normal(size=shape).astype(np.float32)
+        stack = LikelihoodMaps(m, (shape[2] * 8, shape[1] * 8)).with_gradients()
+        value, gx, gy = stack.reshape(3, *shape)
+        np.testing.assert_array_equal(value, m)
+        np.testing.assert_array_equal(gx, np.gradient(m, axis=2))
+        np.testing.assert_array_equal(gy, np.gradient(m, axis=1))
+
+
 def test_a_wide_soft_map_is_the_full_resolution_blur_read_on_coarser_cells():
     probs = _oracle(_views(1)[0])
     maps = LikelihoodMaps.from_probs(probs, PAPER_GRID.n_keypoints)

@@ -142,8 +142,12 @@ class LikelihoodMaps:
             stack = np.empty((3, *m.shape), np.float32)
             stack[0] = m
             gx, gy = stack[1], stack[2]
-            np.subtract(m[:, :, 2:], m[:, :, :-2], out=gx[:, :, 1:-1])
-            gx[:, :, 1:-1] *= 0.5
+            # x: central differences along the maps read as one long row (contiguous, about
+            # twice as quick as per row), then each row's two ends made one-sided
+            flat, flat_gx = m.reshape(-1), gx.reshape(-1)
+            np.subtract(flat[2:], flat[:-2], out=flat_gx[1:-1])
+            flat_gx[[0, -1]] = 0.0  # set below; not left uninitialised meanwhile
+            flat_gx *= 0.5
             np.subtract(m[:, :, 1], m[:, :, 0], out=gx[:, :, 0])
             np.subtract(m[:, :, -1], m[:, :, -2], out=gx[:, :, -1])
             np.subtract(m[:, 2:], m[:, :-2], out=gy[:, 1:-1])
