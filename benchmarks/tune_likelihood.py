@@ -117,6 +117,16 @@ the likelihood pass. It did not pass: the unseen sum fell (138.9 against 142.8 c
 harsh-looks set had a fifth frame beyond 1 m and the training-looks mean rose 2.2 %; it saved
 about 2.4 ms a frame.
 
+The opinion rule, written before its results: a second opinion keeps the most confident of
+the first registration and its alternatives (the mirrored reading, the mean of readings,
+the looser RANSAC), but the search's margin makes every confidence small and alike. ``by
+likelihood`` keeps instead, of those that are not fallbacks, the one whose camera the
+pooled likelihood of both readings (the first and the mirrored, and any experts) scores
+highest: the mirrored reading becomes one more source of hypotheses judged by the same
+score. It replaces the confidence when, on the eight sets, the sum of the seven unseen
+sets' means is at most 0.98 × the default's (a new rule must buy something), the
+training-looks mean at most 2 % above, and no set has more frames beyond 1 m.
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them
