@@ -267,7 +267,8 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "one threshold": (dict(voting_thresholds_px=(35.0,)), 1),  # passed, not adopted (test a)
     "two thresholds": (dict(voting_thresholds_px=(35.0, 15.0)), 1),  # the default
     "so0.1": (dict(second_opinion_below=0.1), 1),
-    "so0": (dict(second_opinion_below=0.0), 1),  # the default before it
+    "so0": (dict(second_opinion_below=0.0), 1),
+    "by likelihood": (dict(search=SearchConfig(opinions="likelihood")), 1),  # the default before it
 }
 
 
