@@ -125,7 +125,9 @@ pooled likelihood of both readings (the first and the mirrored, and any experts)
 highest: the mirrored reading becomes one more source of hypotheses judged by the same
 score. It replaces the confidence when, on the eight sets, the sum of the seven unseen
 sets' means is at most 0.98 × the default's (a new rule must buy something), the
-training-looks mean at most 2 % above, and no set has more frames beyond 1 m.
+training-looks mean at most 2 % above, and no set has more frames beyond 1 m. It did not
+pass (144.4 against 142.8 cm, 1.01 ×), though the frames beyond 1 m fell 23 → 20 over the
+eight sets; the option was removed (``opinions`` in the results file).
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
@@ -268,7 +270,6 @@ VARIANTS = {  # name: (RegistrationConfig changes, networks pooled)
     "two thresholds": (dict(voting_thresholds_px=(35.0, 15.0)), 1),  # the default
     "so0.1": (dict(second_opinion_below=0.1), 1),
     "so0": (dict(second_opinion_below=0.0), 1),
-    "by likelihood": (dict(search=SearchConfig(opinions="likelihood")), 1),  # the default before it
 }
 
 
