@@ -92,12 +92,14 @@ class LikelihoodMaps:
         # cv2.log (on 2-D views: OpenCV reads a last axis as channels): within 1e-6 of
         # numpy's, in half its time
         h, w = p.shape[1:]
-        ratio = (cv2.log(np.maximum(p[:n_keypoints], PROB_FLOOR).reshape(-1, w))
-                 .reshape(n_keypoints, h, w) - cv2.log(np.maximum(p[-1], PROB_FLOOR)))
+        ratio = np.maximum(p[:n_keypoints], PROB_FLOOR).reshape(-1, w)  # a copy, then in place
+        cv2.log(ratio, dst=ratio)
+        ratio = ratio.reshape(n_keypoints, h, w)
+        ratio -= cv2.log(np.maximum(p[-1], PROB_FLOOR))
         kernel = disk_kernel(radius_hm)
         maps = np.empty_like(ratio)
         for k in range(n_keypoints):  # zero outside the heatmap: those cells do not exist
-            maps[k] = cv2.filter2D(ratio[k], -1, kernel, borderType=cv2.BORDER_CONSTANT)
+            cv2.filter2D(ratio[k], -1, kernel, dst=maps[k], borderType=cv2.BORDER_CONSTANT)
         return cls(maps, (w * stride, h * stride), stride, p)
 
     def soft(self, sigma_hm: float) -> "LikelihoodMaps":
