@@ -129,6 +129,15 @@ training-looks mean at most 2 % above, and no set has more frames beyond 1 m. It
 pass (144.4 against 142.8 cm, 1.01 ×), though the frames beyond 1 m fell 23 → 20 over the
 eight sets; the option was removed (``opinions`` in the results file).
 
+The search-cost rule, written before its results: with the neighbour look and a start share
+of 0.5 the search costs more than the 30 ms a frame #36 allows (about 59 ms on the AVX2-only
+CPU, against 46 before the share of 0.5). ``eval10`` (10 residual evaluations per climb stage,
+not 15) and ``share0.7`` (a start needs 0.7 of the best known scan score) replace the default
+when, on the eight sets, the sum of the seven unseen sets' means is at most 1 % above the
+default's, the training-looks mean at most 2 % above, and no set has more frames beyond 1 m;
+of those that pass, the one with the lower CPU time per frame; both, when both pass and
+together they pass too.
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them
