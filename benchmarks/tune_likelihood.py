@@ -136,7 +136,8 @@ not 15) and ``share0.7`` (a start needs 0.7 of the best known scan score) replac
 when, on the eight sets, the sum of the seven unseen sets' means is at most 1 % above the
 default's, the training-looks mean at most 2 % above, and no set has more frames beyond 1 m;
 of those that pass, the one with the lower CPU time per frame; both, when both pass and
-together they pass too.
+together they pass too. Neither passed: 153.3 and 148.6 cm against 142.8, each with one
+more frame beyond 1 m on a set.
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
