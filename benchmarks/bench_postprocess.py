@@ -35,6 +35,7 @@ import torch
 from kalicalib.challenge import read_ground_truth
 from kalicalib.registration import Registrar, RegistrationConfig, register_heatmaps
 from kalicalib.registration.calibrate import CameraConfig
+from kalicalib.registration.int8_speed import cpu_fingerprint
 from kalicalib.registration.keypoints import softmax
 from kalicalib.registration.lens import LensConfig
 from kalicalib.registration.search import SearchConfig
@@ -84,7 +85,8 @@ def main() -> dict:
         logits = registrar.network(registrar.preprocess([image]))[0]
         network_ms.append(1e3 * (time.perf_counter() - start))
         items.append((image, softmax(logits, axis=0)))
-    result = {"frames": len(items), "threads": 1, "size": list(items[0][0].shape[1::-1]),
+    result = {"cpu": cpu_fingerprint()[0], "frames": len(items), "threads": 1,
+              "size": list(items[0][0].shape[1::-1]),
               "poses": None if args.poses is None else args.poses.name,
               "network_ms": float(np.mean(network_ms)), "load_average": list(os.getloadavg()),
               "post_ms": {}}

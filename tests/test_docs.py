@@ -69,7 +69,8 @@ FIGURES = {
     "per frame · `kalicalib video`": [
         ("adapt_venue.json", ("venues", "424242", "game_b_change"), 1, 100.0),
         ("adapt_venue.json", ("venues", "424242", "video_change"), 1, 100.0)],
-    "post-processing per frame on one core, beside the network": [
+    "post-processing per frame on one core, beside the network (fp32 torch, an AVX2-only AMD "
+    "EPYC: a VNNI CPU runs both faster)": [
         ("postprocess.json", ("post_ms", "+ likelihood search and chooser (default)", "mean"), 1),
         ("postprocess.json", ("post_ms", "vote + refine + full camera (--no-search)", "mean"), 1),
         ("postprocess.json", ("network_ms",), 0)],
