@@ -139,6 +139,14 @@ of those that pass, the one with the lower CPU time per frame; both, when both p
 together they pass too. Neither passed: 153.3 and 148.6 cm against 142.8, each with one
 more frame beyond 1 m on a set.
 
+The gate rule, written before its results: the search's climbs run on nearly every frame,
+also where voting's hypothesis already explains the heatmaps. ``gate0.8`` and ``gate0.9``
+(the search returns no start when one of voting's hypotheses scores, on the scan's soft
+maps, at least 0.8 / 0.9 of the most its in-view scan keypoints could score — each channel's
+peak) replace the default when, on the eight sets, the sum of the seven unseen sets' means
+is at most 1 % above the default's, the training-looks mean at most 2 % above, and no set
+has more frames beyond 1 m; of those that pass, the one with the lower CPU time per frame.
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them
