@@ -146,8 +146,9 @@ maps, at least 0.8 / 0.9 of the most its in-view scan keypoints could score — 
 peak) replace the default when, on the eight sets, the sum of the seven unseen sets' means
 is at most 1 % above the default's, the training-looks mean at most 2 % above, and no set
 has more frames beyond 1 m; of those that pass, the one with the lower CPU time per frame.
-Neither passed (156.0 and 151.4 cm against 142.8, one more frame beyond 1 m each); the
-share was 0.89–0.96 on every frame probed, right or wrong, and the option was removed.
+Neither passed (156.0 and 151.4 cm against 142.8, one more frame beyond 1 m each); on
+25 frames of sampled poses probed before the run the share lay within 0.89–0.96, a narrow
+range to gate on; the option was removed.
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
