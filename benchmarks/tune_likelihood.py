@@ -185,6 +185,9 @@ from kalicalib.registration.search import SearchConfig  # noqa: E402
 import eval_ood  # noqa: E402
 import eval_tuning_sets  # noqa: E402
 
+# name: (how it is rendered, appearance families, seed). Rendered: a (lo, hi) re-zoom of
+# the pool's flipped poses; None, the pool's poses as the held-out sets are (LENS);
+# "sampled", poses of the sampler (SAMPLED)
 SETS = {
     "pool 0.8–1.25, hold-out looks": ((0.8, 1.25), "holdout", 101),
     "pool 1.4–2.2, hold-out looks": ((1.4, 2.2), "holdout", 102),
@@ -354,6 +357,12 @@ def summarise(variants: dict, frames: int) -> dict:
                                            if all(s in r for s in looks)}}
 
 
+def _set_options(parser) -> None:
+    parser.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
+    parser.add_argument("--lens", action="store_true", help="the sets rendered as held out too")
+    parser.add_argument("--sampled", action="store_true", help="the sets of sampled poses too")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -362,9 +371,7 @@ def main() -> None:
     c.add_argument("--experts", nargs="+", default=["bundled"])
     c.add_argument("--backend", default="auto", choices=["auto", "torch", "onnx"])
     c.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
-    c.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
-    c.add_argument("--lens", action="store_true", help="the sets rendered as held out too")
-    c.add_argument("--sampled", action="store_true", help="the sets of sampled poses too")
+    _set_options(c)
     v = sub.add_parser("evaluate")
     v.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     v.add_argument("--frames", type=int, default=96)
@@ -373,9 +380,7 @@ def main() -> None:
     v.add_argument("--work", type=Path, default=Path("/tmp/kalicalib-tune-likelihood"))
     v.add_argument("--out", type=Path, default=None,
                    help="results file; variants already in it and not rerun are kept")
-    v.add_argument("--harsh", action="store_true", help="the harsh-looks set too")
-    v.add_argument("--lens", action="store_true", help="the sets rendered as held out too")
-    v.add_argument("--sampled", action="store_true", help="the sets of sampled poses too")
+    _set_options(v)
     args = parser.parse_args()
     sets = {**SETS, **(HARSH if args.harsh else {}), **(LENS if args.lens else {}),
             **(SAMPLED if args.sampled else {})}

@@ -135,6 +135,14 @@ class LikelihoodMaps:
             cache[sigma_hm] = LikelihoodMaps(maps / peak, self.input_size, self.stride * f)
         return cache[sigma_hm]
 
+    def ceiling(self, channels: int) -> float:
+        """A bound above every value of the first ``channels`` maps (their maximum + 1), as
+        the climbs' least-squares residuals need; kept."""
+        kept = self.__dict__.setdefault("_ceilings", {})
+        if channels not in kept:
+            kept[channels] = float(self.maps[:channels].max()) + 1.0
+        return kept[channels]
+
     def with_gradients(self) -> np.ndarray:
         """(3 K h, w) float32: the maps, their x derivatives and their y derivatives
         (central differences per cell, one-sided at the edges, as ``np.gradient``) stacked,

@@ -218,5 +218,5 @@ def build_int8(fp32_onnx: bytes, meta: dict) -> tuple[bytes | None, dict]:
     return (int8 if check["accepted"] else None), check
 
 
-__all__ = ["cpu_session", "Int8Tolerances", "TOLERANCES", "RECIPE", "calibration_batches", "check_set",
-           "quantize_int8", "check_int8", "build_int8"]
+__all__ = ["cpu_session", "Int8Tolerances", "TOLERANCES", "RECIPE", "calibration_batches",
+           "check_set", "quantize_int8", "check_int8", "build_int8"]

@@ -263,7 +263,7 @@ class _Climb:
             # the value, x-slope and y-slope rows of each keypoint in the stack: (3, g)
             offsets = np.stack([rows, rows + K * h, rows + 2 * K * h]).astype(np.float32)
             self.layers.append((e.with_gradients(), np.asarray(e.input_size, float) / e.stride,
-                                offsets, np.array([w_hm - 1, h - 1], float), _ceiling(e, g)))
+                                offsets, np.array([w_hm - 1, h - 1], float), e.ceiling(g)))
         self._mx = np.empty((3, g), np.float32)  # the lookups' coordinates, reused
         self._my = np.empty((3, g), np.float32)
         Hn = H_nu @ np.linalg.inv(self.Tc)
@@ -316,15 +316,6 @@ class _Climb:
 
     def jacobian(self, theta):
         return self._evaluate(theta)[1]
-
-
-def _ceiling(maps: LikelihoodMaps, g: int) -> float:
-    """A bound above every value of the first ``g`` channels of ``maps``; kept, since every
-    climb on the same maps needs it."""
-    kept = maps.__dict__.setdefault("_ceilings", {})
-    if g not in kept:
-        kept[g] = float(maps.maps[:g].max()) + 1.0
-    return kept[g]
 
 
 def climb(H_nu: np.ndarray, experts: list[LikelihoodMaps], grid: KeypointGrid,
