@@ -150,6 +150,15 @@ Neither passed (156.0 and 151.4 cm against 142.8, one more frame beyond 1 m each
 25 frames of sampled poses probed before the run the share lay within 0.89–0.96, a narrow
 range to gate on; the option was removed.
 
+The compiled-climb rule, written before its results (the search's cost, #36: at most 30 ms a
+frame): a climb's residuals and Jacobian come from one compiled kernel (numba) that reads each
+keypoint's map value bilinearly in exact arithmetic and its slopes from the map's central
+differences at the four cells around it, instead of ``cv2.remap`` reads (positions rounded to
+1/32 of a cell) of a slope stack built per frame and blur. The same quantities, not the same
+bits; it replaces the numpy evaluation when, on the eight sets, the sum of the seven unseen
+sets' means is at most 1 % above the default's, the training-looks mean at most 2 % above, no
+set has more frames beyond 1 m, and the tests of the likelihood and the search pass.
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them
