@@ -157,7 +157,9 @@ differences at the four cells around it, instead of ``cv2.remap`` reads (positio
 1/32 of a cell) of a slope stack built per frame and blur. The same quantities, not the same
 bits; it replaces the numpy evaluation when, on the eight sets, the sum of the seven unseen
 sets' means is at most 1 % above the default's, the training-looks mean at most 2 % above, no
-set has more frames beyond 1 m, and the tests of the likelihood and the search pass.
+set has more frames beyond 1 m, and the tests of the likelihood and the search pass. It
+passed and is the default: 141.7 cm against 142.8, training looks 15.17 against 15.20, one
+frame fewer beyond 1 m on two sets, none more (``compiled_climb`` in the results file).
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network

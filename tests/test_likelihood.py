@@ -11,12 +11,13 @@ import pytest
 from kalicalib.camera import Camera
 from kalicalib.court import PAPER_GRID
 from kalicalib.datasets.targets import draw_targets, frame_targets
-from kalicalib.metric import per_image_errors_cm
+from kalicalib.metric import pairwise_errors_cm, per_image_errors_cm
 from kalicalib.registration import RegistrationConfig
 from kalicalib.registration.choose import SUPPORT_MIN
+from kalicalib.registration.climb import ClimbProblem, climb
 from kalicalib.registration.dictionary import (DICTIONARY_SEED, DICTIONARY_SIZE, draw_homographies,
                                                load_dictionary, normalised_from_image)
-from kalicalib.registration.likelihood import (PROB_FLOOR, LikelihoodMaps, disk_kernel,
+from kalicalib.registration.likelihood import (KEYPOINT_FLOOR, PROB_FLOOR, LikelihoodMaps, disk_kernel,
                                                heatmap_from_image, project_floor)
 from kalicalib.registration.postprocess import register_heatmaps
 from kalicalib.registration.search import SearchConfig, _best_neighbour, prepared_for
@@ -140,17 +141,62 @@ def test_maps_of_a_wide_heatmap_are_the_disk_integrated_log_ratio():
     assert maps.input_size == (200 * maps.stride, 20 * maps.stride)
 
 
-def test_the_slope_stack_is_numpys_gradient_of_the_maps():
-    """The climbs' (3 K h, w) stack: the maps, then their x and y central differences with
-    one-sided ends, exactly ``np.gradient``'s."""
+def _bilinear(m: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(h, w) map read bilinearly at cells (x, y), within the outer cell centres."""
+    x0 = np.minimum(np.floor(x).astype(int), m.shape[1] - 2)
+    y0 = np.minimum(np.floor(y).astype(int), m.shape[0] - 2)
+    fx, fy = x - x0, y - y0
+    return ((1 - fx) * (1 - fy) * m[y0, x0] + fx * (1 - fy) * m[y0, x0 + 1]
+            + (1 - fx) * fy * m[y0 + 1, x0] + fx * fy * m[y0 + 1, x0 + 1])
+
+
+def test_climb_terms_read_the_maps_and_numpys_gradient_of_them():
+    """A climb's residual per keypoint is sqrt(2 (C − L)) of its bilinear map read, and its
+    Jacobian the chain rule through the bilinear read of ``np.gradient``'s slopes; keypoints
+    outside the heatmap read 0 and those below the floor read the floor, both pulling nowhere."""
     rng = np.random.default_rng(1)
-    for shape in ((5, 7, 9), (3, 2, 2), (4, 34, 60)):
-        m = rng.normal(size=shape).astype(np.float32)
-        stack = LikelihoodMaps(m, (shape[2] * 8, shape[1] * 8)).with_gradients()
-        value, gx, gy = stack.reshape(3, *shape)
-        np.testing.assert_array_equal(value, m)
-        np.testing.assert_array_equal(gx, np.gradient(m, axis=2))
-        np.testing.assert_array_equal(gy, np.gradient(m, axis=1))
+    camera = _views(1)[0]
+    H_nu = normalised_from_image(SIZE) @ camera.floor_homography
+    h, w = INPUT[1] // 4, INPUT[0] // 4
+    m = np.stack([cv2.GaussianBlur(c, (0, 0), 2.0) for c in
+                  rng.normal(0, 30, (PAPER_GRID.n_keypoints, h, w)).astype(np.float32)])
+    maps = LikelihoodMaps(m, INPUT)
+    for floor in (-np.inf, -3.0):
+        problem = ClimbProblem([maps], PAPER_GRID, H_nu, floor)
+        theta = problem.theta0
+        r, J = problem.residuals(theta), problem.jacobian(theta)
+        cells = project_floor(heatmap_from_image(SIZE, INPUT) @ camera.floor_homography,
+                              PAPER_GRID.grid_points_cm)[0]
+        inside = np.all((cells >= -0.5) & (cells < np.array([w, h]) - 0.5), axis=1)
+        assert 10 < inside.sum() < PAPER_GRID.n_grid  # some keypoints fall outside
+        x, y = np.clip(cells[:, 0], 0, w - 1), np.clip(cells[:, 1], 0, h - 1)
+        k = np.arange(PAPER_GRID.n_grid)
+        value = np.where(inside, [_bilinear(m[i], x[i:i + 1], y[i:i + 1])[0] for i in k], 0.0)
+        pulled = inside & (value >= floor)
+        value = np.where(inside, np.maximum(value, floor), 0.0)
+        ceiling = maps.ceiling(PAPER_GRID.n_grid)
+        np.testing.assert_allclose(r, np.sqrt(2 * np.maximum(ceiling - value, 0.5)), rtol=1e-5)
+        assert floor == -np.inf or (~pulled & inside).any()
+        assert np.all(J[~pulled] == 0) and np.all(np.abs(J[pulled]).sum(1) > 0)
+        # the slopes' bilinear reads, by the chain rule: compare with central differences of
+        # the residuals in θ on the bilinear read of np.gradient's maps
+        gx = np.array([_bilinear(np.gradient(m[i], axis=1), x[i:i + 1], y[i:i + 1])[0]
+                       for i in k])
+        gy = np.array([_bilinear(np.gradient(m[i], axis=0), x[i:i + 1], y[i:i + 1])[0]
+                       for i in k])
+        eps = 1e-7
+        for j in range(8):  # dθ_j moves the projections; the read slopes say how values move
+            step = np.zeros(8)
+            step[j] = eps
+            Hp = problem.homography_nu(theta + step)
+            Hm = problem.homography_nu(theta - step)
+            to_cells = heatmap_from_image(SIZE, INPUT) @ np.linalg.inv(normalised_from_image(SIZE))
+            dp = (project_floor(to_cells @ Hp, PAPER_GRID.grid_points_cm)[0]
+                  - project_floor(to_cells @ Hm, PAPER_GRID.grid_points_cm)[0]) / (2 * eps)
+            dvalue = gx * dp[:, 0] + gy * dp[:, 1]
+            expected = np.where(pulled, -dvalue / r, 0.0)
+            np.testing.assert_allclose(J[:, j], expected, rtol=1e-4,
+                                       atol=1e-6 * np.abs(expected).max())
 
 
 def test_a_wide_soft_map_is_the_full_resolution_blur_read_on_coarser_cells():
@@ -307,3 +353,24 @@ def test_a_start_moves_to_the_neighbour_the_heatmaps_prefer():
         assert off_cm(moved) < 1.0
         alone = dataclasses.replace(config, neighbour_shifts_cm=(), neighbour_zooms=())
         assert off_cm(_best_neighbour(start, prepared, coarse, PAPER_GRID, SIZE, alone)) > 100
+
+
+def test_a_climb_from_a_start_off_the_truth_reaches_it():
+    """Levenberg–Marquardt on the likelihood of oracle heatmaps: a start 30 cm off the truth
+    (a floor shift and a 4 % zoom) ends within 12 cm of it (a climb that returned its start,
+    e.g. because the solver overwrote the start's residuals, stays 30 cm off)."""
+    camera = _views(1)[0]
+    maps = LikelihoodMaps.from_probs(_oracle(camera), PAPER_GRID.n_keypoints)
+    norm = normalised_from_image(SIZE)
+    shift = np.array([[1.0, 0, 40.0], [0, 1, -25.0], [0, 0, 1]])
+    zoom = np.array([[1.04, 0, -0.02], [0, 1.04, -0.02], [0, 0, 1]])
+    start = zoom @ norm @ camera.floor_homography @ shift
+
+    def off_cm(H_nu):
+        H = np.linalg.solve(norm, H_nu)
+        P = np.stack([np.c_[M[:, :2], np.zeros(3), M[:, 2]] for M in (H, camera.floor_homography)])
+        return float(pairwise_errors_cm(P, *SIZE)[0, 1])
+
+    H = climb(start, [maps.soft(1.0)], PAPER_GRID, 15)
+    H = climb(H, [maps], PAPER_GRID, 15, KEYPOINT_FLOOR)
+    assert off_cm(start) > 30 and off_cm(H) < 12

@@ -39,11 +39,11 @@ import numpy as np
 from ..court import KeypointGrid
 from ..homography import apply_homography, normalized_homography
 from ..metric import pairwise_errors_cm
+from .climb import climb
 from .fit import Fit, RegistrationConfig, check_homography
 from .dictionary import normalised_from_image
 from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps
 from .refine import LineSearch, Refinement, refine_homography
-from .search import climb
 from .vote import COARSE_EVERY, COARSE_RADIUS_PX, Vote
 
 SUPPORT_MIN = 0.0  # the all-background reading's log-likelihood ratio
@@ -190,7 +190,7 @@ def _refine(c: Candidate, experts, grid, image_bgr, points_px, config, search, s
 
 def _polish(c: Candidate, experts, grid, points_px, kp, config, size):
     """Where the lines did not refine ``c``, its fine fit from the heatmaps: a climb of the
-    likelihood from it (:func:`.search.climb`) → a new candidate when it scores higher and
+    likelihood from it (:func:`.climb.climb`) → a new candidate when it scores higher and
     stays plausible, else None."""
     norm = normalised_from_image(size)
     n = config.search.max_evaluations

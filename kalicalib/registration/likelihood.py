@@ -143,30 +143,6 @@ class LikelihoodMaps:
             kept[channels] = float(self.maps[:channels].max()) + 1.0
         return kept[channels]
 
-    def with_gradients(self) -> np.ndarray:
-        """(3 K h, w) float32: the maps, their x derivatives and their y derivatives
-        (central differences per cell, one-sided at the edges, as ``np.gradient``) stacked,
-        for climbs that read value and slope in one lookup; kept."""
-        if "_stack" not in self.__dict__:
-            m = self.maps
-            stack = np.empty((3, *m.shape), np.float32)
-            stack[0] = m
-            gx, gy = stack[1], stack[2]
-            # x: central differences along the maps read as one long row (contiguous, about
-            # twice as quick as per row), then each row's two ends made one-sided
-            flat, flat_gx = m.reshape(-1), gx.reshape(-1)
-            np.subtract(flat[2:], flat[:-2], out=flat_gx[1:-1])
-            flat_gx[[0, -1]] = 0.0  # set below; not left uninitialised meanwhile
-            flat_gx *= 0.5
-            np.subtract(m[:, :, 1], m[:, :, 0], out=gx[:, :, 0])
-            np.subtract(m[:, :, -1], m[:, :, -2], out=gx[:, :, -1])
-            np.subtract(m[:, 2:], m[:, :-2], out=gy[:, 1:-1])
-            gy[:, 1:-1] *= 0.5
-            np.subtract(m[:, 1], m[:, 0], out=gy[:, 0])
-            np.subtract(m[:, -1], m[:, -2], out=gy[:, -1])
-            self.__dict__["_stack"] = stack.reshape(-1, m.shape[2])
-        return self.__dict__["_stack"]
-
     @property
     def shape_hm(self) -> tuple[int, int]:
         """(w, h) of the heatmaps."""

@@ -5,14 +5,10 @@ scores every dictionary camera (:mod:`.dictionary`, one vectorised lookup per ne
 the best ``SearchConfig.starts`` that are distinct (their floor footprints differ by more than
 ``distinct_cm`` in the official metric's terms), moves each to the best of its neighbours
 (the floor shifted by up to 3 m, zoomed by ±15 %: the dictionary is sparse where views are
-tight) and maximises the score locally from each — Levenberg–Marquardt
-(``scipy.optimize.leastsq``, MINPACK) on the 8 free entries of the floor homography, first
-over the maps blurred by ``climb_sigmas_hm`` (a wider basin: a dictionary camera is seldom
-within a disk of the truth), then over the maps themselves.
-
-The maximisation is a least-squares problem because each keypoint's map value is bounded
-above: with ``C`` above every map value, ``Σ_k (C − L_k(p_k))`` is minimal where the score is
-maximal, and its residuals ``sqrt(2 (C − L_k))`` are smooth wherever ``L_k`` is.
+tight) and maximises the score locally from each (:func:`.climb.climb`, Levenberg–Marquardt on
+the 8 free entries of the floor homography), first over the maps blurred by
+``climb_sigmas_hm`` (a wider basin: a dictionary camera is seldom within a disk of the truth),
+then over the maps themselves.
 """
 
 from __future__ import annotations
@@ -20,14 +16,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import leastsq
 
 from ..court import KeypointGrid
 from ..errors import check_config
 from ..metric import pairwise_errors_cm
+from .climb import climb
 from .dictionary import CameraDictionary, load_dictionary, normalised_from_image
-from .likelihood import (KEYPOINT_FLOOR, LikelihoodMaps, heatmap_from_image, project_floor,
-                         remap_rows)
+from .likelihood import KEYPOINT_FLOOR, LikelihoodMaps, heatmap_from_image, project_floor
 
 
 @dataclass(frozen=True)
@@ -242,96 +237,3 @@ def _distinct(dictionary: CameraDictionary, order: np.ndarray, known_nu: list, c
             if len(picked) == config.starts:
                 break
     return picked
-
-
-class _Climb:
-    """Residuals and Jacobian of one climb: the score of ``H = H_nu(θ)`` over ``experts``."""
-
-    def __init__(self, experts: list[LikelihoodMaps], grid: KeypointGrid, H_nu: np.ndarray,
-                 keypoint_floor: float = -np.inf):
-        self.floor = keypoint_floor
-        L = grid.court.length_cm
-        # court cm → about [-1, 1]: a well-conditioned parameterisation
-        self.Tc = np.array([[2 / L, 0, -1], [0, 2 / L, -grid.court.width_cm / L], [0, 0, 1]])
-        self.X = np.c_[grid.grid_points_cm, np.ones(grid.n_grid)] @ self.Tc.T
-        self.layers = []
-        g = grid.n_grid
-        for e in experts:
-            K, h = e.maps.shape[0], e.maps.shape[1]
-            w_hm = e.maps.shape[2]
-            rows = np.arange(g) * h
-            # the value, x-slope and y-slope rows of each keypoint in the stack: (3, g)
-            offsets = np.stack([rows, rows + K * h, rows + 2 * K * h]).astype(np.float32)
-            self.layers.append((e.with_gradients(), np.asarray(e.input_size, float) / e.stride,
-                                offsets, np.array([w_hm - 1, h - 1], float), e.ceiling(g)))
-        self._mx = np.empty((3, g), np.float32)  # the lookups' coordinates, reused
-        self._my = np.empty((3, g), np.float32)
-        Hn = H_nu @ np.linalg.inv(self.Tc)
-        self.theta0 = (Hn / Hn[2, 2]).ravel()[:8]
-        self._memo: tuple | None = None
-
-    def homography_nu(self, theta: np.ndarray) -> np.ndarray:
-        return np.append(theta, 1.0).reshape(3, 3) @ self.Tc
-
-    def _evaluate(self, theta: np.ndarray):
-        if self._memo is not None and np.array_equal(self._memo[0], theta):
-            return self._memo[1:]
-        Hn = np.append(theta, 1.0).reshape(3, 3)
-        q = self.X @ Hn.T
-        w = q[:, 2]
-        front = w > 1e-9
-        w = np.where(front, w, 1.0)
-        nu = q[:, :2] / w[:, None]
-        Xw = self.X / w[:, None]
-        residuals, jacobians = [], []
-        mx, my = self._mx, self._my
-        for stack, scale, offsets, top, ceiling in self.layers:
-            cells = nu * scale - 0.5
-            # inside the heatmap: within half a cell of the outer cell centres
-            inside = front & np.all((cells >= -0.5) & (cells < top + 0.5), axis=1)
-            np.clip(cells, 0.0, top, out=cells)
-            mx[:] = cells[:, 0]
-            np.add(offsets, cells[:, 1], out=my)
-            reads = remap_rows(stack, mx.reshape(1, -1), my.reshape(1, -1)).reshape(3, -1)
-            reads *= inside
-            reads[1:, reads[0] < self.floor] = 0.0  # a floored keypoint pulls no more
-            value = np.maximum(reads[0], self.floor)
-            gx, gy = reads[1] * scale[0], reads[2] * scale[1]
-            r = np.sqrt(2.0 * np.maximum(ceiling - value, 0.5))
-            # d nu / d theta: rows 0 and 1 of Hn, then h31, h32
-            J = np.empty((len(r), 8))
-            np.multiply(gx[:, None], Xw, out=J[:, 0:3])
-            np.multiply(gy[:, None], Xw, out=J[:, 3:6])
-            np.multiply(-(gx * nu[:, 0] + gy * nu[:, 1])[:, None], Xw[:, :2], out=J[:, 6:8])
-            J /= -r[:, None]
-            residuals.append(r)
-            jacobians.append(J)
-        out = ((residuals[0], jacobians[0]) if len(residuals) == 1
-               else (np.concatenate(residuals), np.concatenate(jacobians)))
-        self._memo = (theta.copy(), *out)
-        return out
-
-    def residuals(self, theta):
-        return self._evaluate(theta)[0]
-
-    def jacobian(self, theta):
-        return self._evaluate(theta)[1]
-
-
-def climb(H_nu: np.ndarray, experts: list[LikelihoodMaps], grid: KeypointGrid,
-          max_evaluations: int = 40, keypoint_floor: float = -np.inf) -> np.ndarray:
-    """Maximise the pooled score locally from ``H_nu`` (court → normalised image) by
-    Levenberg–Marquardt; the start is returned when the climb does not raise the score.
-    ``keypoint_floor``: each keypoint's term is at least this (the likelihood's floor)."""
-    problem = _Climb(experts, grid, H_nu, keypoint_floor)
-    start = problem.residuals(problem.theta0)
-    # MINPACK's lmder with the settings of least_squares(method="lm") through its thinnest
-    # wrapper (a climb is a few milliseconds; those wrappers were a quarter of them);
-    # full_output keeps it from warning when maxfev ends the climb
-    theta = leastsq(problem.residuals, problem.theta0, Dfun=problem.jacobian, full_output=True,
-                    ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=max_evaluations)[0]
-    if not np.all(np.isfinite(theta)) or \
-            np.sum(problem.residuals(theta) ** 2) >= np.sum(start ** 2):
-        return H_nu
-    H = problem.homography_nu(theta)
-    return H / H[2, 2]
