@@ -90,6 +90,10 @@ def main() -> dict:
               "poses": None if args.poses is None else args.poses.name,
               "network_ms": float(np.mean(network_ms)), "load_average": list(os.getloadavg()),
               "post_ms": {}}
+    # one-time costs (loading the dictionary and the compiled climbs) are paid before timing
+    for name, config in CONFIGS.items():
+        register_heatmaps(items[0][1], registrar.grid, config=config, image_bgr=items[0][0],
+                          fallback_camera=registrar.fallback_camera)
     # every configuration on a frame before the next frame: the machine's speed drifts by
     # more than the differences between rows within minutes, and this way they share it
     times = {name: [] for name in CONFIGS}

@@ -8,22 +8,23 @@ The maximisation is a least-squares problem because each keypoint's map value is
 above: with ``C`` above every map value, ``Σ_k (C − L_k(p_k))`` is minimal where the score is
 maximal, and its residuals ``sqrt(2 (C − L_k))`` are smooth wherever ``L_k`` is. MINPACK's
 ``lmder`` (``scipy.optimize.leastsq``) solves it; the residuals and their Jacobian, a few
-hundred numbers an evaluation, come from one compiled kernel (:func:`_climb_terms`, numba):
-per keypoint the projection, the bilinear read of its map and of the map's slopes (central
-differences, one-sided at the edges, as ``np.gradient``), and the chain rule to θ.
+hundred numbers an evaluation, come from one compiled kernel (:func:`_climb_terms`,
+:mod:`.compiled`): per keypoint the projection, the bilinear read of its map and of the map's
+slopes (central differences, one-sided at the edges, as ``np.gradient``), and the chain rule
+to θ.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from scipy.optimize import leastsq
 
 from ..court import KeypointGrid
+from .compiled import compiled
 from .likelihood import LikelihoodMaps
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _slopes_at(m, x, y):
     """Central differences (one-sided at the edges) of the (h, w) map ``m`` at cell (y, x)."""
     h, w = m.shape
@@ -42,7 +43,7 @@ def _slopes_at(m, x, y):
     return gx, gy
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _climb_terms(theta, X, maps, scale_x, scale_y, ceiling, floor, r, J):
     """Residuals ``r`` (g,) and Jacobian ``J`` (g, 8) of one network's term of a climb.
 

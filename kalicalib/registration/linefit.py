@@ -10,6 +10,8 @@ sizes of line refinement. The same robust cost is minimised by ``method="lm"`` (
 on the square roots of the loss, r̃ = s·sign(r)·√ρ((r/s)²) with ρ(z) = 2(√(1 + z) − 1):
 ½ Σ r̃² is exactly trf's robust cost, with the same gradient; the Jacobian is the chain
 rule, dr̃/dr = ρ'(z)·|r| / (s·√ρ(z)) (→ 1 as r → 0), applied row-wise (:func:`_soft_l1`).
+:meth:`LineTerms.soft_l1_fit` evaluates the robust residuals and Jacobian of its terms in one
+compiled kernel (:mod:`.compiled`), the same arithmetic in the same order as the numpy forms.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from typing import Callable
 
 import numpy as np
 from scipy.optimize import leastsq
+
+from .compiled import compiled
 
 
 def normalizer(points: np.ndarray) -> np.ndarray:
@@ -104,6 +108,48 @@ class LineTerms:
         J[:, 6], J[:, 7] = c * self.x, c * self.y
         return J
 
+    def soft_l1_fit(self, h0: np.ndarray, scale: float, max_nfev: int = 60) -> np.ndarray:
+        """:func:`soft_l1_fit` of these terms from ``h0`` (8,): the same minimisation, its
+        robust residuals and Jacobian from :func:`_robust_line_terms` in one call."""
+        arrays = [np.ascontiguousarray(a, np.float64)
+                  for a in (self.x, self.y, self.a0, self.a1, self.along)]
+        last = [None, None, None]
+
+        def evaluate(h):
+            key = h.tobytes()
+            if last[0] != key:
+                r, J = np.empty(len(self.x)), np.empty((len(self.x), 8))
+                _robust_line_terms(np.ascontiguousarray(h, np.float64), *arrays, float(scale),
+                                   r, J)
+                last[:] = key, r, J
+            return last[1:]
+
+        # copies: leastsq works in place in the array its first evaluation returns
+        return _lmder(lambda h: evaluate(h)[0].copy(), lambda h: evaluate(h)[1].copy(), h0,
+                      max_nfev)
+
+
+@compiled
+def _robust_line_terms(h, x, y, a0, a1, along, scale, r_out, J_out):
+    """The soft-L1 residuals r̃ (M,) and Jacobian (M, 8) of :class:`LineTerms` at ``h``:
+    :func:`project`, :meth:`LineTerms.residuals`, :func:`_soft_l1` and
+    :meth:`LineTerms.jacobian` per term, in their order of operations."""
+    for i in range(x.shape[0]):
+        w = h[6] * x[i] + h[7] * y[i] + 1.0
+        u = (h[0] * x[i] + h[1] * y[i] + h[2]) / w
+        v = (h[3] * x[i] + h[4] * y[i] + h[5]) / w
+        r = u * a0[i] + v * a1[i] - along[i]
+        q = r / scale
+        t = np.sqrt(1.0 + q * q)
+        factor = np.sqrt(2.0 / (t + 1.0))
+        r_out[i] = r * factor
+        slope = 1.0 / (t * factor)
+        a, b = a0[i] / w, a1[i] / w
+        c = -(a * u + b * v)
+        J_out[i, 0], J_out[i, 1], J_out[i, 2] = slope * (a * x[i]), slope * (a * y[i]), slope * a
+        J_out[i, 3], J_out[i, 4], J_out[i, 5] = slope * (b * x[i]), slope * (b * y[i]), slope * b
+        J_out[i, 6], J_out[i, 7] = slope * (c * x[i]), slope * (c * y[i])
+
 
 def _soft_l1(r: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """(r̃, dr̃/dr) of residuals ``r`` (M,) at loss scale ``scale``.
@@ -133,6 +179,10 @@ def soft_l1_fit(residuals: Callable[[np.ndarray], np.ndarray],
     def jac(x):
         return robust(x)[1][:, None] * jacobian(x)
 
+    return _lmder(fun, jac, x0, max_nfev)
+
+
+def _lmder(fun, jac, x0, max_nfev: int) -> np.ndarray:
     # leastsq calls MINPACK's lmder with exactly the settings of least_squares(method="lm")
     # (diag None, factor 100, gtol 1e-8) without its per-evaluation wrappers (a fit ~¼
     # quicker here); full_output keeps it from warning when max_nfev ends the search

@@ -28,7 +28,7 @@ from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec, court_markings_cm
 from ..errors import InputError, check_config
 from ..homography import normalized_homography
-from .linefit import LineTerms, denormalized, normalized, soft_l1_fit
+from .linefit import LineTerms, denormalized, normalized
 
 
 @dataclass(frozen=True)
@@ -361,7 +361,7 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
         h, fitted = h0, terms
         for _ in range(2):  # fit; then refit on the samples that agree with that fit
             solved = fitted + prior if prior is not None else fitted
-            h = soft_l1_fit(solved.residuals, solved.jacobian, h, cfg.soft_px, max_nfev=30)
+            h = solved.soft_l1_fit(h, cfg.soft_px, max_nfev=30)
             agree = np.abs(terms.residuals(h)) < GATE_PX
             if agree.sum() < cfg.min_samples or agree.all():
                 break
