@@ -161,6 +161,15 @@ set has more frames beyond 1 m, and the tests of the likelihood and the search p
 passed and is the default: 141.7 cm against 142.8, training looks 15.17 against 15.20, one
 frame fewer beyond 1 m on two sets, none more (``compiled_climb`` in the results file).
 
+The compiled-ridge rule, written before its results (the line refinement is the largest
+share of voting's and the chooser's cost, #36 and #42): the ridge search's responses along
+the line normals come from one compiled kernel reading the image's channels bilinearly in
+exact arithmetic, instead of ``cv2.remap`` reads (positions rounded to 1/32 px) and numpy
+passes over them. It replaces them when, on the eight sets, the default's sum of the seven
+unseen sets' means is at most 1 % above the compiled climbs' (141.73 cm), its training-looks
+mean at most 2 % above, no set has more frames beyond 1 m, the same holds for ``today``
+(``--no-search``) against today's figures with the remap, rerun beside it, and the tests pass.
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them
