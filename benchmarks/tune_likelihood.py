@@ -169,6 +169,8 @@ passes over them. It replaces them when, on the eight sets, the default's sum of
 unseen sets' means is at most 1 % above the compiled climbs' (141.73 cm), its training-looks
 mean at most 2 % above, no set has more frames beyond 1 m, the same holds for ``today``
 (``--no-search``) against today's figures with the remap, rerun beside it, and the tests pass.
+It passed and is the default: 141.9 cm against 141.7, training looks 15.17 as before, today
+197.9 against 197.9, frames beyond 1 m unchanged on every set (``compiled_ridges``).
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network

@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from scipy.ndimage import map_coordinates
 
 import kalicalib.registration.refine as refine
 from kalicalib.camera import Camera
@@ -101,7 +102,7 @@ def test_refinement_abstains_without_visible_markings(frame):
 
 def test_a_round_that_loses_every_line_sample_abstains(frame, monkeypatch):
     """A first round can move the fit until no sample is in view: the next round says so
-    instead of failing inside OpenCV (an empty remap)."""
+    instead of failing on empty arrays."""
     image, truth = frame
     search = LineSearch(image)
     assert [len(a) for a in search.ridges(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
@@ -168,16 +169,17 @@ def test_the_oracle_with_voting_and_refinement_stays_under_2_cm():
 
 
 def _reference_ridges(image, points, normals, half_width, radius, scale):
-    """The ridge search written plainly: every channel and side remapped on its own."""
+    """The ridge search written plainly: every channel and side read on its own by scipy's
+    bilinear interpolation (edges replicated)."""
     step = 0.5 if radius <= 4 * scale else 1.0
     offsets = np.arange(-radius, radius + step / 2, step, dtype=np.float32)
-    side = (half_width + 1.5 * max(scale, 0.5)).astype(np.float32)[:, None, None]
-    n = normals.astype(np.float32)[:, None, :]
-    base = points.astype(np.float32)[:, None, :] + offsets[None, :, None] * n
-    best = np.full(base.shape[:2], -np.inf, np.float32)
-    for channel in cv2.split(image.astype(np.float32)):
-        c, left, right = (cv2.remap(channel, m[..., 0].copy(), m[..., 1].copy(),
-                                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    side = (half_width + 1.5 * max(scale, 0.5))[:, None, None]
+    n = normals[:, None, :]
+    base = points[:, None, :] + offsets[None, :, None] * n
+    best = np.full(base.shape[:2], -np.inf)
+    for channel in cv2.split(image.astype(np.float64)):
+        c, left, right = (map_coordinates(channel, [m[..., 1], m[..., 0]], order=1,
+                                          mode="nearest")
                           for m in (base, base - side * n, base + side * n))
         asymmetry = 0.5 * np.abs(left - right)
         bright = np.minimum(c - left, c - right) - asymmetry
@@ -193,16 +195,16 @@ def test_the_ridge_search_equals_a_per_channel_reference(frame, radius):
     _, points, normals, half = search.visible(_perturbed(truth, 4.0), 30.0)
     assert len(points) > 100
     _, contrast = search.ridges(points, normals, half, radius)
-    np.testing.assert_array_equal(
-        contrast, _reference_ridges(image, points, normals, half, radius, search.scale))
+    np.testing.assert_allclose(
+        contrast, _reference_ridges(image, points, normals, half, radius, search.scale),
+        atol=1e-3)
     # the scores' contrast-only search finds the same contrasts
     np.testing.assert_array_equal(search.contrasts(points, normals, half, radius), contrast)
 
 
 def test_the_ridge_search_reads_the_image_channels_and_nothing_else(frame):
-    """The channels are padded to four for the remap: a grey image searches as its three-
-    channel copy, and the padding never answers (a step edge, which no channel sees as a
-    ridge, keeps a negative contrast instead of the padding's zero)."""
+    """A grey image searches as its three-channel copy, and nothing but the channels answers
+    (a step edge, which no channel sees as a ridge, keeps a negative contrast, not zero)."""
     image, truth = frame
     _, points, normals, half = LineSearch(image).visible(_perturbed(truth, 4.0), 30.0)
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)

@@ -21,13 +21,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-import cv2
 import numpy as np
 
 from ..challenge import CHALLENGE_SIZE
 from ..court import FIBA, CourtSpec, court_markings_cm
 from ..errors import InputError, check_config
 from ..homography import normalized_homography
+from .compiled import compiled
 from .linefit import LineTerms, denormalized, normalized
 
 
@@ -114,11 +114,9 @@ class LineSearch:
     """Ridge search along the normals of projected line samples in one image."""
 
     def __init__(self, image_bgr: np.ndarray, court: CourtSpec = FIBA,
-                 config: RefineConfig = RefineConfig(), exact: bool = True):
-        """``exact`` False keeps the channels as uint8 (remapped values rounded to whole
-        grey levels): cheaper to build, for the frame-to-frame line lock of video."""
-        # all channels in one image, so that one remap samples them at once; padded to four,
-        # on which OpenCV's remap is twice as quick as on three (the values are the same)
+                 config: RefineConfig = RefineConfig()):
+        """``image_bgr``: (H, W), (H, W, 3) or (H, W, 4), uint8 or float (read as it is: the
+        ridge kernel reads every channel bilinearly)."""
         image = np.asarray(image_bgr)
         if image.dtype not in (np.uint8, np.float32):
             image = image.astype(np.float32)
@@ -126,10 +124,7 @@ class LineSearch:
         if image.ndim not in (2, 3) or self.channels not in (1, 3, 4):
             raise InputError(f"image: expected (H, W), (H, W, 3) or (H, W, 4), got shape "
                              f"{image.shape}")
-        if self.channels != 4:  # the fourth channel is not read
-            image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGRA if self.channels == 1
-                                 else cv2.COLOR_BGR2BGRA)
-        self.image = image.astype(np.float32) if exact else image
+        self.image = np.ascontiguousarray(image.reshape(*image.shape[:2], self.channels))
         self.size = (image.shape[1], image.shape[0])
         self.scale = self.size[0] / CHALLENGE_SIZE[0]
         self.court, self.config = court, config
@@ -188,7 +183,7 @@ class LineSearch:
         stands above (or below) the values one line width to either side — both sides, so a
         step edge scores zero — less half their difference, so the two sides must look alike.
         """
-        if len(points) == 0:  # cv2.remap refuses empty maps
+        if len(points) == 0:
             return np.zeros(0, np.float32), np.zeros(0, np.float32)
         offsets, step, best = self._responses(points, normals, half_width, radius_px)
         k = best.argmax(axis=1)
@@ -214,39 +209,13 @@ class LineSearch:
         """(offsets (O,), their step, (M, O) response in the best channel and polarity)."""
         step = 0.5 if radius_px <= 4 * self.scale else 1.0  # wide searches need less detail
         offsets = np.arange(-radius_px, radius_px + step / 2, step, dtype=np.float32)
-        side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float32)[None, :]
-        p, n = points.T.astype(np.float32), normals.T.astype(np.float32)
-        o = len(offsets)
-        # one map row per offset, one column per sample (long contiguous rows: quick numpy),
-        # x then y: the samples, then one side's, then the other's
-        maps = []
-        for c in (0, 1):
-            m = np.empty((3 * o, len(points)), np.float32)
-            base = np.multiply(offsets[:, None], n[c:c + 1], out=m[:o])
-            base += p[c:c + 1]
-            across = side * n[c:c + 1]
-            np.subtract(base, across, out=m[o:2 * o])
-            np.add(base, across, out=m[2 * o:])
-            maps.append(m)
-        values = cv2.remap(self.image, maps[0], maps[1], cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_REPLICATE).astype(np.float32, copy=False)
-        values = values.reshape(3 * o, len(points), 4)
-        centre, left, right = values[:o], values[o:2 * o], values[2 * o:]
-        # bright: above both sides, c − max(l, r); dark: below both, min(l, r) − c; less half
-        # the asymmetry |l − r|, since a player or a board edge on one side makes them differ
-        # (in place: the same values as min(c − l, c − r) etc., with fewer passes)
-        high, low = np.maximum(left, right), np.minimum(left, right)
-        response = centre - high
-        high -= low
-        low -= centre
-        np.maximum(response, low, out=response)
-        high *= 0.5
-        response -= high
-        flat = response.reshape(-1, 4)
-        best = flat[:, 0]  # the best channel (column by column: a reduction over 3 is slow)
-        for k in range(1, self.channels):
-            best = np.maximum(best, flat[:, k])
-        return offsets, step, np.ascontiguousarray(best.reshape(o, len(points)).T)
+        side = (half_width + 1.5 * max(self.scale, 0.5)).astype(np.float64)
+        p, n = (np.asarray(a, np.float64) for a in (points, normals))
+        best = np.empty((len(p), len(offsets)), np.float32)
+        _ridge_responses(self.image, np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
+                         np.ascontiguousarray(n[:, 0]), np.ascontiguousarray(n[:, 1]), side,
+                         offsets.astype(np.float64), best)
+        return offsets, step, best
 
     def score(self, H: np.ndarray, radius_px: float | None = None,
               every: int = 1) -> tuple[float, int]:
@@ -378,3 +347,44 @@ def _round(search: LineSearch, H: np.ndarray, radius: float, kp_cm, kp_px):
     info["rms_px"] = float(np.sqrt(np.mean(np.minimum(line_r, 3 * cfg.soft_px) ** 2)))
     info["matches"] = (X[keep], target[keep], n[keep])
     return H_new, info
+
+
+@compiled
+def _corners(image, x, y):
+    """The corners and weights of a bilinear read at (x, y) px, edges replicated."""
+    h, w = image.shape[0], image.shape[1]
+    xf, yf = np.floor(x), np.floor(y)
+    x0, y0 = int(xf), int(yf)
+    x1, y1 = min(max(x0 + 1, 0), w - 1), min(max(y0 + 1, 0), h - 1)
+    x0, y0 = min(max(x0, 0), w - 1), min(max(y0, 0), h - 1)
+    return x0, x1, y0, y1, x - xf, y - yf
+
+
+@compiled
+def _read(image, corners, c):
+    x0, x1, y0, y1, fx, fy = corners
+    top = (1.0 - fx) * image[y0, x0, c] + fx * image[y0, x1, c]
+    bottom = (1.0 - fx) * image[y1, x0, c] + fx * image[y1, x1, c]
+    return (1.0 - fy) * top + fy * bottom
+
+
+@compiled
+def _ridge_responses(image, px, py, nx, ny, side, offsets, out):
+    """``out`` (M, O): at each sample i and offset s along its normal, the ridge response of
+    :meth:`LineSearch.ridges` in the best channel and polarity — the value at s against the
+    values ``side[i]`` to either side, bilinear reads with the edges replicated."""
+    for i in range(px.shape[0]):
+        ax, ay = side[i] * nx[i], side[i] * ny[i]
+        for j in range(offsets.shape[0]):
+            cx, cy = px[i] + offsets[j] * nx[i], py[i] + offsets[j] * ny[i]
+            at = _corners(image, cx, cy)
+            below = _corners(image, cx - ax, cy - ay)
+            above = _corners(image, cx + ax, cy + ay)
+            best = -np.inf
+            for c in range(image.shape[2]):
+                centre = _read(image, at, c)
+                left, right = _read(image, below, c), _read(image, above, c)
+                high, low = max(left, right), min(left, right)
+                # bright: above both sides; dark: below both; less half the asymmetry
+                best = max(best, max(centre - high, low - centre) - 0.5 * (high - low))
+            out[i, j] = best

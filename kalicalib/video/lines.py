@@ -62,7 +62,7 @@ class LineTracker:
                                     min_samples=config.min_found)
 
     def search(self, image_bgr: np.ndarray) -> LineSearch:
-        return LineSearch(image_bgr, self.court, self._refine, exact=False)
+        return LineSearch(image_bgr, self.court, self._refine)
 
     def correct(self, image_bgr: np.ndarray, H: np.ndarray, search: LineSearch | None = None,
                 mask: np.ndarray | None = None) -> LineFit:
