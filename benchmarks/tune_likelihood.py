@@ -172,6 +172,14 @@ mean at most 2 % above, no set has more frames beyond 1 m, the same holds for ``
 It passed and is the default: 141.9 cm against 141.7, training looks 15.17 as before, today
 197.9 against 197.9, frames beyond 1 m unchanged on every set (``compiled_ridges``).
 
+The compiled-lookup rule, written before its results (the search's cost, #36): every other
+read of the likelihood maps — the dictionary scan, the neighbour look, the chooser's scores —
+by one compiled kernel in exact bilinear arithmetic, as the climbs read them, instead of
+``cv2.remap`` (positions rounded to 1/32 of a cell). It replaces the remap when, on the eight
+sets, the default's sum of the seven unseen sets' means is at most 1 % above the compiled
+ridges' (141.92 cm), its training-looks mean at most 2 % above (15.17 cm), no set has more
+frames beyond 1 m, and the tests pass.
+
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
 has seen) are reported for today and the default, with no decision taken on them

@@ -5,7 +5,8 @@ the bundled 480×272 model), so a keypoint fit is a few pixels off. The painted 
 visible at full resolution: from the fitted homography, every court marking is sampled every
 ``step_cm`` on the floor and searched for along its image normal for a thin ridge — brighter
 or darker than *both* sides at the line's own projected width, in any colour channel, so a
-step edge such as the bottom of an advertising board does not answer. The homography is then
+step edge such as the bottom of an advertising board does not answer (one compiled kernel,
+:func:`_ridge_responses`, reads the image's channels bilinearly). The homography is then
 refined by robust least squares (soft-L1, :func:`.linefit.soft_l1_fit`) on the
 point-to-line distances of the found ridges, with the keypoints as a weak prior, coarse to
 fine. The result is kept only when the alignment score — the share of visible line samples
@@ -256,8 +257,8 @@ def refine_homography(image_bgr: np.ndarray, H, court: CourtSpec = FIBA,
         H: (3, 3) court cm → image px.
         keypoints_cm, keypoints_px: (K, 2) floor points and their detected pixels (e.g. the
             RANSAC inliers), a weak prior that keeps directions without lines in place.
-        search: a :class:`LineSearch` of this image, court and config already built (it
-            holds the image's channels as float), else one is made.
+        search: a :class:`LineSearch` of this image, court and config already built (one
+            per image serves every refinement and score of it), else one is made.
     Returns:
         a :class:`Refinement`; its ``H`` is the input when the result was not kept.
     """
