@@ -230,6 +230,32 @@ def test_truth_is_the_maximum_over_the_dictionary():
         assert truth > maps.score_homographies(H, PAPER_GRID, SIZE).max()
 
 
+def test_the_scan_reads_the_dictionary_as_the_scores_do():
+    """The scan's lookups (every other grid keypoint) are the homography scores on those
+    keypoints, unfloored, read in exact bilinear arithmetic; a subset of entries scores the
+    same as the whole scan at those entries."""
+    camera = _views(1)[0]
+    maps = LikelihoodMaps.from_probs(_oracle(camera), PAPER_GRID.n_keypoints).soft(4.0)
+    prepared = prepared_for(PAPER_GRID, maps)
+    every = prepared.scores(maps)
+    index = np.array([5, 17, 4000, 23999, 12])
+    np.testing.assert_array_equal(prepared.scores(maps, index), every[index])
+    H = prepared.dictionary.homographies_px(SIZE, index)
+    np.testing.assert_allclose(prepared.scores_of(maps, H, PAPER_GRID, SIZE), every[index],
+                               rtol=1e-4, atol=1e-3)
+    cells = project_floor(heatmap_from_image(SIZE, maps.input_size, maps.stride) @ H,
+                          PAPER_GRID.grid_points_cm[prepared.keypoints])
+    w, h = maps.shape_hm
+    expected = []
+    for entry in cells:
+        total = 0.0
+        for k, (x, y) in zip(prepared.keypoints, entry):
+            if np.isfinite(x) and -0.5 <= x < w - 0.5 and -0.5 <= y < h - 0.5:
+                total += _bilinear(maps.maps[k], np.clip([x], 0, w - 1), np.clip([y], 0, h - 1))[0]
+        expected.append(total)
+    np.testing.assert_allclose(every[index], expected, rtol=1e-4, atol=1e-3)
+
+
 def test_dictionary_is_the_shipped_drawing():
     """The shipped asset is what the sampler draws with the recorded seed and size."""
     dictionary = load_dictionary(PAPER_GRID)

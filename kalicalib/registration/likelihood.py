@@ -37,6 +37,7 @@ from ..court import KeypointGrid
 from ..datasets.targets import PAPER_RADIUS_HM
 from ..errors import InputError, as_array
 from ..heatmaps import HEATMAP_STRIDE
+from .compiled import compiled
 
 PROB_FLOOR = 1e-6  # the smallest probability a cell is read with: bounds one cell's say
 # the least one keypoint can add: about what one confidently detected keypoint earns
@@ -46,8 +47,6 @@ PROB_FLOOR = 1e-6  # the smallest probability a cell is read with: bounds one ce
 KEYPOINT_FLOOR = -60.0
 SOFT_MIN_SIGMA_HM = 1.0  # a blur is done on cells coarse enough that it spans at least this
 SCORE_CHUNK = 512  # homographies scored per block: a block's arrays fit in a core's cache
-REMAP_CHUNK = 16384  # hypotheses per cv2.remap call (OpenCV maps stay below 32 767 wide)
-REMAP_ROWS = 32000  # rows of a stacked image one cv2.remap reads (OpenCV: below 32 767)
 
 
 def disk_kernel(radius_hm: float = PAPER_RADIUS_HM) -> np.ndarray:
@@ -185,21 +184,21 @@ class LikelihoodMaps:
         return x, y
 
     def sum_lookups(self, xs: np.ndarray, ys: np.ndarray, keypoint_floor: float = -np.inf,
-                    inside: np.ndarray | None = None) -> np.ndarray:
+                    inside: np.ndarray | None = None, columns: np.ndarray | None = None
+                    ) -> np.ndarray:
         """(M, N) stacked coordinates (:meth:`lookup_coordinates`) → (N,) summed bilinear
-        reads (each at least ``keypoint_floor``), one ``cv2.remap`` over the stacked maps.
+        reads (each at least ``keypoint_floor``), in one compiled pass (:func:`_sum_reads`).
         ``inside``: (M, N) bool, the reads that count (the others add 0); without it, the
-        coordinates themselves say so (outside the stack)."""
+        coordinates themselves say so (outside the stack). ``columns``: only these of the N
+        hypotheses, in this order."""
         stacked = self.maps.reshape(-1, self.maps.shape[2])
-        total = np.zeros(xs.shape[1], np.float64)
-        for a in range(0, xs.shape[1], REMAP_CHUNK):
-            part = slice(a, a + REMAP_CHUNK)
-            reads = remap_rows(stacked, xs[:, part], ys[:, part])
-            if keypoint_floor > -np.inf:
-                np.maximum(reads, keypoint_floor, out=reads)
-            if inside is not None:
-                reads *= inside[:, part]
-            total[part] = reads.sum(axis=0)
+        cols = (np.arange(xs.shape[1]) if columns is None
+                else np.asarray(columns, np.int64))
+        total = np.empty(len(cols), np.float64)
+        mask = _NO_MASK if inside is None else np.ascontiguousarray(inside, np.bool_)
+        _sum_reads(stacked, np.ascontiguousarray(xs, np.float32),
+                   np.ascontiguousarray(ys, np.float32), float(keypoint_floor), mask,
+                   inside is not None, cols, total)
         return total
 
     def score_homographies(self, H_court_to_image, grid: KeypointGrid, image_size,
@@ -242,20 +241,31 @@ class LikelihoodMaps:
         return self.sum_lookups(x, y, keypoint_floor, inside)
 
 
-def remap_rows(stacked: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Bilinear reads (zero outside) of a tall stacked image at float32 coordinates, in blocks
-    of rows OpenCV's ``cv2.remap`` accepts: the maps of a large network stack beyond them."""
-    if stacked.shape[0] < REMAP_ROWS:
-        return cv2.remap(stacked, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                         borderValue=0.0)
-    out = np.zeros(xs.shape, np.float32)
-    for r0 in range(0, stacked.shape[0], REMAP_ROWS - 1):
-        block = stacked[r0:r0 + REMAP_ROWS]  # one row of overlap for the bilinear read
-        mine = (ys >= r0) & (ys < r0 + REMAP_ROWS - 1)
-        x = np.where(mine, xs, -10.0).astype(np.float32)
-        out += cv2.remap(block, x, (ys - r0).astype(np.float32), cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    return out
+_NO_MASK = np.ones((1, 1), np.bool_)
+
+
+@compiled
+def _sum_reads(stacked, xs, ys, floor, inside, use_inside, columns, out):
+    """``out[n]`` = Σ_m of the bilinear read of ``stacked`` (rows, w) at (xs[m, c], ys[m, c]),
+    c = ``columns[n]``, floored at ``floor`` and counted where ``inside[m, c]`` (when
+    ``use_inside``); a read at a negative coordinate is 0 (outside the stack)."""
+    rows, w = stacked.shape
+    out[:] = 0.0
+    for m in range(xs.shape[0]):
+        for n in range(columns.shape[0]):
+            c = columns[n]
+            if use_inside and not inside[m, c]:
+                continue
+            x, y = xs[m, c], ys[m, c]
+            value = 0.0
+            if x >= 0.0 and y >= 0.0:
+                x0, y0 = int(x), int(y)
+                fx, fy = x - x0, y - y0
+                x1, y1 = min(x0 + 1, w - 1), min(y0 + 1, rows - 1)
+                top = (1.0 - fx) * stacked[y0, x0] + fx * stacked[y0, x1]
+                bottom = (1.0 - fx) * stacked[y1, x0] + fx * stacked[y1, x1]
+                value = (1.0 - fy) * top + fy * bottom
+            out[n] += max(value, floor)
 
 
 def project_floor(H, points_cm: np.ndarray) -> np.ndarray:

@@ -143,7 +143,7 @@ class PreparedDictionary:
             raise ValueError("maps of another heatmap size than the prepared dictionary")
         if index is None:
             return maps.sum_lookups(self.xs, self.ys)
-        return maps.sum_lookups(self.xs[:, index], self.ys[:, index])
+        return maps.sum_lookups(self.xs, self.ys, columns=index)
 
     def first_look(self, maps: LikelihoodMaps) -> np.ndarray:
         """(N,) :meth:`scores` on every ``PREFILTER_EVERY``-th keypoint: what picks the
