@@ -178,8 +178,8 @@ by one compiled kernel in exact bilinear arithmetic, as the climbs read them, in
 ``cv2.remap`` (positions rounded to 1/32 of a cell). It replaces the remap when, on the eight
 sets, the default's sum of the seven unseen sets' means is at most 1 % above the compiled
 ridges' (141.92 cm), its training-looks mean at most 2 % above (15.17 cm), no set has more
-frames beyond 1 m, and the tests pass. It passed and is the default: the same figures, no frame's error
-moved by more than 0.1 mm (``compiled_lookups``).
+frames beyond 1 m, and the tests pass. It passed and is the default: the same figures, no
+frame's error moved by more than 0.1 mm (``compiled_lookups``).
 
 Sets rendered as the held-out sets are (``--lens``: the pool's poses through ``kalicalib
 render``, lens distortion on half the frames; ``--sampled``: poses of the sampler no network
