@@ -119,8 +119,7 @@ def main() -> None:
     end_s = args.speed_frames / 25
     path = REPO / "benchmarks" / "results" / "video_speed.json"
     results = json.loads(path.read_text()) if path.exists() else {}
-    results.update({"machine_cores": os.cpu_count(), "size": [960, 540],
-                    "video_minutes": args.minutes})
+    results.update({"machine_cores": os.cpu_count(), "size": [960, 540]})
     for name, extra in {"no overlay": [], "overlay + minimap": ["--overlay", "--minimap"]}.items():
         if name not in parts:
             continue
@@ -132,6 +131,7 @@ def main() -> None:
         path.write_text(json.dumps(results, indent=1))
         print(f"wrote {path}")
         return
+    results["video_minutes"] = args.minutes  # the whole video's: the memory and cuts figures
     out = work / "out_memory"
     subprocess.run(["rm", "-rf", str(out)], check=True)
     results["whole video, memory"] = run_video(video, out, [], sample_memory=True)

@@ -74,3 +74,30 @@ def test_the_soft_l1_transform_is_the_loss_and_its_slope_the_chain_rule():
     numeric = (linefit._soft_l1(r + d, scale)[0] - linefit._soft_l1(r - d, scale)[0]) / (2 * d)
     np.testing.assert_allclose(slope, numeric, atol=1e-5)
     assert slope[50] == pytest.approx(1.0)  # r = 0
+
+
+def test_the_compiled_line_fit_is_the_numpy_one():
+    """LineTerms.soft_l1_fit (one compiled kernel) minimises exactly what soft_l1_fit over the
+    numpy residuals and Jacobian does: the same solution, bit for bit."""
+    rng = np.random.default_rng(3)
+    X, q, n, terms = _terms(rng)
+    h0 = np.array([1.0, 0.1, 0.0, -0.05, 1.0, 0.0, 0.01, -0.02]) + rng.normal(0, 0.01, 8)
+    np.testing.assert_array_equal(terms.soft_l1_fit(h0, 0.05, 30),
+                                  linefit.soft_l1_fit(terms.residuals, terms.jacobian, h0, 0.05, 30))
+
+
+def test_kernels_compile_without_a_writable_cache(monkeypatch):
+    """Where numba finds no folder to cache in, the kernels are compiled in the process."""
+    from kalicalib.registration import compiled as module
+
+    calls = []
+
+    def njit(**options):
+        calls.append(options)
+        if options.get("cache"):
+            raise RuntimeError("cannot cache function: no locator available for file")
+        return lambda fn: fn
+
+    monkeypatch.setattr(module, "njit", njit)
+    square = module.compiled(lambda x: x * x)
+    assert square(3) == 9 and calls == [{"cache": True, "nogil": True}, {"nogil": True}]
