@@ -363,6 +363,7 @@ def _corners(image, x, y):
 
 @compiled
 def _read(image, corners, c):
+    """Channel ``c`` of ``image`` read bilinearly at ``corners`` (:func:`_corners`)."""
     x0, x1, y0, y1, fx, fy = corners
     top = (1.0 - fx) * image[y0, x0, c] + fx * image[y0, x1, c]
     bottom = (1.0 - fx) * image[y1, x0, c] + fx * image[y1, x1, c]
