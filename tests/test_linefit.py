@@ -101,3 +101,15 @@ def test_kernels_compile_without_a_writable_cache(monkeypatch):
     monkeypatch.setattr(module, "njit", njit)
     square = module.compiled(lambda x: x * x)
     assert square(3) == 9 and calls == [{"cache": True, "nogil": True}, {"nogil": True}]
+
+
+def test_numba_loads_only_when_a_kernel_first_runs():
+    """Importing the package (any command that registers nothing) never imports numba."""
+    import subprocess
+    import sys
+
+    code = ("import sys, kalicalib, kalicalib.registration, kalicalib.cli; "
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"
