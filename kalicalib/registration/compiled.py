@@ -13,13 +13,14 @@ from __future__ import annotations
 import functools
 import threading
 
+from ..errors import optional_import
+
 _LOCK = threading.Lock()
 
 
 def njit(**options):
-    """numba's ``njit`` (imported here, on first use)."""
-    from numba import njit as numba_njit
-    return numba_njit(**options)
+    """numba's ``njit`` (numba imported here, on first use)."""
+    return optional_import("numba", "numba").njit(**options)
 
 
 class _Kernel:
